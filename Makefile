@@ -1,0 +1,35 @@
+# g2p: the two commands a user types are `make ablations` and `make test`; every target
+# creates or refreshes the virtual environment in .venv first when pyproject.toml changed.
+PY ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+SCALE ?= smoke
+# per-core figures: one BLAS / OpenMP thread
+ONE_THREAD := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 NUMBA_NUM_THREADS=1
+
+.PHONY: venv test ablations bench report clean
+
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/pip install --disable-pip-version-check -q -e '.[dev]'
+	@rm -f $(VENV)/.installed-*
+	@touch $@
+
+venv: $(STAMP)
+
+test: venv
+	$(BIN)/python -m pytest
+
+ablations: venv
+	$(BIN)/python -m experiments --scale $(SCALE)
+	$(BIN)/python -m analysis
+
+bench: venv
+	$(ONE_THREAD) $(BIN)/python -m benchmarks.run
+
+report: venv
+	$(BIN)/python -m analysis
+
+clean:
+	rm -rf $(VENV) reports/*.json reports/*.html

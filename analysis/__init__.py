@@ -1,0 +1,1 @@
+"""Run records -> reports/. Every figure printed names the run that produced it."""

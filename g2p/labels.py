@@ -1,0 +1,142 @@
+"""Ground-truth targets for every step of an oracle trajectory (paper Sec. 3.2).
+
+Pixel target (the Pixel paradigm), in the paper's order of precedence:
+
+1. Task completion: the agent is within ``stop_radius`` (1.0 m, Euclidean) of the goal ->
+   STOP = (500, 999). The App. A prompt tells the model 1.5 m; the label rule uses 1.0 m.
+   Both are kept: ``LabelConfig.stop_radius`` (labels) and the prompt text (model).
+2. Forward: the farthest (latest along the path) future waypoint that passes the
+   project-reproject visibility test is projected onto the image; its canvas coordinate
+   is the target.
+3. Out of view: no future waypoint is visible -> TURN_LEFT / TURN_RIGHT by the mean
+   egocentric direction of the next ``turn_lookahead`` (5) waypoints. Waypoints at the
+   agent's own position (turning in place) carry no direction and are skipped; when no
+   waypoint is left, the goal's direction decides. A mean straight ahead or behind turns left.
+
+The waypoints are the oracle rollout's per-step positions. Floor points nearer than the
+camera's ``blind_distance`` (1.25 m for VLN-CE's camera) are below the image and never
+visible, so with ``stop_radius = 1.0`` the steps 1.0-1.25 m before the goal get a TURN
+label; ``corpus`` statistics count them.
+
+Action targets (action paradigms of Table 2): the next oracle action and the next ``k``
+actions, padded with STOP past the end of the episode.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from g2p.canvas import DIRECTIVE_COORDS, Canvas, Region
+from g2p.geometry import egocentric_angles
+from g2p.track import Track
+
+
+class Action(IntEnum):
+    """VLN-CE's low-level action space (Sec. 3.1), habitat's action ids."""
+
+    STOP = 0
+    MOVE_FORWARD = 1
+    TURN_LEFT = 2
+    TURN_RIGHT = 3
+
+
+@dataclass(frozen=True)
+class LabelConfig:
+    stop_radius: float = 1.0
+    turn_lookahead: int = 5
+    same_position_eps: float = 1e-3
+
+    def __post_init__(self) -> None:
+        if not self.stop_radius >= 0:
+            raise ValueError(f"LabelConfig.stop_radius must be >= 0 metres, got {self.stop_radius}")
+        if int(self.turn_lookahead) != self.turn_lookahead or self.turn_lookahead < 1:
+            raise ValueError(f"LabelConfig.turn_lookahead must be a positive integer, got {self.turn_lookahead}")
+
+
+@dataclass(frozen=True)
+class PixelTargets:
+    """One pixel target per step (all arrays of length T).
+
+    ``region``: ``Region`` code; ``coord``: ``(T, 2)`` integer canvas coordinates 000-999;
+    ``waypoint``: index of the target waypoint in the trajectory, -1 for directives;
+    ``rgb_xy``: continuous RGB pixel of the projected waypoint, NaN for directives.
+    """
+
+    region: np.ndarray
+    coord: np.ndarray
+    waypoint: np.ndarray
+    rgb_xy: np.ndarray
+
+
+def pixel_targets(track: Track, canvas: Canvas, goal: np.ndarray, config: LabelConfig = LabelConfig()) -> PixelTargets:
+    """GT pixel of Sec. 3.2 for every step of an oracle trajectory.
+
+    ``track`` holds the rollout's poses and depth frames (its visibility threshold is the
+    paper's 0.6 m by default); ``goal (3,)`` is the episode goal. The future waypoints of
+    step t are ``track.positions[t + 1:]``.
+    """
+    g = np.asarray(goal, dtype=np.float64)
+    if g.shape != (3,) or not np.all(np.isfinite(g)):
+        raise ValueError(f"goal must be a finite (x, y, z) point of shape (3,), got {np.asarray(goal).shape}")
+    camera = track.camera
+    if canvas.rgb_width != camera.width or canvas.rgb_height != camera.height:
+        raise ValueError(
+            f"canvas RGB region {canvas.rgb_width}x{canvas.rgb_height} does not match the camera "
+            f"{camera.width}x{camera.height}"
+        )
+    n = len(track)
+    seen = np.triu(track.visible, k=1)
+    # farthest along the path: the last visible future column of each row
+    last = np.where(seen.any(axis=1), n - 1 - np.argmax(seen[:, ::-1], axis=1), -1)
+
+    region = np.full(n, Region.RGB, dtype=np.int8)
+    blind = last < 0
+    if blind.any():
+        region[blind] = np.where(_turns_left(track, g, blind, config), Region.LEFT, Region.RIGHT)
+    region[np.linalg.norm(track.positions - g, axis=1) < config.stop_radius] = Region.STOP
+
+    forward = region == Region.RGB
+    rgb_xy = np.full((n, 2), np.nan)
+    rgb_xy[forward] = track.uv[forward, last[forward]]
+    coord = np.zeros((n, 2), dtype=np.int64)
+    coord[forward] = canvas.rgb_to_normalized(rgb_xy[forward])
+    for r, xy in DIRECTIVE_COORDS.items():
+        coord[region == r] = xy
+    waypoint = np.where(forward, last, -1)
+    return PixelTargets(region=region, coord=coord, waypoint=waypoint, rgb_xy=rgb_xy)
+
+
+def _turns_left(track: Track, goal: np.ndarray, rows: np.ndarray, config: LabelConfig) -> np.ndarray:
+    """For the steps in ``rows`` (bool mask): does the mean direction of the next waypoints point left?"""
+    n = len(track)
+    steps = np.flatnonzero(rows)
+    angles = track.angle[steps]  # (S, n): every waypoint from each step
+    away = track.distance[steps] > config.same_position_eps
+    usable = away & (np.arange(n)[None, :] > steps[:, None])
+    usable &= np.cumsum(usable, axis=1) <= config.turn_lookahead  # the next `turn_lookahead`
+    lateral = (np.sin(angles) * usable).sum(axis=1)
+    ahead = (np.cos(angles) * usable).sum(axis=1)
+    none = ~usable.any(axis=1)
+    if none.any():
+        goal_angle = egocentric_angles(goal[None], track.positions[steps[none]], track.headings[steps[none]])[:, 0]
+        lateral[none], ahead[none] = np.sin(goal_angle), np.cos(goal_angle)
+    return np.arctan2(lateral, ahead) >= 0
+
+
+def action_targets(actions: np.ndarray, k: int) -> np.ndarray:
+    """``(T, k)``: the next ``k`` oracle actions from each step, STOP past the episode's end.
+
+    ``k = 1`` is the One Action paradigm's target, ``k = 4`` the Four Actions one (Table 2).
+    """
+    a = np.asarray(actions)
+    if a.ndim != 1 or a.size == 0 or not np.issubdtype(a.dtype, np.integer):
+        raise ValueError(f"actions must be a non-empty 1-D integer array of Action ids, got {a.dtype} {a.shape}")
+    if np.any((a < 0) | (a > max(Action))):
+        raise ValueError(f"actions contains ids outside {[int(x) for x in Action]}")
+    if int(k) != k or k < 1:
+        raise ValueError(f"k must be a positive integer, got {k}")
+    padded = np.concatenate([a, np.full(k, Action.STOP, dtype=a.dtype)])
+    idx = np.arange(a.size)[:, None] + np.arange(k)[None, :]
+    return padded[idx]

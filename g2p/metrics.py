@@ -1,0 +1,133 @@
+"""VLN-CE episode metrics (paper Sec. 4.1, App. C "Evaluation Metrics").
+
+Definitions follow VLN-CE (Krantz et al. 2020) and its habitat measures:
+
+* NE: geodesic distance from the final position to the goal.
+* SR: the agent called STOP and NE < ``success_distance`` (3.0 m).
+* OS: some position along the path had geodesic distance < ``success_distance``.
+* SPL: ``SR * l / max(p, l)``, ``l`` the start's geodesic distance, ``p`` the Euclidean
+  length of the executed path.
+* nDTW: ``exp(-DTW(P, R) / (|R| * success_distance))`` with exact DTW under Euclidean
+  distance between the executed positions ``P`` (consecutive duplicates dropped, as
+  VLN-CE's measure appends a location only when the agent moved) and the reference
+  locations ``R`` (the ``locations`` of ``{split}_gt.json.gz``). SDTW = SR * nDTW.
+
+Geodesic distances come in as a function, so metrics depend on no simulator. A non-finite
+geodesic distance (goal unreachable from the start or from the final position) is kept as
+``inf`` in NE, gives SR = OS-at-that-point = 0 and SPL = 0, and sets ``reachable=False``;
+how tables treat such episodes is the records' business (they count them).
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Callable
+
+import numba
+import numpy as np
+
+SUCCESS_DISTANCE_M = 3.0
+
+GeodesicToGoal = Callable[[np.ndarray], np.ndarray]
+"""Maps points ``(N, 3)`` to their geodesic distances to the episode goal ``(N,)``."""
+
+
+@dataclass(frozen=True)
+class EpisodeMetrics:
+    ne: float
+    success: float
+    oracle_success: float
+    spl: float
+    ndtw: float
+    sdtw: float
+    path_length: float
+    reachable: bool
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def path_length(path: np.ndarray) -> float:
+    """Euclidean length of a polyline ``(T, 3)``."""
+    p = _path(path, "path")
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+
+
+@numba.njit(cache=True)
+def _dtw(cost: np.ndarray) -> float:
+    n, m = cost.shape
+    acc = np.full((n + 1, m + 1), np.inf)
+    acc[0, 0] = 0.0
+    for i in range(1, n + 1):
+        for j in range(1, m + 1):
+            best = min(acc[i - 1, j], acc[i, j - 1], acc[i - 1, j - 1])
+            acc[i, j] = cost[i - 1, j - 1] + best
+    return acc[n, m]
+
+
+def dtw(a: np.ndarray, b: np.ndarray) -> float:
+    """Exact dynamic time warping distance between point sequences under Euclidean cost."""
+    pa, pb = _path(a, "a"), _path(b, "b")
+    cost = np.linalg.norm(pa[:, None, :] - pb[None, :, :], axis=-1)
+    return float(_dtw(np.ascontiguousarray(cost)))
+
+
+def ndtw(path: np.ndarray, reference: np.ndarray, success_distance: float = SUCCESS_DISTANCE_M) -> float:
+    """Normalised DTW of the executed ``path`` against the ``reference`` locations."""
+    p, r = _path(path, "path"), _path(reference, "reference")
+    return float(np.exp(-dtw(_dedup(p), r) / (r.shape[0] * success_distance)))
+
+
+def episode_metrics(
+    path: np.ndarray,
+    reference: np.ndarray,
+    called_stop: bool,
+    geodesic_to_goal: GeodesicToGoal,
+    success_distance: float = SUCCESS_DISTANCE_M,
+) -> EpisodeMetrics:
+    """All VLN-CE metrics of one episode from its executed positions ``path (T, 3)``."""
+    p, r = _path(path, "path"), _path(reference, "reference")
+    if not success_distance > 0:
+        raise ValueError(f"success_distance must be > 0 metres, got {success_distance}")
+    d = np.asarray(geodesic_to_goal(p), dtype=np.float64)
+    if d.shape != (p.shape[0],):
+        raise ValueError(f"geodesic_to_goal must return one distance per point, shape ({p.shape[0]},); got {d.shape}")
+    if np.any(np.isnan(d)) or np.any(d < 0):
+        raise ValueError("geodesic_to_goal returned NaN or negative distances; use inf for unreachable points")
+    reachable = bool(np.isfinite(d[0]) and np.isfinite(d[-1]))
+    ne = float(d[-1])
+    success = float(bool(called_stop) and ne < success_distance)
+    oracle = float(np.any(d < success_distance))
+    length = path_length(p)
+    start = float(d[0])
+    if not np.isfinite(start):
+        spl = 0.0
+    elif max(length, start) == 0.0:
+        spl = success
+    else:
+        spl = success * start / max(length, start)
+    nd = ndtw(p, r, success_distance)
+    return EpisodeMetrics(
+        ne=ne,
+        success=success,
+        oracle_success=oracle,
+        spl=float(spl),
+        ndtw=nd,
+        sdtw=success * nd,
+        path_length=length,
+        reachable=reachable,
+    )
+
+
+def _path(arr: np.ndarray, name: str) -> np.ndarray:
+    a = np.asarray(arr, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] == 0:
+        raise ValueError(f"{name} must be a non-empty (T, 3) array of positions, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} contains NaN or inf positions")
+    return a
+
+
+def _dedup(p: np.ndarray) -> np.ndarray:
+    keep = np.ones(p.shape[0], dtype=bool)
+    keep[1:] = np.any(p[1:] != p[:-1], axis=1)
+    return p[keep]

@@ -1,0 +1,104 @@
+"""A trajectory seen from itself: every position projected into every frame.
+
+Labels (Sec. 3.2), ViKeyMem (App. D) and the trajectory overlay all ask the same question:
+is waypoint ``j`` visible from frame ``k``? ``Track`` answers it once, for all pairs, with
+the project-reproject test of :func:`g2p.geometry.visibility`, and grows one step at a time
+during an episode (``append``) so that the agent's history costs O(T) per step, not O(T^2).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from g2p.geometry import (
+    VISIBILITY_THRESHOLD_M,
+    Camera,
+    check_depth_values,
+    reproject,
+    validate_depths,
+    validate_poses,
+    visibility,
+)
+
+
+class Track:
+    """Poses and depth frames of one trajectory plus the pairwise ``(frame, waypoint)`` views.
+
+    Matrices are indexed ``[k, j]`` = waypoint ``j`` (the floor position of step ``j``) seen
+    from frame ``k``: ``uv`` pixels, ``visible`` (project-reproject), ``angle`` (egocentric,
+    left positive) and ``distance`` (Euclidean between the two positions).
+    """
+
+    def __init__(
+        self,
+        camera: Camera,
+        positions: np.ndarray,
+        headings: np.ndarray,
+        depths: np.ndarray,
+        threshold: float = VISIBILITY_THRESHOLD_M,
+    ) -> None:
+        p, h = validate_poses(positions, headings)
+        v = visibility(camera, p, h, depths, p, threshold)  # validates the depth maps
+        self.camera = camera
+        self.threshold = threshold
+        self.positions = p
+        self.headings = h
+        self.depths = np.asarray(depths)
+        self.uv = v.uv
+        self.visible = v.visible
+        self.angle = _angles(v.cam)
+        self._memo: dict = {}
+
+    def __len__(self) -> int:
+        return self.positions.shape[0]
+
+    def memo(self, key, compute):
+        """Derived per-track arrays (e.g. ViKeyMem's), computed once until the next ``append``."""
+        if key not in self._memo:
+            self._memo[key] = compute()
+        return self._memo[key]
+
+    @property
+    def distance(self) -> np.ndarray:
+        p = self.positions
+        return self.memo("distance", lambda: np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1))
+
+    @property
+    def below_image(self) -> np.ndarray:
+        """``[k, j]``: waypoint ``j`` is ahead of frame ``k`` within its horizontal FOV but
+        under the image's bottom edge (the floor nearer than ``camera.blind_distance``)."""
+        u, v = self.uv[..., 0], self.uv[..., 1]
+        with np.errstate(invalid="ignore"):
+            return (u >= 0) & (u < self.camera.width) & (v >= self.camera.height)
+
+    def append(self, position: np.ndarray, heading: float, depth: np.ndarray) -> None:
+        """Add one step: its frame's view of every waypoint and every frame's view of it."""
+        p, h = validate_poses(np.asarray(position, dtype=np.float64)[None], np.array([heading], dtype=np.float64))
+        d = validate_depths(np.asarray(depth)[None], self.camera, 1)
+        check_depth_values(d, "depth")
+        positions = np.concatenate([self.positions, p])
+        headings = np.concatenate([self.headings, h])
+        depths = np.concatenate([self.depths, d.astype(self.depths.dtype)])
+        row = reproject(self.camera, p, h, d, positions, self.threshold)  # new frame, all waypoints
+        col = reproject(self.camera, self.positions, self.headings, self.depths, p, self.threshold)  # old frames
+        self.uv = _grow(self.uv, col.uv[:, 0], row.uv[0])
+        self.visible = _grow(self.visible, col.visible[:, 0], row.visible[0])
+        self.angle = _grow(self.angle, _angles(col.cam)[:, 0], _angles(row.cam)[0])
+        self.positions, self.headings, self.depths = positions, headings, depths
+        self._memo.clear()
+
+
+def _angles(cam: np.ndarray) -> np.ndarray:
+    """Egocentric floor-plane angle (left positive) from camera-frame points, as
+    :func:`g2p.geometry.egocentric_angles` computes it from world points."""
+    return np.arctan2(0.0 - cam[..., 0], cam[..., 2])
+
+
+def _grow(m: np.ndarray, new_col: np.ndarray, new_row: np.ndarray) -> np.ndarray:
+    """Extend an ``(n, n, ...)`` matrix by one column (old rows) and one row (all columns)."""
+    n = m.shape[0]
+    out = np.empty((n + 1, n + 1) + m.shape[2:], dtype=m.dtype)
+    out[:n, :n] = m
+    out[:n, n] = new_col
+    out[n] = new_row
+    return out
+

@@ -1,0 +1,85 @@
+import numpy as np
+import pytest
+
+from g2p.metrics import dtw, episode_metrics, ndtw, path_length
+
+
+def xz(*pts):
+    return np.array([[x, 0.0, z] for x, z in pts])
+
+
+def euclid_to(goal):
+    return lambda p: np.linalg.norm(np.asarray(p) - goal, axis=1)
+
+
+REF = xz((0, 0), (1, 0), (2, 0))
+DETOUR = xz((0, 0), (0, 1), (1, 1), (2, 1), (2, 0))
+GOAL = np.array([2.0, 0, 0])
+
+
+def test_shortest_path_is_perfect():
+    m = episode_metrics(REF, REF, True, euclid_to(GOAL))
+    assert (m.ne, m.success, m.oracle_success, m.spl, m.ndtw, m.sdtw) == (0.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+    assert m.path_length == 2.0 and m.reachable
+
+
+def test_detour_hand_computed():
+    # optimal warping, worked by hand on the 5x3 cost matrix:
+    # P0-R0 (0) + P1-R0 (1) + P2-R1 (1) + P3-R2 (1) + P4-R2 (0) = 3.0
+    assert dtw(DETOUR, REF) == pytest.approx(3.0)
+    m = episode_metrics(DETOUR, REF, True, euclid_to(GOAL))
+    assert m.path_length == pytest.approx(4.0)
+    assert m.spl == pytest.approx(2.0 / 4.0)
+    assert m.ndtw == pytest.approx(np.exp(-3.0 / (3 * 3.0)))
+    assert m.sdtw == pytest.approx(m.ndtw)
+
+
+def test_success_needs_stop_and_distance():
+    no_stop = episode_metrics(DETOUR, REF, False, euclid_to(GOAL))
+    assert no_stop.success == 0 and no_stop.spl == 0 and no_stop.sdtw == 0 and no_stop.oracle_success == 1
+    far_goal = np.array([6.0, 0, 0])  # the whole path stays >= 4 m away
+    far = episode_metrics(DETOUR, REF, True, euclid_to(far_goal))
+    assert far.ne == pytest.approx(4.0) and far.success == 0 and far.oracle_success == 0
+
+
+def test_oracle_success_when_passing_the_goal():
+    path = xz((0, 0), (5, 0), (10, 0))
+    m = episode_metrics(path, xz((0, 0), (5, 0)), True, euclid_to(np.array([5.0, 0, 0])))
+    assert m.oracle_success == 1 and m.success == 0 and m.ne == pytest.approx(5.0)
+
+
+def test_success_distance_boundary_is_strict():
+    path = xz((0, 0), (1, 0))
+    m = episode_metrics(path, path, True, euclid_to(np.array([4.0, 0, 0])))
+    assert m.ne == 3.0 and m.success == 0  # success needs NE < 3.0
+
+
+def test_standing_still_duplicates_do_not_change_ndtw():
+    stuttered = xz((0, 0), (0, 0), (0, 1), (0, 1), (0, 1), (1, 1), (2, 1), (2, 0), (2, 0))
+    assert ndtw(stuttered, REF) == pytest.approx(ndtw(DETOUR, REF))
+    assert path_length(stuttered) == pytest.approx(4.0)
+
+
+def test_unreachable_goal_is_flagged_not_raised():
+    m = episode_metrics(DETOUR, REF, True, lambda p: np.full(len(p), np.inf))
+    assert not m.reachable and m.ne == np.inf and m.success == 0 and m.spl == 0
+    assert np.isfinite(m.ndtw)
+
+
+def test_zero_length_episode_at_goal():
+    m = episode_metrics(xz((2, 0)), xz((2, 0)), True, euclid_to(GOAL))
+    assert m.spl == 1.0 and m.ndtw == 1.0
+
+
+@pytest.mark.parametrize(
+    "path, geo, message",
+    [
+        (np.zeros((0, 3)), None, "path must be a non-empty"),
+        (np.full((2, 3), np.nan), None, "NaN or inf"),
+        (DETOUR, lambda p: np.zeros(2), "one distance per point"),
+        (DETOUR, lambda p: -np.ones(len(p)), "NaN or negative"),
+    ],
+)
+def test_bad_metric_inputs(path, geo, message):
+    with pytest.raises(ValueError, match=message):
+        episode_metrics(path, REF, True, geo or euclid_to(GOAL))
