@@ -1,0 +1,1 @@
+"""Embedded CPU simulator: procedural scenes, numba raycaster, grid navigation."""

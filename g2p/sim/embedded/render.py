@@ -1,0 +1,177 @@
+"""RGB-D raycaster for embedded scenes (numba, one horizontal ray per image column).
+
+The camera has no pitch, so each column's ray is a line in the floor plane. It is marched
+cell by cell through the scene grid (DDA); landmark cells it crosses are remembered
+(entry and exit depth), and the march stops at the first wall. Each pixel of the column
+then takes, in order of distance, the first landmark whose front face or top it meets at
+its height, else the wall, else the floor or the ceiling. Depth is the z-depth of that
+hit (the column ray is parameterised with camera z = 1). Colours: the wall and the floor
+take their room type's colour, the floor with a 0.5 m checker, faces are shaded by
+orientation, landmarks take their colour (tops brighter).
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from g2p.geometry import Camera, validate_poses
+from g2p.sim.embedded.scene import CEILING_RGB, LANDMARK, WALL_HEIGHT, Scene
+
+MAX_HITS = 8
+MAX_DEPTH = 60.0
+
+
+@numba.njit(cache=True, fastmath=True)
+def _render(labels, room, cell, px, pz, eye, heading, width, height, fx, fy, cx, cy,
+            wall_rgb, floor_rgb, mark_rgb, mark_h, wall_h, ceil_rgb, rgb, depth):
+    nz, nx = labels.shape
+    c, s = np.cos(heading), np.sin(heading)
+    hit_in = np.empty(MAX_HITS)
+    hit_out = np.empty(MAX_HITS)
+    hit_id = np.empty(MAX_HITS, np.int64)
+    hit_side = np.empty(MAX_HITS, np.int64)
+    for col in range(width):
+        xc = (col + 0.5 - cx) / fx
+        dx = c * xc - s
+        dz = -s * xc - c
+        ix = int(np.floor(px / cell))
+        iz = int(np.floor(pz / cell))
+        step_x = 1 if dx > 0 else -1
+        step_z = 1 if dz > 0 else -1
+        tdx = cell / abs(dx) if dx != 0 else 1e30
+        tdz = cell / abs(dz) if dz != 0 else 1e30
+        if dx > 0:
+            tx = ((ix + 1) * cell - px) / dx
+        elif dx < 0:
+            tx = (ix * cell - px) / dx
+        else:
+            tx = 1e30
+        if dz > 0:
+            tz = ((iz + 1) * cell - pz) / dz
+        elif dz < 0:
+            tz = (iz * cell - pz) / dz
+        else:
+            tz = 1e30
+        n_hits = 0
+        t_wall = MAX_DEPTH
+        wall_room = -1
+        wall_side = 0
+        cur_room = room[iz, ix] if 0 <= iz < nz and 0 <= ix < nx else -1
+        side = 0
+        while True:
+            if tx < tz:
+                t_next = tx
+                tx += tdx
+                ix += step_x
+                side = 0
+            else:
+                t_next = tz
+                tz += tdz
+                iz += step_z
+                side = 1
+            if t_next > MAX_DEPTH:
+                break
+            if not (0 <= iz < nz and 0 <= ix < nx):
+                t_wall = t_next
+                wall_room = cur_room
+                wall_side = side
+                break
+            lab = labels[iz, ix]
+            if lab == 1:
+                t_wall = t_next
+                wall_room = cur_room
+                wall_side = side
+                break
+            if lab >= LANDMARK:
+                t_exit = min(tx, tz)
+                if n_hits > 0 and hit_id[n_hits - 1] == lab - LANDMARK and abs(hit_out[n_hits - 1] - t_next) < 1e-9:
+                    hit_out[n_hits - 1] = t_exit  # same box, next cell
+                elif n_hits < MAX_HITS:
+                    hit_in[n_hits] = t_next
+                    hit_out[n_hits] = t_exit
+                    hit_id[n_hits] = lab - LANDMARK
+                    hit_side[n_hits] = side
+                    n_hits += 1
+            else:
+                r = room[iz, ix]
+                if r >= 0:
+                    cur_room = r
+        for row in range(height):
+            sy = (row + 0.5 - cy) / fy  # downward slope per unit depth
+            d = 0.0
+            r0 = 0.0
+            g0 = 0.0
+            b0 = 0.0
+            found = False
+            for k in range(n_hits):
+                hk = mark_h[hit_id[k]]
+                y_in = eye - sy * hit_in[k]
+                if 0.0 <= y_in <= hk:
+                    d = hit_in[k]
+                    shade = 0.8 if hit_side[k] == 0 else 0.65
+                    r0 = mark_rgb[hit_id[k], 0] * shade
+                    g0 = mark_rgb[hit_id[k], 1] * shade
+                    b0 = mark_rgb[hit_id[k], 2] * shade
+                    found = True
+                    break
+                if y_in > hk and sy > 0:
+                    t_top = (eye - hk) / sy
+                    if hit_in[k] <= t_top <= hit_out[k]:
+                        d = t_top
+                        r0 = min(255.0, mark_rgb[hit_id[k], 0] * 1.1 + 10)
+                        g0 = min(255.0, mark_rgb[hit_id[k], 1] * 1.1 + 10)
+                        b0 = min(255.0, mark_rgb[hit_id[k], 2] * 1.1 + 10)
+                        found = True
+                        break
+            if not found:
+                y_w = eye - sy * t_wall
+                if t_wall < MAX_DEPTH and 0.0 <= y_w <= wall_h:
+                    d = t_wall
+                    shade = 0.9 if wall_side == 0 else 0.75
+                    if wall_room >= 0:
+                        r0 = wall_rgb[wall_room, 0] * shade
+                        g0 = wall_rgb[wall_room, 1] * shade
+                        b0 = wall_rgb[wall_room, 2] * shade
+                    else:
+                        r0 = g0 = b0 = 120.0 * shade
+                elif sy > 0:
+                    d = eye / sy
+                    fxw = px + d * dx
+                    fzw = pz + d * dz
+                    jx = int(np.floor(fxw / cell))
+                    jz = int(np.floor(fzw / cell))
+                    fr = room[jz, jx] if 0 <= jz < nz and 0 <= jx < nx else -1
+                    check = 1.0 if (int(np.floor(fxw / 0.5)) + int(np.floor(fzw / 0.5))) % 2 == 0 else 0.85
+                    if fr >= 0:
+                        r0 = floor_rgb[fr, 0] * check
+                        g0 = floor_rgb[fr, 1] * check
+                        b0 = floor_rgb[fr, 2] * check
+                    else:
+                        r0 = g0 = b0 = 100.0 * check
+                elif sy < 0:
+                    d = (wall_h - eye) / -sy
+                    r0, g0, b0 = ceil_rgb[0], ceil_rgb[1], ceil_rgb[2]
+            depth[row, col] = d
+            rgb[row, col, 0] = np.uint8(min(255.0, max(0.0, r0)))
+            rgb[row, col, 1] = np.uint8(min(255.0, max(0.0, g0)))
+            rgb[row, col, 2] = np.uint8(min(255.0, max(0.0, b0)))
+
+
+class Renderer:
+    """Renders RGB (uint8) and z-depth (float32 metres) of a scene from agent poses."""
+
+    def __init__(self, scene: Scene, camera: Camera) -> None:
+        self.scene, self.camera = scene, camera
+        self._walls, self._floors, self._marks, self._heights = scene.colour_tables()
+        self._ceiling = np.array(CEILING_RGB, dtype=np.float32)
+
+    def render(self, position: np.ndarray, heading: float) -> tuple[np.ndarray, np.ndarray]:
+        p, h = validate_poses(np.asarray(position, dtype=np.float64)[None], np.array([heading], dtype=np.float64))
+        cam = self.camera
+        rgb = np.empty((cam.height, cam.width, 3), dtype=np.uint8)
+        depth = np.empty((cam.height, cam.width), dtype=np.float32)
+        eye = p[0, 1] + cam.sensor_height
+        _render(self.scene.labels, self.scene.room, self.scene.cell, p[0, 0], p[0, 2], eye, h[0],
+                cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy,
+                self._walls, self._floors, self._marks, self._heights, WALL_HEIGHT, self._ceiling, rgb, depth)
+        return rgb, depth

@@ -1,0 +1,66 @@
+"""The embedded backend of the simulator protocol: a procedural scene, its raycaster and
+its navigation grid (the default, CPU-only stand-in for habitat-sim + MP3D)."""
+from __future__ import annotations
+
+import numpy as np
+
+from g2p.labels import Action
+from g2p.sim.embedded.nav import NavGrid
+from g2p.sim.embedded.render import Renderer
+from g2p.sim.embedded.scene import Scene
+from g2p.sim.protocol import FollowerStep, Obs, SimConfig
+
+
+class EmbeddedSimulator:
+    def __init__(self, scene: Scene, config: SimConfig = SimConfig()) -> None:
+        self.scene, self.config = scene, config
+        self.nav = NavGrid(scene, config.agent_radius)
+        self.renderer = Renderer(scene, config.camera)
+        self._position: np.ndarray | None = None
+        self._heading = 0.0
+
+    def reset(self, position: np.ndarray, heading: float) -> Obs:
+        p = np.asarray(position, dtype=np.float64)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"reset position must be a finite (x, y, z) point, got {np.asarray(position)!r}")
+        if not self.nav.is_navigable(p):
+            raise ValueError(f"reset position {p.round(3).tolist()} is not navigable in scene {self.scene.scene_id}")
+        self._position, self._heading = p.copy(), float(heading)
+        return self._observe(False)
+
+    def step(self, action: Action) -> Obs:
+        if self._position is None:
+            raise RuntimeError("call reset() before step()")
+        act = Action(int(action))
+        collided = False
+        if act == Action.MOVE_FORWARD:
+            h = self._heading
+            delta = self.config.forward_step * np.array([-np.sin(h), 0.0, -np.cos(h)])
+            self._position, collided = self.nav.move(self._position, delta)
+        elif act == Action.TURN_LEFT:
+            self._heading += np.radians(self.config.turn_deg)
+        elif act == Action.TURN_RIGHT:
+            self._heading -= np.radians(self.config.turn_deg)
+        return self._observe(collided)
+
+    def _observe(self, collided: bool) -> Obs:
+        rgb, depth = self.renderer.render(self._position, self._heading)
+        return Obs(rgb, depth, self._position.copy(), self._heading, collided)
+
+    def agent_state(self) -> tuple[np.ndarray, float]:
+        if self._position is None:
+            raise RuntimeError("call reset() before agent_state()")
+        return self._position.copy(), self._heading
+
+    def geodesic_distance(self, points: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        return self.nav.geodesic_distance(points, goal)
+
+    def snap_point(self, point: np.ndarray) -> np.ndarray:
+        return self.nav.snap_point(point)
+
+    def is_navigable(self, points: np.ndarray) -> np.ndarray:
+        return self.nav.is_navigable(points)
+
+    def next_action(self, goal: np.ndarray, radius: float) -> FollowerStep:
+        p, h = self.agent_state()
+        return self.nav.next_action(p, h, goal, radius, self.config.forward_step, self.config.turn_deg)

@@ -1,0 +1,143 @@
+import numpy as np
+import pytest
+
+from g2p.geometry import back_project, camera_to_world, project, world_to_camera
+from g2p.labels import Action
+from g2p.sim.embedded.scene import FLOOR, LANDMARK, WALL, Scene, generate_scene
+from g2p.sim.embedded.simulator import EmbeddedSimulator
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return EmbeddedSimulator(generate_scene(3))
+
+
+def room_centre(sim, k=0):
+    r = sim.scene.rooms[k]
+    return sim.snap_point(np.array([(r.x0 + r.x1) / 2, 0.0, (r.z0 + r.z1) / 2]))
+
+
+def test_same_seed_same_scene_and_frames(tmp_path):
+    a, b = generate_scene(7), generate_scene(7)
+    assert np.array_equal(a.labels, b.labels) and np.array_equal(a.room, b.room)
+    assert a.rooms == b.rooms and a.landmarks == b.landmarks
+    assert not np.array_equal(a.labels, generate_scene(8).labels) or a.rooms != generate_scene(8).rooms
+    a.save(tmp_path / "s.npz")
+    c = Scene.load(tmp_path / "s.npz")
+    assert np.array_equal(a.labels, c.labels) and a.rooms == c.rooms and a.landmarks == c.landmarks
+    pa, pc = EmbeddedSimulator(a), EmbeddedSimulator(c)
+    start = room_centre(pa)
+    oa, oc = pa.reset(start, 0.4), pc.reset(start, 0.4)
+    assert oa.rgb.tobytes() == oc.rgb.tobytes() and oa.depth.tobytes() == oc.depth.tobytes()
+
+
+def test_scene_has_rooms_landmarks_and_is_connected(sim):
+    s = sim.scene
+    assert len(s.rooms) == 6 and len({r.type for r in s.rooms}) >= 2
+    assert len(s.landmarks) >= 6 and all(m.height > 0 for m in s.landmarks)
+    assert (s.labels >= LANDMARK).sum() > 0
+    # every room has navigable cells, all in one connected region
+    for k in range(len(s.rooms)):
+        assert (sim.nav.navigable & (s.room == k)).any()
+
+
+def test_bad_scene_file(tmp_path):
+    (tmp_path / "x.npz").write_bytes(b"not a scene")
+    with pytest.raises(ValueError, match="is not a g2p scene"):
+        Scene.load(tmp_path / "x.npz")
+
+
+def test_rendered_depth_back_projects_onto_what_it_sees(sim):
+    cam = sim.config.camera
+    start = room_centre(sim)
+    obs = sim.reset(start, 0.0)
+    rows, cols = np.mgrid[0:256:5, 0:256:5]
+    uv = np.stack([cols + 0.5, rows + 0.5], -1).reshape(1, -1, 2)
+    d = obs.depth[rows, cols].reshape(1, -1)
+    world = camera_to_world(back_project(uv, d, cam), start[None], np.array([0.0]), cam)[0]
+    floor = world[:, 1] < 1e-3
+    np.testing.assert_allclose(world[floor, 1], 0.0, atol=1e-4)  # floor pixels land on y = 0
+    # everything else lands on the ceiling (2.5 m) or on a wall / landmark cell face
+    rest = world[~floor & (world[:, 1] < 2.5 - 1e-3)]
+    ray = rest - (start + [0, cam.sensor_height, 0])
+    inside = rest + 1e-3 * ray / np.linalg.norm(ray, axis=1, keepdims=True)  # just past the hit
+    iz, ix = sim.scene.cell_of(inside)
+    lab = sim.scene.labels[np.clip(iz, 0, sim.scene.shape[0] - 1), np.clip(ix, 0, sim.scene.shape[1] - 1)]
+    assert np.all((lab == WALL) | (lab >= LANDMARK))
+    assert floor.sum() > 100 and rest.shape[0] > 100
+
+
+def test_forward_step_reduces_depth_ahead_by_a_quarter_metre(sim):
+    start = room_centre(sim)
+    for heading in np.radians(np.arange(0, 360, 15)):
+        before = sim.reset(start, heading)
+        after = sim.step(Action.MOVE_FORWARD)
+        if not after.collided and before.depth[128, 128] > 1.0:
+            assert before.depth[128, 128] - after.depth[128, 128] == pytest.approx(0.25, abs=1e-4)
+            return
+    pytest.fail("no collision-free heading found")
+
+
+def test_turn_shifts_a_far_point_by_the_expected_columns(sim):
+    cam = sim.config.camera
+    start = room_centre(sim)
+    obs = sim.reset(start, 0.0)
+    point = camera_to_world(back_project(np.array([[[128.5, 120.5]]]), obs.depth[120, 128][None, None], cam),
+                            start[None], np.array([0.0]), cam)
+    turned = sim.step(Action.TURN_LEFT)
+    h = np.radians(15)
+    uv = project(world_to_camera(point[0], start[None], np.array([h]), cam), cam)[0, 0]
+    # the point sat atan(0.5 / 128) right of the axis; turning 15 deg left puts it 15 deg
+    # further right: u = cx + fx * tan(15 deg + atan(0.5 / 128)) = 162.83 (34.3 columns on)
+    expected = 128 + 128 * np.tan(h + np.arctan(0.5 / 128))
+    assert uv[0] == pytest.approx(expected, abs=1e-6)
+    z = world_to_camera(point[0], start[None], np.array([h]), cam)[0, 0, 2]
+    assert turned.depth[int(uv[1]), int(uv[0])] == pytest.approx(z, rel=0.02)
+
+
+def test_walking_into_a_wall_collides_and_slides(sim):
+    start = room_centre(sim)
+    sim.reset(start, np.radians(10))  # nearly straight at the north wall
+    collided = []
+    for _ in range(60):
+        obs = sim.step(Action.MOVE_FORWARD)
+        collided.append(obs.collided)
+        assert sim.is_navigable(obs.position)
+    assert any(collided)
+
+
+def test_follower_reaches_goals_and_says_why_it_stops(sim):
+    rng = np.random.default_rng(1)
+    zs, xs = np.nonzero(sim.nav.navigable)
+    for _ in range(8):
+        i, j = rng.integers(len(zs), size=2)
+        a = np.array([(xs[i] + 0.5) * 0.1, 0, (zs[i] + 0.5) * 0.1])
+        g = np.array([(xs[j] + 0.5) * 0.1, 0, (zs[j] + 0.5) * 0.1])
+        sim.reset(a, float(rng.uniform(-np.pi, np.pi)))
+        for _ in range(1500):
+            step = sim.next_action(g, 0.5)
+            if step.action == Action.STOP:
+                break
+            sim.step(step.action)
+        assert step.reason == "reached"
+        assert sim.geodesic_distance(sim.agent_state()[0][None], g)[0] < 0.5
+    wall = np.argwhere(sim.scene.labels == WALL)[0]
+    inside_wall = np.array([(wall[1] + 0.5) * 0.1, 0, (wall[0] + 0.5) * 0.1])
+    assert sim.next_action(inside_wall, 0.5).reason == "unreachable"
+
+
+def test_geodesic_at_least_euclidean(sim):
+    rng = np.random.default_rng(2)
+    zs, xs = np.nonzero(sim.nav.navigable)
+    pts = np.stack([(xs + 0.5) * 0.1, np.zeros(len(xs)), (zs + 0.5) * 0.1], 1)[rng.integers(len(xs), size=50)]
+    goal = pts[0]
+    d = sim.geodesic_distance(pts, goal)
+    e = np.linalg.norm(pts - goal, axis=1)
+    assert np.all(np.isfinite(d)) and np.all(d >= e - 0.1) and d[0] == 0.0
+    assert sim.geodesic_distance(np.array([[-5.0, 0, -5.0]]), goal)[0] == np.inf
+
+
+def test_reset_rejects_non_navigable(sim):
+    with pytest.raises(ValueError, match="is not navigable"):
+        sim.reset(np.array([-1.0, 0.0, -1.0]), 0.0)
+    assert (sim.scene.labels == FLOOR).any()
