@@ -21,6 +21,17 @@ MAX_HITS = 8
 MAX_DEPTH = 60.0
 
 
+@numba.njit(cache=True)
+def _dda_axis(p, d, cell):
+    """Start of a grid march along one axis: (cell index, step, t per cell, t to the first boundary)."""
+    i = int(np.floor(p / cell))
+    if d > 0:
+        return i, 1, cell / d, ((i + 1) * cell - p) / d
+    if d < 0:
+        return i, -1, cell / -d, (i * cell - p) / d
+    return i, 1, 1e30, 1e30
+
+
 @numba.njit(cache=True, fastmath=True)
 def _render(labels, room, cell, px, pz, eye, heading, width, height, fx, fy, cx, cy,
             wall_rgb, floor_rgb, mark_rgb, mark_h, wall_h, ceil_rgb, rgb, depth):
@@ -34,24 +45,8 @@ def _render(labels, room, cell, px, pz, eye, heading, width, height, fx, fy, cx,
         xc = (col + 0.5 - cx) / fx
         dx = c * xc - s
         dz = -s * xc - c
-        ix = int(np.floor(px / cell))
-        iz = int(np.floor(pz / cell))
-        step_x = 1 if dx > 0 else -1
-        step_z = 1 if dz > 0 else -1
-        tdx = cell / abs(dx) if dx != 0 else 1e30
-        tdz = cell / abs(dz) if dz != 0 else 1e30
-        if dx > 0:
-            tx = ((ix + 1) * cell - px) / dx
-        elif dx < 0:
-            tx = (ix * cell - px) / dx
-        else:
-            tx = 1e30
-        if dz > 0:
-            tz = ((iz + 1) * cell - pz) / dz
-        elif dz < 0:
-            tz = (iz * cell - pz) / dz
-        else:
-            tz = 1e30
+        ix, step_x, tdx, tx = _dda_axis(px, dx, cell)
+        iz, step_z, tdz, tz = _dda_axis(pz, dz, cell)
         n_hits = 0
         t_wall = MAX_DEPTH
         wall_room = -1
