@@ -122,12 +122,6 @@ def check_depth_values(depth: np.ndarray, name: str = "depths") -> None:
         raise ValueError(f"{name} contains negative values; depth is z-distance in metres (0 = no return)")
 
 
-def forward_vectors(headings: np.ndarray) -> np.ndarray:
-    """Unit floor-plane forward direction ``(-sin t, 0, -cos t)`` for each heading."""
-    h = np.asarray(headings, dtype=np.float64)
-    return np.stack([-np.sin(h), np.zeros_like(h), -np.cos(h)], axis=-1)
-
-
 def world_to_camera(points: np.ndarray, positions: np.ndarray, headings: np.ndarray, camera: Camera) -> np.ndarray:
     """World points into the camera frame of each pose.
 

@@ -19,7 +19,7 @@ how tables treat such episodes is the records' business (they count them).
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Callable
 
 import numba
@@ -41,9 +41,6 @@ class EpisodeMetrics:
     sdtw: float
     path_length: float
     reachable: bool
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 def path_length(path: np.ndarray) -> float:

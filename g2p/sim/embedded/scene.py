@@ -70,10 +70,6 @@ class Landmark:
     x1: float
     z1: float
 
-    @property
-    def centre(self) -> np.ndarray:
-        return np.array([(self.x0 + self.x1) / 2, 0.0, (self.z0 + self.z1) / 2])
-
 
 @dataclass
 class Scene:
