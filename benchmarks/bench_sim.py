@@ -21,10 +21,13 @@ def run() -> dict[str, tuple[float, str]]:
     cells = rng.integers(len(zs), size=400)
     poses = [(np.array([(xs[k] + 0.5) * 0.1, 0.0, (zs[k] + 0.5) * 0.1]), float(rng.uniform(-np.pi, np.pi))) for k in cells]
     sim.renderer.render(*poses[0])  # compile / load the numba cache
-    t0 = time.perf_counter()
-    for p, h in poses * 5:
-        sim.renderer.render(p, h)
-    fps = 5 * len(poses) / (time.perf_counter() - t0)
+    best = float("inf")  # best of 5 passes: this machine's timings vary by up to 2x between runs
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for p, h in poses:
+            sim.renderer.render(p, h)
+        best = min(best, time.perf_counter() - t0)
+    fps = len(poses) / best
 
     steps, t0 = 0, time.perf_counter()
     for (a, h), (g, _) in zip(poses[:20], poses[20:40]):

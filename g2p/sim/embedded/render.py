@@ -41,6 +41,11 @@ def _render(labels, room, cell, px, pz, eye, heading, width, height, fx, fy, cx,
     hit_out = np.empty(MAX_HITS)
     hit_id = np.empty(MAX_HITS, np.int64)
     hit_side = np.empty(MAX_HITS, np.int64)
+    slope = np.empty(height)  # downward slope of each row's ray per unit depth
+    plane = np.empty(height)  # depth at which each row's ray meets the floor or the ceiling
+    for row in range(height):
+        slope[row] = (row + 0.5 - cy) / fy
+        plane[row] = eye / slope[row] if slope[row] > 0 else ((wall_h - eye) / -slope[row] if slope[row] < 0 else 0.0)
     for col in range(width):
         xc = (col + 0.5 - cx) / fx
         dx = c * xc - s
@@ -92,7 +97,7 @@ def _render(labels, room, cell, px, pz, eye, heading, width, height, fx, fy, cx,
                 if r >= 0:
                     cur_room = r
         for row in range(height):
-            sy = (row + 0.5 - cy) / fy  # downward slope per unit depth
+            sy = slope[row]
             d = 0.0
             r0 = 0.0
             g0 = 0.0
@@ -130,7 +135,7 @@ def _render(labels, room, cell, px, pz, eye, heading, width, height, fx, fy, cx,
                     else:
                         r0 = g0 = b0 = 120.0 * shade
                 elif sy > 0:
-                    d = eye / sy
+                    d = plane[row]
                     fxw = px + d * dx
                     fzw = pz + d * dz
                     jx = int(np.floor(fxw / cell))
@@ -144,7 +149,7 @@ def _render(labels, room, cell, px, pz, eye, heading, width, height, fx, fy, cx,
                     else:
                         r0 = g0 = b0 = 100.0 * check
                 elif sy < 0:
-                    d = (wall_h - eye) / -sy
+                    d = plane[row]
                     r0, g0, b0 = ceil_rgb[0], ceil_rgb[1], ceil_rgb[2]
             depth[row, col] = d
             rgb[row, col, 0] = np.uint8(min(255.0, max(0.0, r0)))
