@@ -31,6 +31,8 @@ class NavGrid:
         # fmm puts the boundary half a cell inside an obstacle: centre distance to the obstacle edge
         nav = free & (clearance - self.cell / 2 > agent_radius)
         self.navigable = _largest_component(nav)
+        zs, xs = np.nonzero(self.navigable)
+        self._centres = np.stack([(xs + 0.5) * self.cell, (zs + 0.5) * self.cell], axis=1)  # (N, 2) x, z
         self._fields: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
         self._cache_size = cache_size
 
@@ -47,11 +49,9 @@ class NavGrid:
 
     def snap_point(self, point: np.ndarray) -> np.ndarray:
         """The centre of the navigable cell nearest to ``point`` (y set to the floor, 0)."""
-        zs, xs = np.nonzero(self.navigable)
-        centres = np.stack([(xs + 0.5) * self.cell, (zs + 0.5) * self.cell], axis=1)
         q = np.asarray(point, dtype=np.float64)
-        k = int(np.argmin(((centres - q[[0, 2]]) ** 2).sum(axis=1)))
-        return np.array([centres[k, 0], 0.0, centres[k, 1]])
+        k = int(np.argmin(((self._centres - q[[0, 2]]) ** 2).sum(axis=1)))
+        return np.array([self._centres[k, 0], 0.0, self._centres[k, 1]])
 
     def field(self, goal: np.ndarray) -> np.ndarray:
         """Geodesic distance (metres) from every cell to the goal's cell; inf off the grid."""
@@ -107,30 +107,31 @@ class NavGrid:
 
     def next_action(self, position: np.ndarray, heading: float, goal: np.ndarray, radius: float,
                     forward_step: float, turn_deg: float) -> FollowerStep:
-        d = float(self.geodesic_distance(np.asarray(position)[None], goal)[0])
+        pos = np.asarray(position, dtype=np.float64)
+        d = float(self.geodesic_distance(pos[None], goal)[0])
         if not np.isfinite(d):
             return FollowerStep(Action.STOP, "unreachable")
         if d < radius:
             return FollowerStep(Action.STOP, "reached")
-        angles = np.radians(np.arange(0, 360, 5.0))
-        ring = np.asarray(position, dtype=np.float64)[None] + forward_step * np.stack(
-            [-np.sin(angles), np.zeros_like(angles), -np.cos(angles)], axis=1)
-        pos = np.asarray(position, dtype=np.float64)
-        frac = np.linspace(0.2, 1.0, 5)[:, None, None]
-        clear = self.is_navigable(pos + frac * (ring - pos)[None]).all(axis=0)  # straight move stays free
-        cost = np.where(clear, self.geodesic_distance(ring, goal), np.inf)
-        goal_xz = np.asarray(goal, dtype=np.float64)[[0, 2]]
-        if np.linalg.norm(goal_xz - np.asarray(position)[[0, 2]]) <= forward_step:
-            rel = goal_xz - np.asarray(position)[[0, 2]]
+        rel = np.asarray(goal, dtype=np.float64)[[0, 2]] - pos[[0, 2]]
+        if np.linalg.norm(rel) <= forward_step:  # the goal is within one step: face it
             best = np.arctan2(-rel[0], -rel[1])
-        elif np.isfinite(cost).any():
-            best = angles[int(np.argmin(cost))]
-        else:  # boxed in: every direction collides; turn in place to look for a way out
-            return FollowerStep(Action.TURN_LEFT, "moving")
+        else:
+            ring = pos + forward_step * _RING
+            clear = self.is_navigable(pos + _SUBSTEPS * (ring - pos)[None]).all(axis=0)  # straight move stays free
+            cost = np.where(clear, self.geodesic_distance(ring, goal), np.inf)
+            if not np.isfinite(cost).any():  # boxed in: every direction collides; turn in place to look for a way out
+                return FollowerStep(Action.TURN_LEFT, "moving")
+            best = _RING_ANGLES[int(np.argmin(cost))]
         err = (best - heading + np.pi) % (2 * np.pi) - np.pi
         if abs(err) <= np.radians(turn_deg) / 2 + 1e-9:
             return FollowerStep(Action.MOVE_FORWARD, "moving")
         return FollowerStep(Action.TURN_LEFT if err > 0 else Action.TURN_RIGHT, "moving")
+
+
+_RING_ANGLES = np.radians(np.arange(0, 360, 5.0))  # candidate headings of the follower
+_RING = np.stack([-np.sin(_RING_ANGLES), np.zeros_like(_RING_ANGLES), -np.cos(_RING_ANGLES)], axis=1)
+_SUBSTEPS = np.linspace(0.2, 1.0, 5)[:, None, None]
 
 
 def _largest_component(mask: np.ndarray) -> np.ndarray:

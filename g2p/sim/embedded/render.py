@@ -32,6 +32,15 @@ def _dda_axis(p, d, cell):
     return i, 1, 1e30, 1e30
 
 
+@numba.njit(cache=True)
+def _tint(table, i, scale, offset, gray):
+    """Colour ``table[i] * scale + offset``; ``gray * scale`` where ``i < 0`` (outside every room)."""
+    if i < 0:
+        v = gray * scale
+        return v, v, v
+    return table[i, 0] * scale + offset, table[i, 1] * scale + offset, table[i, 2] * scale + offset
+
+
 @numba.njit(cache=True, fastmath=True)
 def _render(labels, room, cell, px, pz, eye, heading, width, height, fx, fy, cx, cy,
             wall_rgb, floor_rgb, mark_rgb, mark_h, wall_h, ceil_rgb, rgb, depth):
@@ -108,32 +117,21 @@ def _render(labels, room, cell, px, pz, eye, heading, width, height, fx, fy, cx,
                 y_in = eye - sy * hit_in[k]
                 if 0.0 <= y_in <= hk:
                     d = hit_in[k]
-                    shade = 0.8 if hit_side[k] == 0 else 0.65
-                    r0 = mark_rgb[hit_id[k], 0] * shade
-                    g0 = mark_rgb[hit_id[k], 1] * shade
-                    b0 = mark_rgb[hit_id[k], 2] * shade
+                    r0, g0, b0 = _tint(mark_rgb, hit_id[k], 0.8 if hit_side[k] == 0 else 0.65, 0.0, 0.0)
                     found = True
                     break
                 if y_in > hk and sy > 0:
                     t_top = (eye - hk) / sy
                     if hit_in[k] <= t_top <= hit_out[k]:
                         d = t_top
-                        r0 = min(255.0, mark_rgb[hit_id[k], 0] * 1.1 + 10)
-                        g0 = min(255.0, mark_rgb[hit_id[k], 1] * 1.1 + 10)
-                        b0 = min(255.0, mark_rgb[hit_id[k], 2] * 1.1 + 10)
+                        r0, g0, b0 = _tint(mark_rgb, hit_id[k], 1.1, 10.0, 0.0)  # tops brighter
                         found = True
                         break
             if not found:
                 y_w = eye - sy * t_wall
                 if t_wall < MAX_DEPTH and 0.0 <= y_w <= wall_h:
                     d = t_wall
-                    shade = 0.9 if wall_side == 0 else 0.75
-                    if wall_room >= 0:
-                        r0 = wall_rgb[wall_room, 0] * shade
-                        g0 = wall_rgb[wall_room, 1] * shade
-                        b0 = wall_rgb[wall_room, 2] * shade
-                    else:
-                        r0 = g0 = b0 = 120.0 * shade
+                    r0, g0, b0 = _tint(wall_rgb, wall_room, 0.9 if wall_side == 0 else 0.75, 0.0, 120.0)
                 elif sy > 0:
                     d = plane[row]
                     fxw = px + d * dx
@@ -142,12 +140,7 @@ def _render(labels, room, cell, px, pz, eye, heading, width, height, fx, fy, cx,
                     jz = int(np.floor(fzw / cell))
                     fr = room[jz, jx] if 0 <= jz < nz and 0 <= jx < nx else -1
                     check = 1.0 if (int(np.floor(fxw / 0.5)) + int(np.floor(fzw / 0.5))) % 2 == 0 else 0.85
-                    if fr >= 0:
-                        r0 = floor_rgb[fr, 0] * check
-                        g0 = floor_rgb[fr, 1] * check
-                        b0 = floor_rgb[fr, 2] * check
-                    else:
-                        r0 = g0 = b0 = 100.0 * check
+                    r0, g0, b0 = _tint(floor_rgb, fr, check, 0.0, 100.0)
                 elif sy < 0:
                     d = plane[row]
                     r0, g0, b0 = ceil_rgb[0], ceil_rgb[1], ceil_rgb[2]
