@@ -6,8 +6,8 @@ cell by cell through the scene grid (DDA); landmark cells it crosses are remembe
 then takes, in order of distance, the first landmark whose front face or top it meets at
 its height, else the wall, else the floor or the ceiling. Depth is the z-depth of that
 hit (the column ray is parameterised with camera z = 1). Colours: the wall and the floor
-take their room type's colour, the floor with a 0.5 m checker, faces are shaded by
-orientation, landmarks take their colour (tops brighter).
+take their room type's colour, the floor with a 0.5 m checker (a per-cell texture looked
+up per pixel), faces are shaded by orientation, landmarks take their colour (tops brighter).
 """
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ from g2p.sim.embedded.scene import CEILING_RGB, LANDMARK, WALL_HEIGHT, Scene
 
 MAX_HITS = 8
 MAX_DEPTH = 60.0
+CHECKER_M = 0.5
 
 
 @numba.njit(cache=True)
@@ -43,7 +44,7 @@ def _tint(table, i, scale, offset, gray):
 
 @numba.njit(cache=True, fastmath=True)
 def _render(labels, room, cell, px, pz, eye, heading, width, height, fx, fy, cx, cy,
-            wall_rgb, floor_rgb, mark_rgb, mark_h, wall_h, ceil_rgb, rgb, depth):
+            wall_rgb, floor_tex, mark_rgb, mark_h, wall_h, ceil_rgb, rgb, depth):
     nz, nx = labels.shape
     c, s = np.cos(heading), np.sin(heading)
     hit_in = np.empty(MAX_HITS)
@@ -105,49 +106,65 @@ def _render(labels, room, cell, px, pz, eye, heading, width, height, fx, fy, cx,
                 r = room[iz, ix]
                 if r >= 0:
                     cur_room = r
+        wr, wg, wb = _tint(wall_rgb, wall_room, 0.9 if wall_side == 0 else 0.75, 0.0, 120.0)
         for row in range(height):
             sy = slope[row]
-            d = 0.0
-            r0 = 0.0
-            g0 = 0.0
-            b0 = 0.0
             found = False
             for k in range(n_hits):
                 hk = mark_h[hit_id[k]]
                 y_in = eye - sy * hit_in[k]
                 if 0.0 <= y_in <= hk:
-                    d = hit_in[k]
+                    depth[row, col] = hit_in[k]
                     r0, g0, b0 = _tint(mark_rgb, hit_id[k], 0.8 if hit_side[k] == 0 else 0.65, 0.0, 0.0)
+                    _put(rgb, row, col, r0, g0, b0)
                     found = True
                     break
                 if y_in > hk and sy > 0:
                     t_top = (eye - hk) / sy
                     if hit_in[k] <= t_top <= hit_out[k]:
-                        d = t_top
+                        depth[row, col] = t_top
                         r0, g0, b0 = _tint(mark_rgb, hit_id[k], 1.1, 10.0, 0.0)  # tops brighter
+                        _put(rgb, row, col, r0, g0, b0)
                         found = True
                         break
-            if not found:
-                y_w = eye - sy * t_wall
-                if t_wall < MAX_DEPTH and 0.0 <= y_w <= wall_h:
-                    d = t_wall
-                    r0, g0, b0 = _tint(wall_rgb, wall_room, 0.9 if wall_side == 0 else 0.75, 0.0, 120.0)
-                elif sy > 0:
-                    d = plane[row]
-                    fxw = px + d * dx
-                    fzw = pz + d * dz
-                    jx = int(np.floor(fxw / cell))
-                    jz = int(np.floor(fzw / cell))
-                    fr = room[jz, jx] if 0 <= jz < nz and 0 <= jx < nx else -1
-                    check = 1.0 if (int(np.floor(fxw / 0.5)) + int(np.floor(fzw / 0.5))) % 2 == 0 else 0.85
-                    r0, g0, b0 = _tint(floor_rgb, fr, check, 0.0, 100.0)
-                elif sy < 0:
-                    d = plane[row]
-                    r0, g0, b0 = ceil_rgb[0], ceil_rgb[1], ceil_rgb[2]
-            depth[row, col] = d
-            rgb[row, col, 0] = np.uint8(min(255.0, max(0.0, r0)))
-            rgb[row, col, 1] = np.uint8(min(255.0, max(0.0, g0)))
-            rgb[row, col, 2] = np.uint8(min(255.0, max(0.0, b0)))
+            if found:
+                continue
+            y_w = eye - sy * t_wall
+            if t_wall < MAX_DEPTH and 0.0 <= y_w <= wall_h:
+                depth[row, col] = t_wall
+                _put(rgb, row, col, wr, wg, wb)
+            elif sy > 0:
+                d = plane[row]
+                depth[row, col] = d
+                jx = int(np.floor((px + d * dx) / cell))
+                jz = int(np.floor((pz + d * dz) / cell))
+                if 0 <= jz < nz and 0 <= jx < nx:
+                    rgb[row, col, 0] = floor_tex[jz, jx, 0]
+                    rgb[row, col, 1] = floor_tex[jz, jx, 1]
+                    rgb[row, col, 2] = floor_tex[jz, jx, 2]
+                else:
+                    _put(rgb, row, col, 100.0, 100.0, 100.0)
+            else:
+                depth[row, col] = plane[row]  # the ceiling (0 on an exact horizon row)
+                _put(rgb, row, col, ceil_rgb[0], ceil_rgb[1], ceil_rgb[2])
+
+
+@numba.njit(cache=True)
+def _put(rgb, row, col, r, g, b):
+    rgb[row, col, 0] = np.uint8(min(255.0, max(0.0, r)))
+    rgb[row, col, 1] = np.uint8(min(255.0, max(0.0, g)))
+    rgb[row, col, 2] = np.uint8(min(255.0, max(0.0, b)))
+
+
+def floor_texture(scene: Scene, floors: np.ndarray) -> np.ndarray:
+    """``(Nz, Nx, 3) uint8`` floor colour of every cell: its room's floor with a 0.5 m checker
+    (at cell resolution), gray outside every room. Looked up per floor pixel."""
+    nz, nx = scene.shape
+    iz, ix = np.mgrid[0:nz, 0:nx]
+    per = max(1, int(round(CHECKER_M / scene.cell)))
+    check = np.where((iz // per + ix // per) % 2 == 0, 1.0, 0.85)[..., None]
+    base = np.where(scene.room[..., None] >= 0, floors[np.maximum(scene.room, 0)], 100.0)
+    return np.clip(base * check, 0, 255).astype(np.uint8)
 
 
 class Renderer:
@@ -155,7 +172,8 @@ class Renderer:
 
     def __init__(self, scene: Scene, camera: Camera) -> None:
         self.scene, self.camera = scene, camera
-        self._walls, self._floors, self._marks, self._heights = scene.colour_tables()
+        self._walls, floors, self._marks, self._heights = scene.colour_tables()
+        self._floor = floor_texture(scene, floors)
         self._ceiling = np.array(CEILING_RGB, dtype=np.float32)
 
     def render(self, position: np.ndarray, heading: float) -> tuple[np.ndarray, np.ndarray]:
@@ -166,5 +184,5 @@ class Renderer:
         eye = p[0, 1] + cam.sensor_height
         _render(self.scene.labels, self.scene.room, self.scene.cell, p[0, 0], p[0, 2], eye, h[0],
                 cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy,
-                self._walls, self._floors, self._marks, self._heights, WALL_HEIGHT, self._ceiling, rgb, depth)
+                self._walls, self._floor, self._marks, self._heights, WALL_HEIGHT, self._ceiling, rgb, depth)
         return rgb, depth
