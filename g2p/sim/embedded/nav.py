@@ -84,6 +84,29 @@ class NavGrid:
         flat = np.linalg.norm(np.asarray(points, dtype=np.float64)[..., [0, 2]] - g[[0, 2]], axis=-1)
         return np.where((iz == gz) & (ix == gx) & np.isfinite(d), flat, d)
 
+    def shortest_path(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """Navigable cell centres ``(N, 3)`` from ``start`` to ``goal``: steepest descent of the
+        geodesic field over the 8 neighbours, ending at ``goal`` itself. Raises if unreachable."""
+        f = self.field(goal)
+        iz, ix, inside = self._cells(np.asarray(start, dtype=np.float64))
+        cur = (int(iz), int(ix))
+        if not (inside and np.isfinite(f[cur])):
+            raise ValueError(f"no path from {np.round(start, 2).tolist()} to {np.round(goal, 2).tolist()}")
+        cells = [cur]
+        nz, nx = f.shape
+        while f[cur] > 0:
+            z, x = cur
+            best = min(((f[a, b], (a, b)) for a in range(max(z - 1, 0), min(z + 2, nz))
+                        for b in range(max(x - 1, 0), min(x + 2, nx))), key=lambda v: v[0])
+            if not best[0] < f[cur]:
+                break
+            cur = best[1]
+            cells.append(cur)
+        c = np.asarray(cells, dtype=np.float64)
+        pts = np.stack([(c[:, 1] + 0.5) * self.cell, np.zeros(len(c)), (c[:, 0] + 0.5) * self.cell], axis=1)
+        pts[0], g = np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64)
+        return np.vstack([pts, g[None]]) if np.linalg.norm(pts[-1] - g) > 1e-9 else pts
+
     # --- motion -----------------------------------------------------------------------------
     def move(self, position: np.ndarray, delta: np.ndarray, substeps: int = 5) -> tuple[np.ndarray, bool]:
         """Try ``position + delta``; slide along walls when blocked. Returns (new position, collided)."""

@@ -55,6 +55,9 @@ class EmbeddedSimulator:
     def geodesic_distance(self, points: np.ndarray, goal: np.ndarray) -> np.ndarray:
         return self.nav.geodesic_distance(points, goal)
 
+    def shortest_path(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        return self.nav.shortest_path(start, goal)
+
     def snap_point(self, point: np.ndarray) -> np.ndarray:
         return self.nav.snap_point(point)
 

@@ -1,0 +1,230 @@
+"""The training corpus: oracle rollouts of the train episodes and every per-step target (Sec. 3.2).
+
+Layout of a corpus directory::
+
+    corpus.json               what was built from what (dataset file + hash, configs, fingerprint)
+    episodes/{id}.npz         one per episode: frames (zlib-compressed RGB, stored once), poses,
+                              actions, and the overlay source data (the trajectory's per-frame
+                              pixels ``uv (T, T, 2)`` and visibility ``visible (T, T)``)
+    episodes/{id}.parquet     its samples (one row per step)
+    index.parquet             all samples, written when every episode is done
+    stats.json                the statistics the paper reports (printed by ``build_corpus``)
+
+A sample row holds the step's targets for every paradigm (GT pixel with its region and
+waypoint, next action, next four actions, the action-pixel strings), the history frame
+indices of every Table 3a strategy (latest first), the uncapped ViKeyMem keyframe count so
+far, and the Euclidean distance to the goal. The frames of a sample's history are
+``episodes/{id}.npz`` frames at those indices; the blue dots on history frame k at step t
+are ``uv[k, :t + 1][visible[k, :t + 1]]`` (:mod:`g2p.history.overlay`).
+
+Building is parallel over episodes (a process pool) and resumable: an episode's files are
+written atomically, the parquet last, so an episode counts as done iff its parquet exists;
+a killed build reruns only the missing episodes and never duplicates samples.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+import zlib
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from tqdm import tqdm
+
+from g2p.canvas import Canvas, Region
+from g2p.data.episodes import Episode, load_split
+from g2p.data.rollout import RolloutConfig, oracle_rollout
+from g2p.history import build_history
+from g2p.history.vikeymem import ViKeyMem
+from g2p.labels import LabelConfig, action_targets, pixel_targets
+from g2p.paradigms import target_strings
+from g2p.sim import make_simulator
+from g2p.sim.protocol import SimConfig
+from g2p.track import Track
+
+# Table 3a's rows and the frames they select (vikeymem_no_overlay uses vikeymem's frames)
+HISTORIES = {
+    "none": ("none", {}),
+    "fixed_1": ("fixed_interval", {"interval": 1}),
+    "fixed_5": ("fixed_interval", {"interval": 5}),
+    "uniform": ("uniform", {}),
+    "multi_frequency": ("multi_frequency", {}),
+    "vikeymem": ("vikeymem", {}),
+}
+
+
+@dataclass(frozen=True)
+class CorpusConfig:
+    backend: str = "embedded"
+    sim: SimConfig = field(default_factory=SimConfig)
+    rollout: RolloutConfig = field(default_factory=RolloutConfig)
+    label: LabelConfig = field(default_factory=LabelConfig)
+    canvas: Canvas = field(default_factory=Canvas)
+    max_images: int = 8
+    workers: int = 1
+
+    def fingerprint(self) -> str:
+        fields = {k: v for k, v in asdict(self).items() if k != "workers"}  # workers do not change the result
+        return hashlib.sha256(json.dumps(fields, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class CorpusSummary:
+    root: Path
+    episodes: int
+    samples: int
+    built_now: int  # episodes built by this call (the rest were already done)
+    samples_per_s: float
+    stats: dict
+
+
+def build_corpus(episodes_file: str | Path, scenes_dir: str | Path, out: str | Path,
+                 config: CorpusConfig = CorpusConfig(), progress: bool = True) -> CorpusSummary:
+    """Build (or resume) the corpus of every episode in ``episodes_file``."""
+    out = Path(out)
+    episodes = load_split(episodes_file).episodes
+    manifest = {"episodes_file": str(episodes_file), "episodes_sha256": _sha256(Path(episodes_file)),
+                "episodes": len(episodes), "config": asdict(config), "fingerprint": config.fingerprint()}
+    _claim(out, manifest)
+    (out / "episodes").mkdir(parents=True, exist_ok=True)
+    for stale in (out / "episodes").glob(".*.tmp"):  # left by a killed writer
+        stale.unlink()
+    todo = [e for e in episodes if not _done(out, e.episode_id)]
+    t0, built_samples = time.perf_counter(), 0
+    bar = tqdm(total=len(episodes), initial=len(episodes) - len(todo), desc="corpus", unit="ep", disable=not progress)
+    if config.workers > 1 and len(todo) > 1:
+        with ProcessPoolExecutor(config.workers, mp_context=get_context("spawn")) as pool:
+            futures = [pool.submit(_build_episode, e, scenes_dir, out, config) for e in todo]
+            for f in as_completed(futures):
+                built_samples += f.result()
+                bar.update()
+                bar.set_postfix(samples_per_s=f"{built_samples / (time.perf_counter() - t0):.0f}")
+    else:
+        for e in todo:
+            built_samples += _build_episode(e, scenes_dir, out, config)
+            bar.update()
+            bar.set_postfix(samples_per_s=f"{built_samples / (time.perf_counter() - t0):.0f}")
+    bar.close()
+    rate = built_samples / max(time.perf_counter() - t0, 1e-9)
+    index = pd.concat([pd.read_parquet(_parquet(out, e.episode_id)) for e in episodes], ignore_index=True)
+    _atomic(out / "index.parquet", lambda p: index.to_parquet(p, index=False))
+    stats = corpus_stats(index, config.label.stop_radius, config.sim.camera.blind_distance)
+    _atomic(out / "stats.json", lambda p: p.write_text(json.dumps(stats, indent=1)))
+    return CorpusSummary(out, len(episodes), len(index), len(todo), rate, stats)
+
+
+def corpus_stats(index: pd.DataFrame, stop_radius: float, blind_distance: float) -> dict:
+    """Keyframes per 100 steps / per episode (ViKeyMem), images per sample per strategy, target shares."""
+    steps = index.groupby("episode_id").size()
+    keys = index.groupby("episode_id")["vikeymem_keyframes"].max()
+    region = index["region"].to_numpy()
+    turn = (region == Region.LEFT) | (region == Region.RIGHT)
+    d = index["dist_to_goal"].to_numpy()
+    return {
+        "episodes": int(len(steps)),
+        "samples": int(len(index)),
+        "steps_per_episode": float(steps.mean()),
+        "vikeymem_keyframes_per_episode": float(keys.mean()),
+        "vikeymem_keyframes_per_100_steps": float(100 * keys.sum() / steps.sum()),
+        "images_per_sample": {h: float(index[f"hist_{h}"].map(len).mean()) for h in HISTORIES},
+        "share": {"forward": float(np.mean(region == Region.RGB)), "turn": float(np.mean(turn)),
+                  "stop": float(np.mean(region == Region.STOP))},
+        "blind_band_turns": int(np.sum(turn & (d >= stop_radius) & (d < blind_distance))),
+    }
+
+
+def format_stats(stats: dict) -> str:
+    imgs = ", ".join(f"{k} {v:.2f}" for k, v in stats["images_per_sample"].items())
+    s = stats["share"]
+    return (f"{stats['episodes']} episodes, {stats['samples']} samples ({stats['steps_per_episode']:.1f} steps/episode)\n"
+            f"ViKeyMem keyframes: {stats['vikeymem_keyframes_per_100_steps']:.2f} per 100 steps, "
+            f"{stats['vikeymem_keyframes_per_episode']:.2f} per episode (paper: 4-5 per 100 steps, 3-4 per R2R episode)\n"
+            f"images per sample: {imgs}\n"
+            f"targets: forward {s['forward']:.1%}, turn {s['turn']:.1%}, stop {s['stop']:.1%}; "
+            f"turns in the blind band before the goal: {stats['blind_band_turns']}")
+
+
+# --- one episode ------------------------------------------------------------------------------
+_SIMS: dict[str, object] = {}  # per-process simulator cache, by scene
+
+
+def _build_episode(e: Episode, scenes_dir: str | Path, out: Path, config: CorpusConfig) -> int:
+    if e.scene_id not in _SIMS:
+        _SIMS.clear()  # one scene at a time per process keeps memory flat
+        _SIMS[e.scene_id] = make_simulator(config.backend, e.scene_id, scenes_dir, config.sim)
+    roll = oracle_rollout(_SIMS[e.scene_id], e, config.rollout, observe=True)
+    track = Track(config.sim.camera, roll.locations, roll.headings, roll.depth)
+    px = pixel_targets(track, config.canvas, e.goal, config.label)
+    nxt = action_targets(roll.actions, 4)
+    strings = target_strings(px.region, px.coord, nxt)
+    n = len(track)
+    history = {h: build_history(name, **({"max_images": config.max_images} if name != "none" else {}), **params)
+               for h, (name, params) in HISTORIES.items()}
+    vk = ViKeyMem(max_images=config.max_images)
+    rows = {
+        "episode_id": [e.episode_id] * n, "scene_id": [e.scene_id] * n, "step": np.arange(n, dtype=np.int32),
+        "instruction": [e.instruction.text] * n,
+        "region": px.region.astype(np.int8), "u": px.coord[:, 0].astype(np.int16), "v": px.coord[:, 1].astype(np.int16),
+        "waypoint": px.waypoint.astype(np.int32), "action": nxt[:, 0].astype(np.int8),
+        "actions4": [r.astype(np.int8) for r in nxt],
+        **{f"target_{k}": v for k, v in strings.items()},
+        **{f"hist_{h}": [s.select(track, t).astype(np.int32) for t in range(n)] for h, s in history.items()},
+        "vikeymem_keyframes": np.array([len(vk.keyframes(track, t)) for t in range(n)], dtype=np.int32),
+        "dist_to_goal": np.linalg.norm(roll.locations - e.goal, axis=1).astype(np.float32),
+    }
+    frames = [zlib.compress(f.tobytes(), 1) for f in roll.rgb]
+    offsets = np.concatenate([[0], np.cumsum([len(f) for f in frames])]).astype(np.int64)
+    npz = out / "episodes" / f"{e.episode_id}.npz"
+    _atomic(npz, lambda p: np.savez(p, frames=np.frombuffer(b"".join(frames), dtype=np.uint8), offsets=offsets,
+                                    frame_shape=np.array(roll.rgb.shape[1:]), positions=roll.locations,
+                                    headings=roll.headings, actions=roll.actions,
+                                    uv=track.uv.astype(np.float32), visible=track.visible))
+    _atomic(_parquet(out, e.episode_id), lambda p: pd.DataFrame(rows).to_parquet(p, index=False))
+    return n
+
+
+def load_frames(npz: str | Path, steps) -> np.ndarray:
+    """RGB frames ``(len(steps), H, W, 3)`` of one corpus episode."""
+    with np.load(npz) as z:
+        blob, off, shape = z["frames"], z["offsets"], tuple(z["frame_shape"])
+        return np.stack([np.frombuffer(zlib.decompress(blob[off[s]:off[s + 1]].tobytes()), dtype=np.uint8).reshape(shape)
+                         for s in steps])
+
+
+# --- files ------------------------------------------------------------------------------------
+def _parquet(out: Path, episode_id: str) -> Path:
+    return out / "episodes" / f"{episode_id}.parquet"
+
+
+def _done(out: Path, episode_id: str) -> bool:
+    return _parquet(out, episode_id).exists() and (out / "episodes" / f"{episode_id}.npz").exists()
+
+
+def _atomic(path: Path, write) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp" + path.suffix)
+    write(tmp)
+    tmp.replace(path)
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _claim(out: Path, manifest: dict) -> None:
+    """Write ``corpus.json``, or check that an existing corpus was built from the same inputs."""
+    path = out / "corpus.json"
+    if path.exists():
+        old = json.loads(path.read_text())
+        for k in ("episodes_sha256", "fingerprint"):
+            if old.get(k) != manifest[k]:
+                raise ValueError(f"{out} holds a corpus built with a different {k.split('_')[0]} "
+                                 f"({old.get(k)} != {manifest[k]}); build into a new directory or delete it")
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    _atomic(path, lambda p: p.write_text(json.dumps(manifest, indent=1, default=str)))

@@ -1,0 +1,344 @@
+"""VLN-CE episode files: R2R-CE and RxR-CE formats, one validating loader for both.
+
+The formats are habitat-lab's VLN datasets (Krantz et al. 2020; RxR-Habitat), which the
+paper evaluates on (Sec. 4.1, App. C):
+
+* R2R-CE: ``{split}/{split}.json.gz`` = ``{"episodes": [...], "instruction_vocab": {...}}``;
+  each episode has ``episode_id``, ``trajectory_id``, ``scene_id``, ``start_position``
+  ``[x, y, z]``, ``start_rotation`` (quaternion ``[x, y, z, w]``), ``info
+  {"geodesic_distance"}``, ``goals [{"position", "radius"}]`` (radius 3.0),
+  ``reference_path [[x, y, z], ...]`` and ``instruction {"instruction_text",
+  "instruction_tokens"}``. ``{split}/{split}_gt.json.gz`` maps ``str(episode_id)`` to
+  ``{"actions", "forward_steps", "locations"}`` (the shortest-path follower's rollout).
+* RxR-CE: ``{split}/{split}_{role}.json.gz`` (role ``guide`` / ``follower``), no vocabulary;
+  the instruction carries ``instruction_id``, ``language`` (``en-US``, ``en-IN``, ...),
+  ``annotator_id``, ``edit_distance`` and ``timed_instruction``; gt in
+  ``{split}_{role}_gt.json.gz``.
+
+Episode ids are strings here (R2R-CE stores ints, RxR-CE strings; gt files key both as
+strings). Every validation error names the file, the episode and the field.
+"""
+from __future__ import annotations
+
+import gzip
+import json
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SUCCESS_RADIUS = 3.0  # VLN-CE goal radius (metres)
+TOKENS_LENGTH = 200  # R2R-CE pads instruction_tokens to 200
+PAD, UNK = "<PAD>", "<UNK>"
+RXR_INSTRUCTION_FIELDS = ("instruction_id", "language", "annotator_id", "edit_distance", "timed_instruction")
+
+
+class EpisodeFormatError(ValueError):
+    """A malformed episode file: the message names the file, the episode and the field."""
+
+
+@dataclass(frozen=True)
+class Instruction:
+    text: str
+    tokens: tuple[int, ...] = ()  # R2R-CE vocabulary ids; empty for RxR-CE
+    extra: dict[str, Any] = field(default_factory=dict)  # RxR-CE fields (language, annotator_id, ...)
+
+    @property
+    def language(self) -> str:
+        return str(self.extra.get("language", "en-US"))
+
+
+@dataclass(frozen=True)
+class Episode:
+    episode_id: str
+    trajectory_id: int | str
+    scene_id: str
+    start_position: np.ndarray  # (3,)
+    start_rotation: tuple[float, float, float, float]  # habitat quaternion [x, y, z, w], stored as read
+    goal: np.ndarray  # (3,)
+    goal_radius: float
+    reference_path: np.ndarray  # (R, 3)
+    instruction: Instruction
+    geodesic_distance: float
+
+    @property
+    def start_heading(self) -> float:
+        """Radians about +y, 0 faces -z, left positive."""
+        return quaternion_to_heading(self.start_rotation)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Episode):
+            return NotImplemented
+        return all(
+            np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b
+            for a, b in zip(self._fields(), other._fields())
+        )
+
+    def _fields(self) -> tuple:
+        return (self.episode_id, self.trajectory_id, self.scene_id, self.start_position, self.start_rotation,
+                self.goal, self.goal_radius, self.reference_path, self.instruction, self.geodesic_distance)
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """The follower's rollout of an episode: ``locations[i]`` is the position before ``actions[i]``."""
+
+    actions: np.ndarray  # (T,) int, habitat action ids, ending with STOP (0)
+    locations: np.ndarray  # (T, 3)
+
+    @property
+    def forward_steps(self) -> int:
+        return int(np.sum(self.actions == 1))
+
+    def __eq__(self, other: object) -> bool:
+        return (isinstance(other, GroundTruth) and np.array_equal(self.actions, other.actions)
+                and np.array_equal(self.locations, other.locations))
+
+
+@dataclass
+class EpisodeSet:
+    """One split of a dataset: its episodes (in file order), gt rollouts and vocabulary."""
+
+    episodes: list[Episode]
+    gt: dict[str, GroundTruth]
+    vocab: list[str] | None  # R2R-CE word list (index = token id); None for RxR-CE
+    source: str
+
+    def __len__(self) -> int:
+        return len(self.episodes)
+
+    def __getitem__(self, episode_id: str) -> Episode:
+        for e in self.episodes:
+            if e.episode_id == episode_id:
+                return e
+        raise KeyError(f"episode {episode_id!r} is not in {self.source}")
+
+
+# --- rotation ---------------------------------------------------------------------------------
+def heading_to_quaternion(heading: float) -> list[float]:
+    """Habitat ``[x, y, z, w]`` of a rotation by ``heading`` about +y (0 faces -z, left positive)."""
+    return [0.0, float(np.sin(heading / 2)), 0.0, float(np.cos(heading / 2))]
+
+
+def quaternion_to_heading(q) -> float:
+    """Heading about +y of a habitat ``[x, y, z, w]`` quaternion (its yaw; pitch/roll ignored)."""
+    x, y, z, w = (float(v) for v in q)
+    # yaw of the rotated forward vector (0, 0, -1)
+    fx = -2.0 * (x * z + w * y)
+    fz = -(1.0 - 2.0 * (x * x + y * y))
+    return float(np.arctan2(-fx, -fz))
+
+
+# --- text -------------------------------------------------------------------------------------
+_WORD = re.compile(r"[a-z0-9]+|[^\sa-z0-9]")
+
+
+def words(text: str) -> list[str]:
+    """R2R-style tokenisation: lower-case words and single punctuation marks."""
+    return _WORD.findall(text.lower())
+
+
+def build_vocab(texts) -> list[str]:
+    """Word list ``[<PAD>, <UNK>, sorted words...]`` (R2R-CE: PAD_INDEX 0, UNK_INDEX 1)."""
+    return [PAD, UNK] + sorted({w for t in texts for w in words(t)})
+
+
+def encode(text: str, vocab: list[str], length: int = TOKENS_LENGTH) -> list[int]:
+    index = {w: i for i, w in enumerate(vocab)}
+    ids = [index.get(w, 1) for w in words(text)][:length]
+    return ids + [0] * (length - len(ids))
+
+
+def vocab_dict(vocab: list[str]) -> dict[str, Any]:
+    """habitat's ``VocabDict`` serialisation."""
+    stoi = {w: i for i, w in enumerate(vocab)}
+    return {"word_list": vocab[2:], "word2idx_dict": stoi, "itos": vocab, "stoi": stoi,
+            "num_vocab": len(vocab), "UNK_INDEX": 1, "PAD_INDEX": 0}
+
+
+# --- writing ----------------------------------------------------------------------------------
+def episode_record(e: Episode) -> dict[str, Any]:
+    instruction: dict[str, Any] = {"instruction_text": e.instruction.text}
+    if e.instruction.tokens:
+        instruction["instruction_tokens"] = list(e.instruction.tokens)
+    instruction.update(e.instruction.extra)
+    eid: int | str = int(e.episode_id) if e.episode_id.isdigit() and not e.instruction.extra else e.episode_id
+    return {
+        "episode_id": eid,
+        "trajectory_id": e.trajectory_id,
+        "scene_id": e.scene_id,
+        "start_position": [float(v) for v in e.start_position],
+        "start_rotation": list(e.start_rotation),
+        "info": {"geodesic_distance": float(e.geodesic_distance)},
+        "goals": [{"position": [float(v) for v in e.goal], "radius": float(e.goal_radius)}],
+        "reference_path": [[float(v) for v in p] for p in e.reference_path],
+        "instruction": instruction,
+    }
+
+
+def write_json_gz(path: Path, payload: Any) -> None:
+    """Atomic write (temp file + rename): a killed writer leaves the old file or the new one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as f:  # mtime 0: same bytes per run
+        f.write(json.dumps(payload).encode("utf-8"))
+    tmp.replace(path)
+
+
+def write_split(root: Path, split: str, episodes: list[Episode], gt: dict[str, GroundTruth],
+                vocab: list[str] | None, role: str | None = None) -> Path:
+    """Write ``{split}/{split}[_{role}].json.gz`` and its ``_gt`` file; returns the episode file."""
+    stem = split if role is None else f"{split}_{role}"
+    path = Path(root) / split / f"{stem}.json.gz"
+    payload: dict[str, Any] = {"episodes": [episode_record(e) for e in episodes]}
+    if vocab is not None:
+        payload["instruction_vocab"] = vocab_dict(vocab)
+    write_json_gz(path, payload)
+    write_json_gz(path.with_name(f"{stem}_gt.json.gz"), {
+        eid: {"actions": [int(a) for a in g.actions], "forward_steps": g.forward_steps,
+              "locations": [[float(v) for v in p] for p in g.locations]}
+        for eid, g in gt.items()
+    })
+    return path
+
+
+# --- reading ----------------------------------------------------------------------------------
+def split_path(root: str | Path, split: str, role: str | None = None) -> Path:
+    stem = split if role is None else f"{split}_{role}"
+    return Path(root) / split / f"{stem}.json.gz"
+
+
+def load_split(path: str | Path, gt_path: str | Path | None = None, languages: tuple[str, ...] | None = None) -> EpisodeSet:
+    """Read and validate an R2R-CE or RxR-CE episode file (and its ``_gt`` file when present).
+
+    ``gt_path`` defaults to the ``_gt`` file next to ``path``; a missing gt file gives an
+    empty ``gt``. ``languages`` keeps only RxR episodes in those languages (``("en-US",)``).
+    """
+    path = Path(path)
+    raw = _read_json_gz(path)
+    if not isinstance(raw, dict) or not isinstance(raw.get("episodes"), list):
+        raise EpisodeFormatError(f"{path}: expected an object with an 'episodes' list")
+    vocab = None
+    if "instruction_vocab" in raw:
+        v = raw["instruction_vocab"]
+        itos = v.get("itos") if isinstance(v, dict) else None
+        if not isinstance(itos, list) or not all(isinstance(w, str) for w in itos):
+            raise EpisodeFormatError(f"{path}: field 'instruction_vocab.itos' must be a list of words")
+        vocab = itos
+    episodes, seen = [], set()
+    for i, rec in enumerate(raw["episodes"]):
+        e = _parse_episode(rec, path, i)
+        if e.episode_id in seen:
+            raise EpisodeFormatError(f"{path}: episode {e.episode_id}: duplicate episode_id")
+        seen.add(e.episode_id)
+        if languages is None or e.instruction.language in languages:
+            episodes.append(e)
+    gt_path = Path(gt_path) if gt_path is not None else path.with_name(path.name.replace(".json.gz", "_gt.json.gz"))
+    gt = _load_gt(gt_path, {e.episode_id for e in episodes}) if gt_path.exists() else {}
+    return EpisodeSet(episodes, gt, vocab, str(path))
+
+
+def _read_json_gz(path: Path) -> Any:
+    if not path.exists():
+        raise FileNotFoundError(f"episode file {path} does not exist")
+    try:
+        with gzip.open(path, "rt", encoding="utf-8") as f:
+            return json.load(f)
+    except (OSError, EOFError, json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise EpisodeFormatError(f"{path}: not a gzipped JSON file ({e})") from None
+
+
+def _where(path: Path, eid: Any, name: str) -> str:
+    return f"{path}: episode {eid}: field {name!r}"
+
+
+def _vector(value: Any, where: str, n: int = 3) -> np.ndarray:
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise EpisodeFormatError(f"{where} must be a list of {n} numbers, got {value!r:.80}") from None
+    if a.shape != (n,) or not np.all(np.isfinite(a)):
+        raise EpisodeFormatError(f"{where} must be a list of {n} finite numbers, got {value!r:.80}")
+    return a
+
+
+def _parse_episode(rec: Any, path: Path, index: int) -> Episode:
+    if not isinstance(rec, dict):
+        raise EpisodeFormatError(f"{path}: episode #{index}: expected an object, got {type(rec).__name__}")
+    eid = rec.get("episode_id", f"#{index}")
+
+    def need(name: str) -> Any:
+        if name not in rec:
+            raise EpisodeFormatError(f"{_where(path, eid, name)} is missing")
+        return rec[name]
+
+    if not isinstance(need("episode_id"), (int, str)) or isinstance(eid, bool):
+        raise EpisodeFormatError(f"{_where(path, eid, 'episode_id')} must be an int or a string")
+    scene_id = need("scene_id")
+    if not isinstance(scene_id, str) or not scene_id:
+        raise EpisodeFormatError(f"{_where(path, eid, 'scene_id')} must be a non-empty string")
+    start = _vector(need("start_position"), _where(path, eid, "start_position"))
+    q = _vector(need("start_rotation"), _where(path, eid, "start_rotation"), 4)
+    if not abs(np.linalg.norm(q) - 1.0) < 1e-3:
+        raise EpisodeFormatError(f"{_where(path, eid, 'start_rotation')} must be a unit quaternion [x, y, z, w]")
+    goals = need("goals")
+    if not isinstance(goals, list) or not goals or not isinstance(goals[0], dict):
+        raise EpisodeFormatError(f"{_where(path, eid, 'goals')} must be a non-empty list of {{position, radius}}")
+    goal = _vector(goals[0].get("position"), _where(path, eid, "goals[0].position"))
+    radius = goals[0].get("radius", SUCCESS_RADIUS)
+    if not isinstance(radius, (int, float)) or not radius > 0:
+        raise EpisodeFormatError(f"{_where(path, eid, 'goals[0].radius')} must be a positive number, got {radius!r}")
+    ref = need("reference_path")
+    try:
+        ref_a = np.asarray(ref, dtype=np.float64)
+    except (TypeError, ValueError):
+        ref_a = np.zeros(0)
+    if ref_a.ndim != 2 or ref_a.shape[1] != 3 or len(ref_a) < 2 or not np.all(np.isfinite(ref_a)):
+        raise EpisodeFormatError(f"{_where(path, eid, 'reference_path')} must be a list of >= 2 [x, y, z] points")
+    info = need("info")
+    geo = info.get("geodesic_distance") if isinstance(info, dict) else None
+    if not isinstance(geo, (int, float)) or not np.isfinite(geo) or geo < 0:
+        raise EpisodeFormatError(f"{_where(path, eid, 'info.geodesic_distance')} must be a finite number >= 0, got {geo!r}")
+    ins = need("instruction")
+    if not isinstance(ins, dict) or not isinstance(ins.get("instruction_text"), str):
+        raise EpisodeFormatError(f"{_where(path, eid, 'instruction.instruction_text')} must be a string")
+    tokens = ins.get("instruction_tokens", [])
+    if not isinstance(tokens, list) or not all(isinstance(t, int) for t in tokens):
+        tokens = [] if all(isinstance(t, str) for t in tokens or []) else None  # RxR-CE may store word strings
+        if tokens is None:
+            raise EpisodeFormatError(f"{_where(path, eid, 'instruction.instruction_tokens')} must be a list of ints")
+    extra = {k: ins[k] for k in RXR_INSTRUCTION_FIELDS if k in ins}
+    trajectory_id = need("trajectory_id")
+    return Episode(
+        episode_id=str(eid), trajectory_id=trajectory_id, scene_id=scene_id, start_position=start,
+        start_rotation=tuple(float(v) for v in q), goal=goal, goal_radius=float(radius), reference_path=ref_a,
+        instruction=Instruction(ins["instruction_text"], tuple(tokens), extra), geodesic_distance=float(geo),
+    )
+
+
+def _load_gt(path: Path, wanted: set[str]) -> dict[str, GroundTruth]:
+    raw = _read_json_gz(path)
+    if not isinstance(raw, dict):
+        raise EpisodeFormatError(f"{path}: expected an object keyed by episode_id")
+    out = {}
+    for eid, rec in raw.items():
+        if eid not in wanted:
+            continue
+        if not isinstance(rec, dict):
+            raise EpisodeFormatError(f"{path}: episode {eid}: expected {{actions, forward_steps, locations}}")
+        try:
+            actions = np.asarray(rec["actions"], dtype=np.int64)
+            locations = np.asarray(rec["locations"], dtype=np.float64)
+        except KeyError as k:
+            raise EpisodeFormatError(f"{path}: episode {eid}: field {k.args[0]!r} is missing") from None
+        except (TypeError, ValueError):
+            raise EpisodeFormatError(f"{path}: episode {eid}: fields 'actions'/'locations' must be numeric lists") from None
+        if actions.ndim != 1 or np.any((actions < 0) | (actions > 3)):
+            raise EpisodeFormatError(f"{path}: episode {eid}: field 'actions' must be a list of action ids 0-3")
+        if locations.ndim != 2 or locations.shape[1] != 3 or not np.all(np.isfinite(locations)):
+            raise EpisodeFormatError(f"{path}: episode {eid}: field 'locations' must be a list of [x, y, z]")
+        out[eid] = GroundTruth(actions, locations)
+    return out

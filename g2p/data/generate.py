@@ -1,0 +1,220 @@
+"""Embedded benchmark datasets in the R2R-CE / RxR-CE formats (stand-in for MP3D + VLN-CE).
+
+A dataset is a set of procedural scenes and, per split, episodes sampled on them:
+
+* ``train`` and ``val_seen`` share scenes (val_seen = new episodes in train scenes);
+  ``val_unseen`` uses scenes never used in train (as R2R-CE's val_unseen).
+* R2R-like (``style="r2r"``): start and goal on the navigable area, reference path along
+  the geodesic, 2-4 rooms, 5-14 m (R2R-CE: ~10 m); short template instructions.
+* RxR-like (``style="rxr"``): the path goes through a random via point, so it is longer and
+  winding (12-30 m, >= 3 rooms), in larger scenes; long instructions, RxR files and fields
+  (``{split}_guide.json.gz``, language ``en-US``).
+
+Every written episode has been walked by the follower (its gt rollout ends within the
+rollout's goal radius), so every episode is reachable by construction. Same spec -> the
+same bytes: all randomness comes from the spec's seeds.
+
+Scale presets (``SCALES``; counts of scenes / episodes per split):
+
+=========  ============================  ============================  =====================
+scale      train                         val_seen                      val_unseen
+=========  ============================  ============================  =====================
+smoke      3 scenes x 4 episodes = 12    6 (train scenes)              2 scenes x 4 = 8
+cpu        24 scenes x 20 = 480          60 (train scenes)             8 scenes x 20 = 160
+paper      200 scenes x 50 = 10,000      500 (train scenes)            30 scenes x 60 = 1,800
+=========  ============================  ============================  =====================
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from g2p.data.episodes import (SUCCESS_RADIUS, Episode, GroundTruth, Instruction, build_vocab, encode,
+                               heading_to_quaternion, write_split)
+from g2p.data.instructions import describe_path, r2r_instruction, resample, rxr_instruction
+from g2p.data.rollout import RolloutConfig, RolloutError, oracle_rollout
+from g2p.sim.embedded.nav import NavGrid
+from g2p.sim.embedded.scene import Scene, generate_scene
+from g2p.sim.embedded.simulator import EmbeddedSimulator
+from g2p.sim.protocol import SimConfig
+
+SPLITS = ("train", "val_seen", "val_unseen")
+REFERENCE_SPACING = 2.0  # metres between reference-path points (R2R viewpoints are ~2 m apart)
+
+
+@dataclass(frozen=True)
+class StyleSpec:
+    rows: int
+    cols: int
+    path_m: tuple[float, float]
+    rooms: tuple[int, int]
+    via: bool
+    direct_ratio: float  # geodesic start->goal over path length, at least
+
+
+STYLES = {
+    "r2r": StyleSpec(rows=2, cols=3, path_m=(5.0, 14.0), rooms=(2, 4), via=False, direct_ratio=0.0),
+    "rxr": StyleSpec(rows=3, cols=3, path_m=(12.0, 30.0), rooms=(3, 9), via=True, direct_ratio=0.4),
+}
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    name: str = "embedded_r2r"
+    style: str = "r2r"
+    seed: int = 0
+    train_scenes: int = 3
+    unseen_scenes: int = 2
+    episodes_per_scene: int = 4
+    val_seen_episodes: int = 6
+    unseen_episodes_per_scene: int = 4
+    sim: SimConfig = field(default_factory=SimConfig)
+    rollout: RolloutConfig = field(default_factory=RolloutConfig)
+    max_attempts: int = 400
+
+    def __post_init__(self) -> None:
+        if self.style not in STYLES:
+            raise ValueError(f"unknown dataset style {self.style!r}; choose one of {sorted(STYLES)}")
+        for k in ("train_scenes", "unseen_scenes", "episodes_per_scene", "unseen_episodes_per_scene"):
+            if getattr(self, k) < 1:
+                raise ValueError(f"DatasetSpec.{k} must be >= 1, got {getattr(self, k)}")
+
+    def scene_seeds(self, split: str) -> list[int]:
+        """Train scenes and unseen scenes draw from disjoint seed ranges."""
+        base = self.seed * 100_000 + (0 if self.style == "r2r" else 50_000)
+        if split == "val_unseen":
+            return [base + 10_000 + i for i in range(self.unseen_scenes)]
+        return [base + i for i in range(self.train_scenes)]
+
+    def fingerprint(self) -> str:
+        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+SCALES = {
+    "smoke": dict(train_scenes=3, episodes_per_scene=4, val_seen_episodes=6, unseen_scenes=2, unseen_episodes_per_scene=4),
+    "cpu": dict(train_scenes=24, episodes_per_scene=20, val_seen_episodes=60, unseen_scenes=8, unseen_episodes_per_scene=20),
+    "paper": dict(train_scenes=200, episodes_per_scene=50, val_seen_episodes=500, unseen_scenes=30,
+                  unseen_episodes_per_scene=60),
+}
+
+
+def spec_for(name: str, scale: str, seed: int = 0) -> DatasetSpec:
+    """The preset spec of ``embedded_r2r`` / ``embedded_rxr`` at a scale."""
+    if scale not in SCALES:
+        raise ValueError(f"unknown scale {scale!r}; choose one of {sorted(SCALES)}")
+    styles = {"embedded_r2r": "r2r", "embedded_rxr": "rxr"}
+    if name not in styles:
+        raise ValueError(f"unknown embedded dataset {name!r}; choose one of {sorted(styles)}")
+    return DatasetSpec(name=name, style=styles[name], seed=seed, **SCALES[scale])
+
+
+def scenes_dir(root: str | Path) -> Path:
+    """Scenes live under ``{root}/scenes``; episodes name them ``embedded/{scene}.npz`` (as
+    R2R-CE names ``mp3d/{scan}/{scan}.glb`` under habitat's scene_datasets)."""
+    return Path(root) / "scenes"
+
+
+def build_dataset(spec: DatasetSpec, root: str | Path, progress: bool = True) -> Path:
+    """Generate scenes and all splits under ``root`` (skipped when ``root`` already holds this spec)."""
+    root = Path(root)
+    stamp = root / "dataset.json"
+    if stamp.exists() and json.loads(stamp.read_text()).get("fingerprint") == spec.fingerprint():
+        return root
+    style = STYLES[spec.style]
+    made: dict[str, tuple[list[Episode], dict[str, GroundTruth]]] = {}
+    texts = []
+    scenes: dict[int, Scene] = {}
+    for split in SPLITS:
+        seeds = spec.scene_seeds(split)
+        if split == "train":
+            quota = [spec.episodes_per_scene] * len(seeds)
+        elif split == "val_seen":
+            quota = [len(v) for v in np.array_split(np.arange(spec.val_seen_episodes), len(seeds))]
+        else:
+            quota = [spec.unseen_episodes_per_scene] * len(seeds)
+        episodes, gt = [], {}
+        bar = tqdm(total=sum(quota), desc=f"{spec.name} {split}", unit="ep", disable=not progress, leave=False)
+        for s, n in zip(seeds, quota):
+            if s not in scenes:
+                scenes[s] = generate_scene(s, rows=style.rows, cols=style.cols)
+            rng = np.random.default_rng([spec.seed, SPLITS.index(split), s])
+            for e, g in _sample_episodes(scenes[s], spec, style, rng, n, split):
+                episodes.append(e)
+                gt[e.episode_id] = g
+                bar.update()
+        bar.close()
+        made[split] = (episodes, gt)
+        texts += [e.instruction.text for e in episodes]
+    for s, scene in scenes.items():
+        path = scenes_dir(root) / f"embedded/{scene.scene_id}.npz"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        scene.save(path)
+    vocab = build_vocab(texts) if spec.style == "r2r" else None
+    for split, (episodes, gt) in made.items():
+        if vocab is not None:
+            episodes = [_with_tokens(e, vocab) for e in episodes]
+        write_split(root, split, episodes, gt, vocab, role=None if spec.style == "r2r" else "guide")
+    stamp.write_text(json.dumps({"fingerprint": spec.fingerprint(), "spec": asdict(spec),
+                                 "episodes": {k: len(v[0]) for k, v in made.items()}}, indent=1, default=str))
+    return root
+
+
+def _with_tokens(e: Episode, vocab: list[str]) -> Episode:
+    ins = Instruction(e.instruction.text, tuple(encode(e.instruction.text, vocab)), e.instruction.extra)
+    return Episode(**{**e.__dict__, "instruction": ins})
+
+
+def _sample_episodes(scene: Scene, spec: DatasetSpec, style: StyleSpec, rng: np.random.Generator, n: int, split: str):
+    """``n`` accepted (episode, gt) pairs on one scene; raises if the scene cannot supply them."""
+    sim = EmbeddedSimulator(scene, spec.sim)
+    nav: NavGrid = sim.nav
+    zs, xs = np.nonzero(nav.navigable)
+    cells = np.stack([(xs + 0.5) * scene.cell, np.zeros(len(xs)), (zs + 0.5) * scene.cell], axis=1)
+    out = []
+    for attempt in range(spec.max_attempts):
+        if len(out) == n:
+            break
+        picks = cells[rng.integers(len(cells), size=3)]
+        start, goal = picks[0], picks[1]
+        legs = [(start, picks[2]), (picks[2], goal)] if style.via else [(start, goal)]
+        path = np.vstack([nav.shortest_path(a, b)[(1 if i else 0):] for i, (a, b) in enumerate(legs)])
+        length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+        rooms = _room_count(scene, path)
+        geodesic = float(nav.geodesic_distance(start[None], goal)[0])
+        if not (style.path_m[0] <= length <= style.path_m[1] and style.rooms[0] <= rooms <= style.rooms[1]
+                and geodesic >= style.direct_ratio * length):
+            continue
+        eid = f"{scene.scene_id[len('embedded_'):]}{split[4:6] if split != 'train' else 'tr'}{len(out):04d}"
+        episode_id = str(int(hashlib.sha256(eid.encode()).hexdigest()[:8], 16)) if spec.style == "r2r" else eid
+        events = describe_path(scene, path)
+        text = r2r_instruction(events, rng) if spec.style == "r2r" else rxr_instruction(events, rng)
+        extra = {} if spec.style == "r2r" else {"instruction_id": episode_id, "language": "en-US",
+                                                "annotator_id": "template", "edit_distance": 0.0,
+                                                "timed_instruction": []}
+        episode = Episode(
+            episode_id=episode_id, trajectory_id=attempt, scene_id=f"embedded/{scene.scene_id}.npz",
+            start_position=start, start_rotation=tuple(heading_to_quaternion(float(rng.uniform(-np.pi, np.pi)))), goal=goal,
+            goal_radius=SUCCESS_RADIUS, reference_path=resample(path, REFERENCE_SPACING),
+            instruction=Instruction(text, (), extra),
+            geodesic_distance=geodesic,
+        )
+        try:
+            out.append((episode, oracle_rollout(sim, episode, spec.rollout).gt))
+        except RolloutError:
+            continue
+    if len(out) < n:
+        raise RuntimeError(f"scene {scene.scene_id}: only {len(out)} of {n} episodes matched the {spec.style} "
+                           f"constraints ({style}) in {spec.max_attempts} attempts; raise DatasetSpec.max_attempts")
+    return out
+
+
+def _room_count(scene: Scene, path: np.ndarray) -> int:
+    iz, ix = scene.cell_of(path)
+    r = scene.room[iz, ix]
+    r = r[r >= 0]
+    return int(1 + np.count_nonzero(np.diff(r))) if r.size else 0

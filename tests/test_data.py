@@ -1,0 +1,222 @@
+"""Episode files, the embedded dataset generator, oracle rollouts and the training corpus."""
+from __future__ import annotations
+
+import gzip
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from g2p.canvas import Region, parse_coordinate
+from g2p.data.corpus import CorpusConfig, build_corpus, load_frames
+from g2p.data.episodes import (EpisodeFormatError, heading_to_quaternion, load_split, quaternion_to_heading,
+                               split_path, write_split)
+from g2p.data.generate import DatasetSpec, build_dataset, scenes_dir
+from g2p.data.rollout import oracle_rollout
+from g2p.labels import Action
+from g2p.paradigms import target_strings
+from g2p.sim import make_simulator
+from g2p.sim.habitat import BackendUnavailable
+
+SMALL = dict(train_scenes=2, episodes_per_scene=2, val_seen_episodes=2, unseen_scenes=1, unseen_episodes_per_scene=2)
+
+
+@pytest.fixture(scope="module")
+def r2r(tmp_path_factory) -> Path:
+    return build_dataset(DatasetSpec(name="embedded_r2r", style="r2r", **SMALL), tmp_path_factory.mktemp("r2r"), progress=False)
+
+
+@pytest.fixture(scope="module")
+def corpus(r2r, tmp_path_factory):
+    out = tmp_path_factory.mktemp("corpus")
+    return build_corpus(split_path(r2r, "train"), scenes_dir(r2r), out, progress=False)
+
+
+def test_same_spec_same_bytes(r2r, tmp_path):
+    again = build_dataset(DatasetSpec(name="embedded_r2r", style="r2r", **SMALL), tmp_path, progress=False)
+    for split in ("train", "val_seen", "val_unseen"):
+        for f in (split_path(r2r, split), split_path(r2r, split).with_name(f"{split}_gt.json.gz")):
+            assert f.read_bytes() == (again / f.relative_to(r2r)).read_bytes()
+    for scene in (scenes_dir(r2r) / "embedded").glob("*.npz"):
+        a, b = np.load(scene), np.load(scenes_dir(again) / "embedded" / scene.name)
+        assert a["labels"].tobytes() == b["labels"].tobytes() and str(a["meta"]) == str(b["meta"])
+
+
+def test_splits_counts_and_unseen_scenes(r2r):
+    sets = {s: load_split(split_path(r2r, s)) for s in ("train", "val_seen", "val_unseen")}
+    assert [len(sets[s]) for s in sets] == [4, 2, 2]
+    train_scenes = {e.scene_id for e in sets["train"].episodes}
+    assert {e.scene_id for e in sets["val_seen"].episodes} <= train_scenes
+    assert not {e.scene_id for e in sets["val_unseen"].episodes} & train_scenes
+    ids = [e.episode_id for s in sets.values() for e in s.episodes]
+    assert len(ids) == len(set(ids))
+    vocab = sets["train"].vocab
+    e = sets["train"].episodes[0]
+    assert [vocab[t] for t in e.instruction.tokens if t][:3] == e.instruction.text.lower().replace(",", " ,").split()[:3]
+
+
+def test_every_episode_is_reachable_and_its_gt_is_the_follower_rollout(r2r):
+    for split in ("train", "val_unseen"):
+        es = load_split(split_path(r2r, split))
+        for e in es.episodes:
+            sim = make_simulator("embedded", e.scene_id, scenes_dir(r2r))
+            assert sim.is_navigable(e.reference_path).all()
+            assert np.isfinite(e.geodesic_distance) and e.geodesic_distance > 0
+            assert e.goal_radius == 3.0
+            gt = es.gt[e.episode_id]
+            assert gt.actions[-1] == Action.STOP and np.sum(gt.actions == Action.STOP) == 1
+            assert np.linalg.norm(gt.locations[-1] - e.goal) < 3.0
+            again = oracle_rollout(sim, e)
+            np.testing.assert_allclose(again.locations, gt.locations, atol=1e-6)
+            np.testing.assert_array_equal(again.actions, gt.actions)
+            np.testing.assert_allclose(gt.locations[0], e.start_position)
+
+
+def test_written_files_load_back_equal(r2r, tmp_path):
+    es = load_split(split_path(r2r, "train"))
+    write_split(tmp_path, "train", es.episodes, es.gt, es.vocab)
+    back = load_split(split_path(tmp_path, "train"))
+    assert back.episodes == es.episodes and back.gt == es.gt and back.vocab == es.vocab
+
+
+def test_rxr_files_roles_and_languages(tmp_path):
+    spec = DatasetSpec(name="embedded_rxr", style="rxr", train_scenes=1, episodes_per_scene=2, val_seen_episodes=1,
+                       unseen_scenes=1, unseen_episodes_per_scene=1)
+    root = build_dataset(spec, tmp_path, progress=False)
+    es = load_split(split_path(root, "train", "guide"))
+    assert len(es) == 2 and es.vocab is None and len(es.gt) == 2
+    e = es.episodes[0]
+    assert e.instruction.language == "en-US" and e.instruction.tokens == ()
+    assert len(e.instruction.text.split()) > 40  # RxR-like: long
+    assert len(load_split(split_path(root, "train", "guide"), languages=("hi-IN",))) == 0
+
+
+R2R_CE_EPISODE = {  # the real R2R-CE v1-3 schema, an mp3d scene
+    "episode_id": 1, "trajectory_id": 4, "scene_id": "mp3d/7y3sRwLe3Va/7y3sRwLe3Va.glb",
+    "start_position": [-16.267, 0.152, 0.710], "start_rotation": [0, 0.9996, 0, 0.0283],
+    "info": {"geodesic_distance": 6.425},
+    "goals": [{"position": [-12.337, 0.152, 4.686], "radius": 3.0}],
+    "reference_path": [[-16.267, 0.152, 0.710], [-14.049, 0.152, 1.711], [-12.337, 0.152, 4.686]],
+    "instruction": {"instruction_text": "Walk past the sofa and stop at the door. ",
+                    "instruction_tokens": [2384, 1581, 2202, 2052, 0, 0]},
+}
+
+
+def _write(path: Path, payload) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with gzip.open(path, "wt") as f:
+        json.dump(payload, f)
+    return path
+
+
+def test_hand_written_r2r_ce_file_loads(tmp_path):
+    vocab = {"word_list": ["walk"], "itos": ["<PAD>", "<UNK>", "walk"], "stoi": {}, "num_vocab": 3}
+    f = _write(tmp_path / "val_unseen" / "val_unseen.json.gz", {"episodes": [R2R_CE_EPISODE], "instruction_vocab": vocab})
+    _write(tmp_path / "val_unseen" / "val_unseen_gt.json.gz",
+           {"1": {"actions": [1, 2, 0], "forward_steps": 1, "locations": [[0, 0, 0], [0, 0, -0.25], [0, 0, -0.25]]}})
+    es = load_split(f)
+    e = es["1"]
+    assert e.scene_id == "mp3d/7y3sRwLe3Va/7y3sRwLe3Va.glb" and e.goal_radius == 3.0
+    assert e.start_heading == pytest.approx(2 * np.arctan2(0.9996, 0.0283))
+    assert es.gt["1"].forward_steps == 1 and es.vocab[2] == "walk"
+
+
+@pytest.mark.parametrize("field, value, says", [
+    ("goals", [], "goals"),
+    ("start_rotation", [0, 0, 0], "start_rotation"),
+    ("reference_path", [[0, 0]], "reference_path"),
+    ("info", {}, "info.geodesic_distance"),
+    ("instruction", {"instruction_tokens": []}, "instruction.instruction_text"),
+    ("start_position", None, "start_position"),
+])
+def test_malformed_episode_names_file_episode_and_field(tmp_path, field, value, says):
+    f = _write(tmp_path / "x" / "x.json.gz", {"episodes": [{**R2R_CE_EPISODE, field: value}]})
+    with pytest.raises(EpisodeFormatError) as err:
+        load_split(f)
+    assert str(f) in str(err.value) and "episode 1" in str(err.value) and says in str(err.value)
+
+
+def test_missing_field_and_broken_file(tmp_path):
+    rec = dict(R2R_CE_EPISODE)
+    del rec["scene_id"]
+    f = _write(tmp_path / "a" / "a.json.gz", {"episodes": [rec]})
+    with pytest.raises(EpisodeFormatError, match="'scene_id' is missing"):
+        load_split(f)
+    broken = tmp_path / "b.json.gz"
+    broken.write_bytes(b"not gzip")
+    with pytest.raises(EpisodeFormatError, match="not a gzipped JSON"):
+        load_split(broken)
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        load_split(tmp_path / "nope.json.gz")
+
+
+def test_quaternion_heading_round_trip():
+    assert heading_to_quaternion(np.pi / 2) == pytest.approx([0, np.sin(np.pi / 4), 0, np.cos(np.pi / 4)])
+    for h in np.linspace(-3.1, 3.1, 13):
+        assert quaternion_to_heading(heading_to_quaternion(h)) == pytest.approx(h)
+
+
+def test_habitat_backend_fails_at_once_with_the_install_command(tmp_path):
+    with pytest.raises(BackendUnavailable, match="conda install .*habitat-sim"):
+        make_simulator("habitat", "mp3d/x/x.glb", tmp_path)
+    with pytest.raises(ValueError, match="unknown simulator backend 'habitatt'"):
+        make_simulator("habitatt", "x", tmp_path)
+
+
+def test_paradigm_target_strings():
+    region = np.array([Region.RGB, Region.LEFT, Region.STOP])
+    coord = np.array([[512, 73], [0, 500], [500, 999]])
+    actions = np.array([[1, 1, 2, 0], [2, 2, 1, 1], [0, 0, 0, 0]])
+    t = target_strings(region, coord, actions)
+    assert t["pixel"] == ["512, 073", "000, 500", "500, 999"]
+    assert t["one_action"] == ["Forward", "Left", "Stop"]
+    assert t["four_actions"][0] == "Forward,Forward,Left,Stop"
+    assert t["action_pixel_par"] == ["Forward,512,073", "Left", "Stop"]
+    assert t["action_pixel_seq_1"] == ["Select_Pixel", "Left", "Stop"] and t["action_pixel_seq_2"] == ["512,073", "", ""]
+
+
+def test_corpus_samples_match_the_rollouts(r2r, corpus):
+    es = load_split(split_path(r2r, "train"))
+    index = pd.read_parquet(corpus.root / "index.parquet")
+    assert len(index) == sum(len(g.actions) for g in es.gt.values()) == corpus.samples
+    assert not index.duplicated(["episode_id", "step"]).any()
+    for _, row in index.iterrows():
+        assert tuple(parse_coordinate(row.target_pixel)) == (row.u, row.v)
+        assert row.action == es.gt[row.episode_id].actions[row.step]
+        for h in ("fixed_1", "fixed_5", "uniform", "multi_frequency", "vikeymem"):
+            idx = np.asarray(row[f"hist_{h}"])
+            assert len(idx) <= 8 and np.all(idx < row.step) and np.all(np.diff(idx) < 0)  # past frames, latest first
+    assert index.groupby("episode_id")["region"].last().eq(Region.STOP).all()  # every rollout ends at the goal
+
+
+def test_corpus_frames_are_the_simulator_frames(r2r, corpus):
+    e = load_split(split_path(r2r, "train")).episodes[1]
+    sim = make_simulator("embedded", e.scene_id, scenes_dir(r2r))
+    roll = oracle_rollout(sim, e, observe=True)
+    frames = load_frames(corpus.root / "episodes" / f"{e.episode_id}.npz", [0, 3, len(roll.actions) - 1])
+    np.testing.assert_array_equal(frames, roll.rgb[[0, 3, -1]])
+
+
+def test_corpus_stats_invariants(corpus):
+    s = corpus.stats
+    assert sum(s["share"].values()) == pytest.approx(1.0)
+    assert s["images_per_sample"]["none"] == 0 and 0 < s["images_per_sample"]["vikeymem"] <= 8
+    assert s["vikeymem_keyframes_per_100_steps"] == pytest.approx(
+        100 * s["vikeymem_keyframes_per_episode"] / s["steps_per_episode"])
+
+
+def test_corpus_resumes_without_duplicates_and_refuses_other_inputs(r2r, corpus, tmp_path):
+    out = tmp_path / "c"
+    shutil.copytree(corpus.root, out)
+    before = pd.read_parquet(out / "index.parquet")
+    victim = before.episode_id.iloc[0]
+    (out / "episodes" / f"{victim}.parquet").unlink()  # as if killed before its parquet was written
+    (out / "episodes" / ".half.npz.123.tmp").write_bytes(b"partial")
+    again = build_corpus(split_path(r2r, "train"), scenes_dir(r2r), out, progress=False)
+    assert again.built_now == 1 and not list((out / "episodes").glob(".*.tmp"))
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "index.parquet"), before)
+    with pytest.raises(ValueError, match="different fingerprint"):
+        build_corpus(split_path(r2r, "train"), scenes_dir(r2r), out, CorpusConfig(max_images=3), progress=False)
