@@ -1,13 +1,24 @@
 """The paper's tables and figures, one entry each: what it shows and which pipeline stages
 it needs (scenes -> corpus -> train -> evaluate, Sec. 4 and the appendices).
 
-The grids of overrides live with each experiment once the stages exist; until then
-``python -m experiments`` reports, per artefact, which stage is still missing and runs
-nothing it cannot run.
+An experiment with a ``run`` builds its stored results under ``runs/`` (``analysis``
+turns them into the figure); the others are reported with the stage they still lack, and
+nothing is run that cannot be.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+DATASETS = ("embedded_r2r", "embedded_rxr")  # each artefact is made on R2R-like and RxR-like data
+
+
+def build_corpora(scale: str, runs: Path, workers: int) -> None:
+    """The data stage: embedded datasets and their train corpora (``runs/data/{dataset}/{scale}``)."""
+    from g2p.data.__main__ import main as data_main
+
+    data_main(["--scale", scale, "--out", str(runs / "data"), "--workers", str(workers), "--datasets", *DATASETS])
 
 
 @dataclass(frozen=True)
@@ -15,6 +26,7 @@ class Experiment:
     name: str
     artefact: str
     stages: tuple[str, ...]  # g2p modules (entry points) the experiment runs
+    run: Callable[[str, Path, int], None] | None = None  # (scale, runs dir, workers)
 
 
 _TRAIN_EVAL = ("g2p.data.corpus", "g2p.train", "g2p.evaluate")
@@ -26,7 +38,8 @@ CATALOGUE = (
     Experiment("table3b_components", "Table 3b: losses and semantic embeddings", _TRAIN_EVAL),
     Experiment("horizon", "Appendix: max low-level execution steps t per VLM call", _TRAIN_EVAL),
     Experiment("training_efficiency", "Appendix figure: SR vs training device-hours", _TRAIN_EVAL),
-    Experiment("gt_pixel_heatmaps", "Appendix figure: GT-pixel distribution (raw, p99.5, p98)", ("g2p.data.corpus",)),
+    Experiment("gt_pixel_heatmaps", "Appendix figure: GT-pixel distribution (raw, p99.5, p98)", ("g2p.data.corpus",),
+               run=build_corpora),
     Experiment("qualitative", "Appendix figures: qualitative R2R / RxR episodes", _TRAIN_EVAL),
     Experiment("vikeymem_visualisation", "Appendix figure: ViKeyMem keyframes with BEV map", ("g2p.data.corpus",)),
 )

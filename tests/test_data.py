@@ -220,3 +220,15 @@ def test_corpus_resumes_without_duplicates_and_refuses_other_inputs(r2r, corpus,
     pd.testing.assert_frame_equal(pd.read_parquet(out / "index.parquet"), before)
     with pytest.raises(ValueError, match="different fingerprint"):
         build_corpus(split_path(r2r, "train"), scenes_dir(r2r), out, CorpusConfig(max_images=3), progress=False)
+
+
+def test_gt_pixel_counts_and_clipping():
+    from analysis.heatmaps import clipped, gt_pixel_counts
+
+    xy = np.array([[0.2, 0.9], [0.7, 0.1], [255.9, 10.0], [np.nan, np.nan], [3.0, 4.5]] + [[3.5, 4.0]] * 98)
+    c = gt_pixel_counts(xy)
+    assert c.shape == (256, 256) and c.sum() == 102  # the directive (NaN) row is not counted
+    assert c[0, 0] == 2 and c[10, 255] == 1 and c[4, 3] == 99
+    assert clipped(c, None).max() == 99
+    assert clipped(c, 50.0).max() == np.percentile([2, 1, 99], 50) == 2  # over labelled pixels only
+    assert clipped(c, 98.0)[0, 0] == 2 and clipped(c, 98.0).sum() < c.sum()

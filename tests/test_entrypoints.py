@@ -10,12 +10,25 @@ from experiments import CATALOGUE
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_ablations_reports_what_it_did_not_run():
-    out = subprocess.run([sys.executable, "-m", "experiments"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+def test_ablations_runs_what_it_can_and_reports_the_rest(tmp_path):
+    runs = tmp_path / "runs"
+    out = subprocess.run([sys.executable, "-m", "experiments", "--runs", str(runs), "--workers", "1"], cwd=ROOT,
+                         capture_output=True, text=True, check=True).stdout
     lines = out.strip().splitlines()
-    assert lines[0] == f"scale=smoke: ran 0 of {len(CATALOGUE)} experiments"
-    assert sum("NOT RUN" in line for line in lines) == len(CATALOGUE)
+    runnable = [e for e in CATALOGUE if e.run is not None]
+    assert f"scale=smoke: ran {len(runnable)} of {len(CATALOGUE)} experiments" in lines
+    assert sum(line.lstrip().startswith("RAN ") for line in lines) == len(runnable) == 1
+    assert sum("NOT RUN" in line for line in lines) == len(CATALOGUE) - len(runnable)
     assert lines[-1].startswith("ablations_wall_s: ")
+    for name in ("embedded_r2r", "embedded_rxr"):
+        assert (runs / "data" / name / "smoke" / "corpus" / "train" / "index.parquet").exists()
+    # the report's figures come from those runs and say which corpus made them
+    subprocess.run([sys.executable, "-m", "analysis", "--runs", str(runs)], cwd=ROOT, check=True, capture_output=True)
+    prov = json.loads((ROOT / "reports" / "gt_pixel_heatmap_embedded_r2r_smoke.json").read_text())
+    manifest = json.loads((runs / "data" / "embedded_r2r" / "smoke" / "corpus" / "train" / "corpus.json").read_text())
+    assert prov["fingerprint"] == manifest["fingerprint"] and prov["samples"] > 0
+    assert (ROOT / "reports" / "gt_pixel_heatmap_embedded_r2r_smoke.png").stat().st_size > 0
+    assert "gt_pixel_heatmap_embedded_rxr_smoke.png" in (ROOT / "reports" / "index.html").read_text()
 
 
 def test_ablations_rejects_unknown_experiment():

@@ -10,8 +10,8 @@ Layout of a corpus directory::
     index.parquet             all samples, written when every episode is done
     stats.json                the statistics the paper reports (printed by ``build_corpus``)
 
-A sample row holds the step's targets for every paradigm (GT pixel with its region and
-waypoint, next action, next four actions, the action-pixel strings), the history frame
+A sample row holds the step's targets for every paradigm (GT pixel with its region,
+waypoint and continuous RGB pixel ``rgb_x, rgb_y``, next action, next four actions, the action-pixel strings), the history frame
 indices of every Table 3a strategy (latest first), the uncapped ViKeyMem keyframe count so
 far, and the Euclidean distance to the goal. The frames of a sample's history are
 ``episodes/{id}.npz`` frames at those indices; the blue dots on history frame k at step t
@@ -171,7 +171,8 @@ def _build_episode(e: Episode, scenes_dir: str | Path, out: Path, config: Corpus
         "episode_id": [e.episode_id] * n, "scene_id": [e.scene_id] * n, "step": np.arange(n, dtype=np.int32),
         "instruction": [e.instruction.text] * n,
         "region": px.region.astype(np.int8), "u": px.coord[:, 0].astype(np.int16), "v": px.coord[:, 1].astype(np.int16),
-        "waypoint": px.waypoint.astype(np.int32), "action": nxt[:, 0].astype(np.int8),
+        "waypoint": px.waypoint.astype(np.int32), "rgb_x": px.rgb_xy[:, 0].astype(np.float32),
+        "rgb_y": px.rgb_xy[:, 1].astype(np.float32), "action": nxt[:, 0].astype(np.int8),
         "actions4": [r.astype(np.int8) for r in nxt],
         **{f"target_{k}": v for k, v in strings.items()},
         **{f"hist_{h}": [s.select(track, t).astype(np.int32) for t in range(n)] for h, s in history.items()},
