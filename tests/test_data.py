@@ -232,3 +232,27 @@ def test_gt_pixel_counts_and_clipping():
     assert clipped(c, None).max() == 99
     assert clipped(c, 50.0).max() == np.percentile([2, 1, 99], 50) == 2  # over labelled pixels only
     assert clipped(c, 98.0)[0, 0] == 2 and clipped(c, 98.0).sum() < c.sum()
+
+
+def test_killed_build_resumes_to_the_same_index(r2r, corpus, tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "killed"
+    code = ("from g2p.data.corpus import build_corpus; import sys; "
+            "build_corpus(sys.argv[1], sys.argv[2], sys.argv[3], progress=False)")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(split_path(r2r, "train")), str(scenes_dir(r2r)), str(out)],
+                            cwd=Path(__file__).resolve().parent.parent)
+    deadline = time.time() + 60
+    while time.time() < deadline and not list((out / "episodes").glob("*.parquet")) and proc.poll() is None:
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done_before = len(list((out / "episodes").glob("*.parquet")))
+    assert 1 <= done_before < 4 and not (out / "index.parquet").exists()
+    again = build_corpus(split_path(r2r, "train"), scenes_dir(r2r), out, progress=False)
+    assert again.built_now == 4 - done_before
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "index.parquet"), pd.read_parquet(corpus.root / "index.parquet"))
