@@ -131,6 +131,8 @@ def test_hand_written_r2r_ce_file_loads(tmp_path):
     ("info", {}, "info.geodesic_distance"),
     ("instruction", {"instruction_tokens": []}, "instruction.instruction_text"),
     ("start_position", None, "start_position"),
+    ("instruction", {"instruction_text": "go", "instruction_tokens": 5}, "instruction.instruction_tokens"),
+    ("instruction", {"instruction_text": "go", "instruction_tokens": [1, "a"]}, "instruction.instruction_tokens"),
 ])
 def test_malformed_episode_names_file_episode_and_field(tmp_path, field, value, says):
     f = _write(tmp_path / "x" / "x.json.gz", {"episodes": [{**R2R_CE_EPISODE, field: value}]})

@@ -146,8 +146,8 @@ def build_vocab(texts) -> list[str]:
     return [PAD, UNK] + sorted({w for t in texts for w in words(t)})
 
 
-def encode(text: str, vocab: list[str], length: int = TOKENS_LENGTH) -> list[int]:
-    index = {w: i for i, w in enumerate(vocab)}
+def encode(text: str, index: dict[str, int], length: int = TOKENS_LENGTH) -> list[int]:
+    """Vocabulary ids of ``text`` (``index``: word -> id), UNK = 1, padded with 0 to ``length``."""
     ids = [index.get(w, 1) for w in words(text)][:length]
     return ids + [0] * (length - len(ids))
 
@@ -306,10 +306,10 @@ def _parse_episode(rec: Any, path: Path, index: int) -> Episode:
     if not isinstance(ins, dict) or not isinstance(ins.get("instruction_text"), str):
         raise EpisodeFormatError(f"{_where(path, eid, 'instruction.instruction_text')} must be a string")
     tokens = ins.get("instruction_tokens", [])
-    if not isinstance(tokens, list) or not all(isinstance(t, int) for t in tokens):
-        tokens = [] if all(isinstance(t, str) for t in tokens or []) else None  # RxR-CE may store word strings
-        if tokens is None:
-            raise EpisodeFormatError(f"{_where(path, eid, 'instruction.instruction_tokens')} must be a list of ints")
+    if isinstance(tokens, list) and all(isinstance(t, str) for t in tokens):
+        tokens = []  # RxR-CE may store the words themselves: they are not vocabulary ids
+    if not isinstance(tokens, list) or not all(isinstance(t, int) and not isinstance(t, bool) for t in tokens):
+        raise EpisodeFormatError(f"{_where(path, eid, 'instruction.instruction_tokens')} must be a list of ints")
     extra = {k: ins[k] for k in RXR_INSTRUCTION_FIELDS if k in ins}
     trajectory_id = need("trajectory_id")
     return Episode(

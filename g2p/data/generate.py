@@ -155,17 +155,18 @@ def build_dataset(spec: DatasetSpec, root: str | Path, progress: bool = True) ->
         path.parent.mkdir(parents=True, exist_ok=True)
         scene.save(path)
     vocab = build_vocab(texts) if spec.style == "r2r" else None
+    index = {w: i for i, w in enumerate(vocab or [])}
     for split, (episodes, gt) in made.items():
         if vocab is not None:
-            episodes = [_with_tokens(e, vocab) for e in episodes]
+            episodes = [_with_tokens(e, index) for e in episodes]
         write_split(root, split, episodes, gt, vocab, role=None if spec.style == "r2r" else "guide")
     stamp.write_text(json.dumps({"fingerprint": spec.fingerprint(), "spec": asdict(spec),
                                  "episodes": {k: len(v[0]) for k, v in made.items()}}, indent=1, default=str))
     return root
 
 
-def _with_tokens(e: Episode, vocab: list[str]) -> Episode:
-    ins = Instruction(e.instruction.text, tuple(encode(e.instruction.text, vocab)), e.instruction.extra)
+def _with_tokens(e: Episode, index: dict[str, int]) -> Episode:
+    ins = Instruction(e.instruction.text, tuple(encode(e.instruction.text, index)), e.instruction.extra)
     return Episode(**{**e.__dict__, "instruction": ins})
 
 
