@@ -35,8 +35,8 @@ def corpus(r2r, tmp_path_factory):
     return build_corpus(split_path(r2r, "train"), scenes_dir(r2r), out, progress=False)
 
 
-def test_same_spec_same_bytes(r2r, tmp_path):
-    again = build_dataset(DatasetSpec(name="embedded_r2r", style="r2r", **SMALL), tmp_path, progress=False)
+def test_same_spec_same_bytes(r2r, tmp_path):  # also: two worker processes give the bytes of one
+    again = build_dataset(DatasetSpec(name="embedded_r2r", style="r2r", **SMALL), tmp_path, progress=False, workers=2)
     for split in ("train", "val_seen", "val_unseen"):
         for f in (split_path(r2r, split), split_path(r2r, split).with_name(f"{split}_gt.json.gz")):
             assert f.read_bytes() == (again / f.relative_to(r2r)).read_bytes()
@@ -216,9 +216,9 @@ def test_corpus_resumes_without_duplicates_and_refuses_other_inputs(r2r, corpus,
     before = pd.read_parquet(out / "index.parquet")
     victim = before.episode_id.iloc[0]
     (out / "episodes" / f"{victim}.parquet").unlink()  # as if killed before its parquet was written
-    (out / "episodes" / ".half.npz.123.tmp").write_bytes(b"partial")
+    (out / "episodes" / f".{victim}.npz.123.tmp.npz").write_bytes(b"partial")  # a killed writer's temp file
     again = build_corpus(split_path(r2r, "train"), scenes_dir(r2r), out, progress=False)
-    assert again.built_now == 1 and not list((out / "episodes").glob(".*.tmp"))
+    assert again.built_now == 1 and not list((out / "episodes").glob(".*"))
     pd.testing.assert_frame_equal(pd.read_parquet(out / "index.parquet"), before)
     with pytest.raises(ValueError, match="different fingerprint"):
         build_corpus(split_path(r2r, "train"), scenes_dir(r2r), out, CorpusConfig(max_images=3), progress=False)
@@ -249,11 +249,11 @@ def test_killed_build_resumes_to_the_same_index(r2r, corpus, tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", code, str(split_path(r2r, "train")), str(scenes_dir(r2r)), str(out)],
                             cwd=Path(__file__).resolve().parent.parent)
     deadline = time.time() + 60
-    while time.time() < deadline and not list((out / "episodes").glob("*.parquet")) and proc.poll() is None:
+    while time.time() < deadline and not list((out / "episodes").glob("[!.]*.parquet")) and proc.poll() is None:
         time.sleep(0.02)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    done_before = len(list((out / "episodes").glob("*.parquet")))
+    done_before = len(list((out / "episodes").glob("[!.]*.parquet")))
     assert 1 <= done_before < 4 and not (out / "index.parquet").exists()
     again = build_corpus(split_path(r2r, "train"), scenes_dir(r2r), out, progress=False)
     assert again.built_now == 4 - done_before

@@ -26,7 +26,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     for name in args.datasets:
         spec = spec_for(name, args.scale)
-        root = build_dataset(spec, args.out / name / args.scale)
+        root = build_dataset(spec, args.out / name / args.scale, workers=args.workers)
         role = None if spec.style == "r2r" else "guide"
         print(f"{name} ({args.scale}) at {root}: " + ", ".join(
             f"{s} {_count(root, s)}" for s in SPLITS))

@@ -93,7 +93,7 @@ def build_corpus(episodes_file: str | Path, scenes_dir: str | Path, out: str | P
                 "episodes": len(episodes), "config": asdict(config), "fingerprint": config.fingerprint()}
     _claim(out, manifest)
     (out / "episodes").mkdir(parents=True, exist_ok=True)
-    for stale in (out / "episodes").glob(".*.tmp"):  # left by a killed writer
+    for stale in (out / "episodes").glob(".*.tmp.*"):  # left by a killed writer (see _atomic)
         stale.unlink()
     todo = [e for e in episodes if not _done(out, e.episode_id)]
     t0, built_samples = time.perf_counter(), 0
@@ -208,6 +208,7 @@ def _done(out: Path, episode_id: str) -> bool:
 
 
 def _atomic(path: Path, write) -> None:
+    """``write(tmp)`` then rename; the temp name keeps the suffix (np.savez appends ``.npz`` otherwise)."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp" + path.suffix)
     write(tmp)
     tmp.replace(path)

@@ -28,7 +28,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -119,41 +121,47 @@ def scenes_dir(root: str | Path) -> Path:
     return Path(root) / "scenes"
 
 
-def build_dataset(spec: DatasetSpec, root: str | Path, progress: bool = True) -> Path:
-    """Generate scenes and all splits under ``root`` (skipped when ``root`` already holds this spec)."""
+def build_dataset(spec: DatasetSpec, root: str | Path, progress: bool = True, workers: int = 1) -> Path:
+    """Generate scenes and all splits under ``root`` (skipped when ``root`` already holds this spec).
+
+    Each (split, scene) draws its episodes from its own seeded rng, so ``workers`` processes
+    give the same bytes as one."""
     root = Path(root)
     stamp = root / "dataset.json"
     if stamp.exists() and json.loads(stamp.read_text()).get("fingerprint") == spec.fingerprint():
         return root
-    style = STYLES[spec.style]
-    made: dict[str, tuple[list[Episode], dict[str, GroundTruth]]] = {}
-    texts = []
-    scenes: dict[int, Scene] = {}
+    jobs = []  # (split, scene seed, episodes): independent, so they run in any order or in parallel
     for split in SPLITS:
         seeds = spec.scene_seeds(split)
-        if split == "train":
-            quota = [spec.episodes_per_scene] * len(seeds)
-        elif split == "val_seen":
+        if split == "val_seen":
             quota = [len(v) for v in np.array_split(np.arange(spec.val_seen_episodes), len(seeds))]
         else:
-            quota = [spec.unseen_episodes_per_scene] * len(seeds)
-        episodes, gt = [], {}
-        bar = tqdm(total=sum(quota), desc=f"{spec.name} {split}", unit="ep", disable=not progress, leave=False)
-        for s, n in zip(seeds, quota):
-            if s not in scenes:
-                scenes[s] = generate_scene(s, rows=style.rows, cols=style.cols)
-            rng = np.random.default_rng([spec.seed, SPLITS.index(split), s])
-            for e, g in _sample_episodes(scenes[s], spec, style, rng, n, split):
-                episodes.append(e)
-                gt[e.episode_id] = g
-                bar.update()
-        bar.close()
-        made[split] = (episodes, gt)
-        texts += [e.instruction.text for e in episodes]
-    for s, scene in scenes.items():
+            quota = [spec.episodes_per_scene if split == "train" else spec.unseen_episodes_per_scene] * len(seeds)
+        jobs += [(split, s, n) for s, n in zip(seeds, quota) if n > 0]
+    bar = tqdm(total=sum(n for *_, n in jobs), desc=f"{spec.name} episodes", unit="ep", disable=not progress)
+    if workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            futures = {pool.submit(_scene_job, spec, *job): i for i, job in enumerate(jobs)}
+            results = [None] * len(jobs)  # kept in job order, whatever finishes first
+            for f in as_completed(futures):
+                results[futures[f]] = f.result()
+                bar.update(jobs[futures[f]][2])
+    else:
+        results = []
+        for job in jobs:
+            results.append(_scene_job(spec, *job))
+            bar.update(job[2])
+    bar.close()
+    made: dict[str, tuple[list[Episode], dict[str, GroundTruth]]] = {split: ([], {}) for split in SPLITS}
+    texts = []
+    for (split, _, _), (scene, pairs) in zip(jobs, results):
         path = scenes_dir(root) / f"embedded/{scene.scene_id}.npz"
         path.parent.mkdir(parents=True, exist_ok=True)
         scene.save(path)
+        for e, g in pairs:
+            made[split][0].append(e)
+            made[split][1][e.episode_id] = g
+            texts.append(e.instruction.text)
     vocab = build_vocab(texts) if spec.style == "r2r" else None
     index = {w: i for i, w in enumerate(vocab or [])}
     for split, (episodes, gt) in made.items():
@@ -163,6 +171,13 @@ def build_dataset(spec: DatasetSpec, root: str | Path, progress: bool = True) ->
     stamp.write_text(json.dumps({"fingerprint": spec.fingerprint(), "spec": asdict(spec),
                                  "episodes": {k: len(v[0]) for k, v in made.items()}}, indent=1, default=str))
     return root
+
+
+def _scene_job(spec: DatasetSpec, split: str, seed: int, n: int) -> tuple[Scene, list[tuple[Episode, GroundTruth]]]:
+    style = STYLES[spec.style]
+    scene = generate_scene(seed, rows=style.rows, cols=style.cols)
+    rng = np.random.default_rng([spec.seed, SPLITS.index(split), seed])
+    return scene, _sample_episodes(scene, spec, style, rng, n, split)
 
 
 def _with_tokens(e: Episode, index: dict[str, int]) -> Episode:
