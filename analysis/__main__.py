@@ -15,6 +15,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from analysis.heatmaps import write_heatmaps
+from g2p.results import atomic_write
 
 ROOT = Path(__file__).resolve().parent.parent
 REPORTS = ROOT / "reports"
@@ -74,9 +75,7 @@ artefact still needs.</p>
 <h2>Benchmarks</h2>
 {bench_html}
 """
-    tmp = REPORTS / "index.html.tmp"
-    tmp.write_text(page)
-    tmp.replace(REPORTS / "index.html")
+    atomic_write(REPORTS / "index.html", lambda p: p.write_text(page))
     print(f"wrote {REPORTS / 'index.html'}")
     return 0
 

@@ -12,6 +12,8 @@ import pkgutil
 import sys
 from pathlib import Path
 
+from g2p.results import atomic_write
+
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "reports" / "bench.json"
 
@@ -31,9 +33,7 @@ def main(argv: list[str]) -> int:
             print(f"{key}: {value:.6g} {unit}", flush=True)
             figures[key] = value
     OUT.parent.mkdir(parents=True, exist_ok=True)
-    tmp = OUT.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(figures, indent=2, sort_keys=True) + "\n")
-    tmp.replace(OUT)
+    atomic_write(OUT, lambda p: p.write_text(json.dumps(figures, indent=2, sort_keys=True) + "\n"))
     return 0
 
 

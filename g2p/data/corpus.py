@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import time
 import zlib
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -44,6 +43,7 @@ from g2p.history import build_history
 from g2p.history.vikeymem import ViKeyMem
 from g2p.labels import LabelConfig, action_targets, pixel_targets
 from g2p.paradigms import target_strings
+from g2p.results import atomic_write, config_hash, stale_temps
 from g2p.sim import make_simulator
 from g2p.sim.protocol import SimConfig
 from g2p.track import Track
@@ -70,8 +70,7 @@ class CorpusConfig:
     workers: int = 1
 
     def fingerprint(self) -> str:
-        fields = {k: v for k, v in asdict(self).items() if k != "workers"}  # workers do not change the result
-        return hashlib.sha256(json.dumps(fields, sort_keys=True, default=str).encode()).hexdigest()[:16]
+        return config_hash({k: v for k, v in asdict(self).items() if k != "workers"})  # workers do not change the result
 
 
 @dataclass(frozen=True)
@@ -93,7 +92,7 @@ def build_corpus(episodes_file: str | Path, scenes_dir: str | Path, out: str | P
                 "episodes": len(episodes), "config": asdict(config), "fingerprint": config.fingerprint()}
     _claim(out, manifest)
     (out / "episodes").mkdir(parents=True, exist_ok=True)
-    for stale in (out / "episodes").glob(".*.tmp.*"):  # left by a killed writer (see _atomic)
+    for stale in stale_temps(out / "episodes"):  # left by a killed writer
         stale.unlink()
     todo = [e for e in episodes if not _done(out, e.episode_id)]
     t0, built_samples = time.perf_counter(), 0
@@ -113,9 +112,9 @@ def build_corpus(episodes_file: str | Path, scenes_dir: str | Path, out: str | P
     bar.close()
     rate = built_samples / max(time.perf_counter() - t0, 1e-9)
     index = pd.concat([pd.read_parquet(_parquet(out, e.episode_id)) for e in episodes], ignore_index=True)
-    _atomic(out / "index.parquet", lambda p: index.to_parquet(p, index=False))
+    atomic_write(out / "index.parquet", lambda p: index.to_parquet(p, index=False))
     stats = corpus_stats(index, config.label.stop_radius, config.sim.camera.blind_distance)
-    _atomic(out / "stats.json", lambda p: p.write_text(json.dumps(stats, indent=1)))
+    atomic_write(out / "stats.json", lambda p: p.write_text(json.dumps(stats, indent=1)))
     return CorpusSummary(out, len(episodes), len(index), len(todo), rate, stats)
 
 
@@ -182,11 +181,11 @@ def _build_episode(e: Episode, scenes_dir: str | Path, out: Path, config: Corpus
     frames = [zlib.compress(f.tobytes(), 1) for f in roll.rgb]
     offsets = np.concatenate([[0], np.cumsum([len(f) for f in frames])]).astype(np.int64)
     npz = out / "episodes" / f"{e.episode_id}.npz"
-    _atomic(npz, lambda p: np.savez(p, frames=np.frombuffer(b"".join(frames), dtype=np.uint8), offsets=offsets,
+    atomic_write(npz, lambda p: np.savez(p, frames=np.frombuffer(b"".join(frames), dtype=np.uint8), offsets=offsets,
                                     frame_shape=np.array(roll.rgb.shape[1:]), positions=roll.locations,
                                     headings=roll.headings, actions=roll.actions,
                                     uv=track.uv.astype(np.float32), visible=track.visible))
-    _atomic(_parquet(out, e.episode_id), lambda p: pd.DataFrame(rows).to_parquet(p, index=False))
+    atomic_write(_parquet(out, e.episode_id), lambda p: pd.DataFrame(rows).to_parquet(p, index=False))
     return n
 
 
@@ -207,13 +206,6 @@ def _done(out: Path, episode_id: str) -> bool:
     return _parquet(out, episode_id).exists() and (out / "episodes" / f"{episode_id}.npz").exists()
 
 
-def _atomic(path: Path, write) -> None:
-    """``write(tmp)`` then rename; the temp name keeps the suffix (np.savez appends ``.npz`` otherwise)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp" + path.suffix)
-    write(tmp)
-    tmp.replace(path)
-
-
 def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
@@ -229,4 +221,4 @@ def _claim(out: Path, manifest: dict) -> None:
                                  f"({old.get(k)} != {manifest[k]}); build into a new directory or delete it")
         return
     out.mkdir(parents=True, exist_ok=True)
-    _atomic(path, lambda p: p.write_text(json.dumps(manifest, indent=1, default=str)))
+    atomic_write(path, lambda p: p.write_text(json.dumps(manifest, indent=1, default=str)))

@@ -22,13 +22,14 @@ from __future__ import annotations
 
 import gzip
 import json
-import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from g2p.results import atomic_write
 
 SUCCESS_RADIUS = 3.0  # VLN-CE goal radius (metres)
 TOKENS_LENGTH = 200  # R2R-CE pads instruction_tokens to 200
@@ -181,11 +182,11 @@ def episode_record(e: Episode) -> dict[str, Any]:
 
 def write_json_gz(path: Path, payload: Any) -> None:
     """Atomic write (temp file + rename): a killed writer leaves the old file or the new one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as f:  # mtime 0: same bytes per run
-        f.write(json.dumps(payload).encode("utf-8"))
-    tmp.replace(path)
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as f:  # mtime 0: same bytes
+            f.write(json.dumps(payload).encode("utf-8"))
+
+    atomic_write(path, write)
 
 
 def write_split(root: Path, split: str, episodes: list[Episode], gt: dict[str, GroundTruth],

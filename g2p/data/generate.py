@@ -39,6 +39,7 @@ from tqdm import tqdm
 from g2p.data.episodes import (SUCCESS_RADIUS, Episode, GroundTruth, Instruction, build_vocab, encode,
                                heading_to_quaternion, write_split)
 from g2p.data.instructions import describe_path, r2r_instruction, resample, rxr_instruction
+from g2p.results import atomic_write, config_hash
 from g2p.data.rollout import RolloutConfig, RolloutError, oracle_rollout
 from g2p.sim.embedded.nav import NavGrid
 from g2p.sim.embedded.scene import Scene, generate_scene
@@ -94,7 +95,7 @@ class DatasetSpec:
         return [base + i for i in range(self.train_scenes)]
 
     def fingerprint(self) -> str:
-        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True, default=str).encode()).hexdigest()[:16]
+        return config_hash(self)
 
 
 SCALES = {
@@ -153,11 +154,11 @@ def build_dataset(spec: DatasetSpec, root: str | Path, progress: bool = True, wo
             bar.update(job[2])
     bar.close()
     made: dict[str, tuple[list[Episode], dict[str, GroundTruth]]] = {split: ([], {}) for split in SPLITS}
-    texts = []
+    texts, saved = [], set()
     for (split, _, _), (scene, pairs) in zip(jobs, results):
-        path = scenes_dir(root) / f"embedded/{scene.scene_id}.npz"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        scene.save(path)
+        if scene.scene_id not in saved:  # train and val_seen share scenes
+            scene.save(scenes_dir(root) / f"embedded/{scene.scene_id}.npz")
+            saved.add(scene.scene_id)
         for e, g in pairs:
             made[split][0].append(e)
             made[split][1][e.episode_id] = g
@@ -168,8 +169,8 @@ def build_dataset(spec: DatasetSpec, root: str | Path, progress: bool = True, wo
         if vocab is not None:
             episodes = [_with_tokens(e, index) for e in episodes]
         write_split(root, split, episodes, gt, vocab, role=None if spec.style == "r2r" else "guide")
-    stamp.write_text(json.dumps({"fingerprint": spec.fingerprint(), "spec": asdict(spec),
-                                 "episodes": {k: len(v[0]) for k, v in made.items()}}, indent=1, default=str))
+    record = {"fingerprint": spec.fingerprint(), "spec": asdict(spec), "episodes": {k: len(v[0]) for k, v in made.items()}}
+    atomic_write(stamp, lambda p: p.write_text(json.dumps(record, indent=1, default=str)))
     return root
 
 
@@ -187,7 +188,7 @@ def _with_tokens(e: Episode, index: dict[str, int]) -> Episode:
 
 def _sample_episodes(scene: Scene, spec: DatasetSpec, style: StyleSpec, rng: np.random.Generator, n: int, split: str):
     """``n`` accepted (episode, gt) pairs on one scene; raises if the scene cannot supply them."""
-    sim = EmbeddedSimulator(scene, spec.sim)
+    sim = EmbeddedSimulator(scene, spec.sim, render=False)  # the gt rollout needs poses only
     nav: NavGrid = sim.nav
     zs, xs = np.nonzero(nav.navigable)
     cells = np.stack([(xs + 0.5) * scene.cell, np.zeros(len(xs)), (zs + 0.5) * scene.cell], axis=1)

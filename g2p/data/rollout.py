@@ -44,6 +44,8 @@ class RolloutError(RuntimeError):
 def oracle_rollout(sim: Simulator, episode: Episode, config: RolloutConfig = RolloutConfig(),
                    observe: bool = False) -> Rollout:
     obs = sim.reset(episode.start_position, episode.start_heading)
+    if observe and obs.rgb is None:
+        raise ValueError("oracle_rollout(observe=True) needs a simulator that renders (built with render=True)")
     actions, locations, headings, rgbs, depths = [], [], [], [], []
     targets = [(p, config.waypoint_radius) for p in episode.reference_path[1:-1]]
     targets.append((episode.goal, config.goal_radius))

@@ -31,8 +31,8 @@ class SimConfig:
 
 @dataclass(frozen=True)
 class Obs:
-    rgb: np.ndarray  # (H, W, 3) uint8
-    depth: np.ndarray  # (H, W) float32 metres (z-depth), 0 = no return
+    rgb: np.ndarray | None  # (H, W, 3) uint8; None from a simulator built not to render
+    depth: np.ndarray | None  # (H, W) float32 metres (z-depth), 0 = no return
     position: np.ndarray  # (3,) floor position
     heading: float  # radians, 0 faces -z, left positive
     collided: bool = False

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from g2p.results import atomic_write
+
 FLOOR, WALL, LANDMARK = 0, 1, 2
 
 ROOM_TYPES = {
@@ -104,11 +106,8 @@ class Scene:
             "rooms": [r.__dict__ for r in self.rooms],
             "landmarks": [m.__dict__ for m in self.landmarks],
         }
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, labels=self.labels, room=self.room, meta=np.array(json.dumps(meta, sort_keys=True)))
-        tmp.replace(path)
+        atomic_write(path, lambda p: np.savez_compressed(p, labels=self.labels, room=self.room,
+                                                         meta=np.array(json.dumps(meta, sort_keys=True))))
 
     @classmethod
     def load(cls, path: str | Path) -> "Scene":

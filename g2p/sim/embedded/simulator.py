@@ -12,8 +12,11 @@ from g2p.sim.protocol import FollowerStep, Obs, SimConfig
 
 
 class EmbeddedSimulator:
-    def __init__(self, scene: Scene, config: SimConfig = SimConfig()) -> None:
-        self.scene, self.config = scene, config
+    """``render=False`` skips the camera (Obs.rgb / depth are None): for rollouts that only
+    need poses, such as writing the ``_gt`` files."""
+
+    def __init__(self, scene: Scene, config: SimConfig = SimConfig(), render: bool = True) -> None:
+        self.scene, self.config, self.render = scene, config, render
         self.nav = NavGrid(scene, config.agent_radius)
         self.renderer = Renderer(scene, config.camera)
         self._position: np.ndarray | None = None
@@ -44,7 +47,7 @@ class EmbeddedSimulator:
         return self._observe(collided)
 
     def _observe(self, collided: bool) -> Obs:
-        rgb, depth = self.renderer.render(self._position, self._heading)
+        rgb, depth = self.renderer.render(self._position, self._heading) if self.render else (None, None)
         return Obs(rgb, depth, self._position.copy(), self._heading, collided)
 
     def agent_state(self) -> tuple[np.ndarray, float]:

@@ -1,0 +1,34 @@
+"""Stored results: every file the suite writes goes through :func:`atomic_write`, so a
+process killed while writing leaves the old file or the new one, never a partial one; and
+every stage's inputs are identified by :func:`config_hash`."""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, is_dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+TMP_MARK = ".tmp"  # temp names: ".{name}.{pid}.tmp{suffix}"
+
+
+def atomic_write(path: str | Path, write: Callable[[Path], Any]) -> None:
+    """``write(tmp)`` then rename onto ``path``. The temp name keeps the suffix (np.savez
+    appends ``.npz`` to a name without it) and starts with a dot; see :func:`stale_temps`."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}{TMP_MARK}{path.suffix}")
+    write(tmp)
+    tmp.replace(path)
+
+
+def stale_temps(folder: Path) -> list[Path]:
+    """Temp files a killed :func:`atomic_write` left in ``folder``."""
+    return list(Path(folder).glob(f".*{TMP_MARK}*"))
+
+
+def config_hash(config: Any) -> str:
+    """16 hex digits identifying a (dataclass or JSON-able) configuration."""
+    data = asdict(config) if is_dataclass(config) else config
+    return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
