@@ -17,9 +17,12 @@ that can name a pixel is supervised by the same decision as the Pixel paradigm.
 """
 from __future__ import annotations
 
+import itertools
+from dataclasses import dataclass
+
 import numpy as np
 
-from g2p.canvas import Region, format_coordinate
+from g2p.canvas import Region, format_coordinate, parse_coordinate
 from g2p.labels import Action
 
 PARADIGMS = ("pixel", "one_action", "four_actions", "action_pixel_par", "action_pixel_seq")
@@ -51,3 +54,81 @@ def target_strings(region: np.ndarray, coord: np.ndarray, actions: np.ndarray) -
         "action_pixel_seq_1": [SELECT_PIXEL if f else w for f, w in zip(rgb, word)],
         "action_pixel_seq_2": [b if f else "" for f, b in zip(rgb, bare)],
     }
+
+
+# --- reading a model's answer ------------------------------------------------------------------
+WORD_ACTIONS = {w.lower(): a for a, w in ACTION_WORDS.items()}
+DIGIT = "0"
+"""In :func:`output_forms`, each ``0`` stands for any digit (constrained decoding's wildcard)."""
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What one answer means. Exactly one of ``coord`` (a canvas coordinate 000-999, whose region
+    the executor resolves), ``actions`` or ``select_pixel`` is set, unless ``failure`` names why
+    the text did not parse (``"empty"`` or ``"malformed"``); the caller counts failures and falls
+    back (never raised, so an episode always completes)."""
+
+    coord: tuple[int, int] | None = None
+    actions: tuple[Action, ...] = ()
+    select_pixel: bool = False
+    failure: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.failure is None
+
+
+def parse_output(paradigm: str, text: str, round: int = 1) -> Decision:
+    """Parse a model answer of ``paradigm`` (``round=2``: action_pixel_seq's pixel round)."""
+    _check_paradigm(paradigm, round)
+    if not isinstance(text, str) or not text.strip():
+        return Decision(failure="empty")
+    t = text.strip()
+    if paradigm == "pixel" or (paradigm == "action_pixel_seq" and round == 2):
+        return _coord(t)
+    words = [w.strip() for w in t.split(",")]
+    if paradigm == "one_action" or paradigm == "four_actions":
+        acts = tuple(WORD_ACTIONS.get(w.lower()) for w in words)
+        if len(acts) != (1 if paradigm == "one_action" else 4) or None in acts:
+            return Decision(failure="malformed")
+        return Decision(actions=acts)
+    head = words[0].lower()
+    if paradigm == "action_pixel_par" and head == "forward":
+        return _coord(t.split(",", 1)[1]) if len(words) == 3 else Decision(failure="malformed")
+    if paradigm == "action_pixel_seq" and head == SELECT_PIXEL.lower() and len(words) == 1:
+        return Decision(select_pixel=True)
+    act = WORD_ACTIONS.get(head)
+    if len(words) != 1 or act is None or act == Action.MOVE_FORWARD:
+        return Decision(failure="malformed")
+    return Decision(actions=(act,))
+
+
+def _coord(text: str) -> Decision:
+    try:
+        return Decision(coord=parse_coordinate(text))
+    except ValueError:
+        return Decision(failure="malformed")
+
+
+def output_forms(paradigm: str, round: int = 1) -> list[str]:
+    """Every answer shape of ``paradigm`` with each digit written ``0`` (:data:`DIGIT`): the
+    language that constrained decoding (:mod:`g2p.model.decode`) keeps the model inside."""
+    _check_paradigm(paradigm, round)
+    words = [ACTION_WORDS[a] for a in (Action.MOVE_FORWARD, Action.TURN_LEFT, Action.TURN_RIGHT, Action.STOP)]
+    if paradigm == "pixel":
+        return ["000, 000"]
+    if paradigm == "one_action":
+        return words
+    if paradigm == "four_actions":
+        return [",".join(c) for c in itertools.product(words, repeat=4)]
+    if paradigm == "action_pixel_par":
+        return ["Forward,000,000"] + words[1:]
+    return [SELECT_PIXEL] + words[1:] if round == 1 else ["000,000"]
+
+
+def _check_paradigm(paradigm: str, round: int) -> None:
+    if paradigm not in PARADIGMS:
+        raise ValueError(f"unknown paradigm {paradigm!r}; choose one of {', '.join(PARADIGMS)}")
+    if round not in ((1, 2) if paradigm == "action_pixel_seq" else (1,)):
+        raise ValueError(f"paradigm {paradigm!r} has no round {round}")

@@ -1,7 +1,12 @@
 """Shared scenes: an L-shaped corridor and an open floor, rendered exactly by WallWorld."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from g2p.data.corpus import build_corpus
+from g2p.data.episodes import split_path
+from g2p.data.generate import DatasetSpec, build_dataset, scenes_dir
 from g2p.geometry import Camera
 from g2p.labels import Action
 from g2p.sim.planar import WallWorld, dead_reckon
@@ -40,3 +45,18 @@ def open_floor_track(camera, actions, start=np.zeros(3), heading=0.0):
     """A track on an unbounded floor (no walls, ceiling at 2.5 m)."""
     p, h = dead_reckon(start, heading, actions)
     return Track(camera, p, h, WallWorld(np.zeros((0, 4))).render_depth(camera, p, h))
+
+
+# A small embedded R2R-like dataset and its train corpus, shared by the data and model tests.
+SMALL = dict(train_scenes=2, episodes_per_scene=2, val_seen_episodes=2, unseen_scenes=1, unseen_episodes_per_scene=2)
+
+
+@pytest.fixture(scope="session")
+def r2r(tmp_path_factory) -> Path:
+    return build_dataset(DatasetSpec(name="embedded_r2r", style="r2r", **SMALL), tmp_path_factory.mktemp("r2r"), progress=False)
+
+
+@pytest.fixture(scope="session")
+def corpus(r2r, tmp_path_factory):
+    out = tmp_path_factory.mktemp("corpus")
+    return build_corpus(split_path(r2r, "train"), scenes_dir(r2r), out, progress=False)

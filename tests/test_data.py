@@ -15,25 +15,12 @@ from g2p.data.corpus import CorpusConfig, build_corpus, load_frames
 from g2p.data.episodes import (EpisodeFormatError, heading_to_quaternion, load_split, quaternion_to_heading,
                                split_path, write_split)
 from g2p.data.generate import DatasetSpec, build_dataset, scenes_dir
+from tests.conftest import SMALL
 from g2p.data.rollout import oracle_rollout
 from g2p.labels import Action
 from g2p.paradigms import target_strings
 from g2p.sim import make_simulator
 from g2p.sim.habitat import BackendUnavailable
-
-SMALL = dict(train_scenes=2, episodes_per_scene=2, val_seen_episodes=2, unseen_scenes=1, unseen_episodes_per_scene=2)
-
-
-@pytest.fixture(scope="module")
-def r2r(tmp_path_factory) -> Path:
-    return build_dataset(DatasetSpec(name="embedded_r2r", style="r2r", **SMALL), tmp_path_factory.mktemp("r2r"), progress=False)
-
-
-@pytest.fixture(scope="module")
-def corpus(r2r, tmp_path_factory):
-    out = tmp_path_factory.mktemp("corpus")
-    return build_corpus(split_path(r2r, "train"), scenes_dir(r2r), out, progress=False)
-
 
 def test_same_spec_same_bytes(r2r, tmp_path):  # also: two worker processes give the bytes of one
     again = build_dataset(DatasetSpec(name="embedded_r2r", style="r2r", **SMALL), tmp_path, progress=False, workers=2)

@@ -192,9 +192,13 @@ def _build_episode(e: Episode, scenes_dir: str | Path, out: Path, config: Corpus
 def load_frames(npz: str | Path, steps) -> np.ndarray:
     """RGB frames ``(len(steps), H, W, 3)`` of one corpus episode."""
     with np.load(npz) as z:
-        blob, off, shape = z["frames"], z["offsets"], tuple(z["frame_shape"])
-        return np.stack([np.frombuffer(zlib.decompress(blob[off[s]:off[s + 1]].tobytes()), dtype=np.uint8).reshape(shape)
-                         for s in steps])
+        return np.stack([decode_frame(z["frames"], z["offsets"], z["frame_shape"], s) for s in steps])
+
+
+def decode_frame(frames: np.ndarray, offsets: np.ndarray, frame_shape: np.ndarray, step: int) -> np.ndarray:
+    """Frame ``step`` of an episode file's ``frames`` blob (each frame zlib-compressed alone)."""
+    raw = zlib.decompress(frames[offsets[step]:offsets[step + 1]].tobytes())
+    return np.frombuffer(raw, dtype=np.uint8).reshape(tuple(frame_shape))
 
 
 # --- files ------------------------------------------------------------------------------------

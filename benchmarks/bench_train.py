@@ -1,0 +1,66 @@
+"""Training throughput of the tiny model (one core, one thread), every sample 1 current + 8 history images.
+
+  loader_samples_per_s    samples assembled by CorpusDataset in one process (frames decoded, canvas,
+                          overlay, squaring + resize, tokenised prompt and flags)
+  train_steps_per_s       optimisation steps of the tiny model (batch 4): forward, loss, backward, AdamW
+  loader_to_step_ratio    loader_samples_per_s / (train_steps_per_s * batch): how many times faster one
+                          loader process feeds samples than the model consumes them (goal >= 5)
+"""
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from g2p.data.corpus import build_corpus
+from g2p.data.episodes import split_path
+from g2p.data.generate import DatasetSpec, build_dataset, scenes_dir
+from g2p.model.dataset import CorpusDataset
+from g2p.model.inputs import collate
+from g2p.model.losses import LossConfig, goal2pixel_loss
+from g2p.model.tokenizer import digit_token_ids, load_tokenizer
+from g2p.model.vlm import ModelConfig, load_model
+
+BATCH = 4
+
+
+def run() -> dict[str, tuple[float, str]]:
+    torch.set_num_threads(1)
+    tok, mc = load_tokenizer(), ModelConfig()
+    spec = DatasetSpec(train_scenes=2, episodes_per_scene=3, val_seen_episodes=1, unseen_scenes=1,
+                       unseen_episodes_per_scene=1)
+    with tempfile.TemporaryDirectory() as tmp:
+        root = build_dataset(spec, Path(tmp) / "data", progress=False)
+        corpus = build_corpus(split_path(root, "train"), scenes_dir(root), Path(tmp) / "corpus", progress=False)
+        full = CorpusDataset(corpus.root, tok, mc.input_config(), history="fixed_1")
+        rows = np.flatnonzero([len(h) >= 8 for h in full.table[full.column]])
+        data = CorpusDataset(corpus.root, tok, mc.input_config(), history="fixed_1", rows=rows)
+        t0 = time.perf_counter()
+        samples = [data[i] for i in range(len(data))]
+        loader = len(samples) / (time.perf_counter() - t0)
+    assert all(s.n_images == 9 for s in samples)
+    model = load_model(mc)
+    model.configure(freeze_vision=True, directive=True, trajectory=True)
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-3)
+    digits, batches = digit_token_ids(tok), [collate(samples[i:i + BATCH], tok.pad_token_id) for i in range(0, 48, BATCH)]
+
+    def step(b):
+        logits, targets, rows_ = model.answer_logits(b)
+        loss = goal2pixel_loss(logits, targets, rows_, digits, LossConfig())["loss"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    step(batches[0])  # warm-up
+    t0 = time.perf_counter()
+    for b in batches[1:]:
+        step(b)
+    steps = (len(batches) - 1) / (time.perf_counter() - t0)
+    return {
+        "loader_samples_per_s": (loader, "samples/s"),
+        "train_steps_per_s": (steps, "steps/s"),
+        "loader_to_step_ratio": (loader / (steps * BATCH), "x"),
+    }

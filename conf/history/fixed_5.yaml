@@ -1,0 +1,2 @@
+# Table 3a history strategy (g2p/history/, g2p/model/dataset.py)
+name: fixed_5

@@ -1,0 +1,72 @@
+"""Structured configs: the schema Hydra validates every composed config against.
+
+Each ablation axis of the paper is a config group under ``conf/`` whose options are YAML
+files; the dataclasses here give their fields and types, so a misspelt option
+(``model=tny``) or key (``train.lr=...``) fails at composition with Hydra's own message.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from hydra.core.config_store import ConfigStore
+
+from g2p.model.losses import LossConfig
+from g2p.model.vlm import ModelConfig
+
+
+@dataclass
+class Choice:
+    """A group whose option is just a name (``paradigm``, ``history``)."""
+
+    name: str = "???"
+
+
+@dataclass
+class EmbeddingConfig:
+    """``embedding=both|no_directive|no_trajectory`` (Table 3b)."""
+
+    name: str = "both"
+    directive: bool = True
+    trajectory: bool = True
+
+
+@dataclass
+class TrainSettings:
+    """Trainer knobs (the model preset carries the learning rate)."""
+
+    epochs: float = 1.0
+    max_steps: int = -1  # > 0 overrides epochs
+    batch_size: int = 4
+    grad_accum: int = 1
+    warmup_ratio: float = 0.03
+    weight_decay: float = 0.0
+    max_images: int = 8
+    save_steps: int = 100
+    save_total_limit: int = 2
+    logging_steps: int = 10
+    workers: int = 2
+    seed: int = 0
+    resume: bool = True
+    progress: bool = True
+    wandb: str = "offline"  # offline | online | disabled
+    wandb_project: str = "g2p"
+
+
+@dataclass
+class TrainConfig:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    embedding: EmbeddingConfig = field(default_factory=EmbeddingConfig)
+    paradigm: Choice = field(default_factory=Choice)
+    history: Choice = field(default_factory=Choice)
+    train: TrainSettings = field(default_factory=TrainSettings)
+    dataset: str = "embedded_r2r"
+    scale: str = "smoke"
+    runs: str = "runs"
+    corpus: str = "${runs}/data/${dataset}/${scale}/corpus/train"
+    out: str = "${runs}/train/${dataset}-${scale}/${model.name}-${paradigm.name}-${history.name}-${loss.name}-${embedding.name}"
+
+
+def register_configs() -> None:
+    cs = ConfigStore.instance()
+    cs.store(name="train_schema", node=TrainConfig)

@@ -1,0 +1,245 @@
+"""One model input, built the same way for training and for the agent (Sec. 3.3, App. A, App. B).
+
+A sample is a chat in InternVL3's Qwen2 ChatML format::
+
+    <|im_start|>user\\n{prompt}<|im_end|>\\n<|im_start|>assistant\\n{answer}<|im_end|>
+
+``{prompt}`` is the paradigm's versioned template (``prompts/{paradigm}.{version}.txt``; the
+pixel one is App. A verbatim) with the instruction, the history count and one ``<image>`` per
+image, current image first then the history latest first. Each ``<image>`` becomes
+``<img>`` + ``tokens_per_image`` x ``<IMG_CONTEXT>`` + ``</img>`` as InternVL's processor
+expands it. action_pixel_seq adds a second user turn (``prompts/action_pixel_seq_round2``)
+and answer when round 1 answered ``Select_Pixel``. Only answer tokens (and their
+``<|im_end|>``) carry labels.
+
+Images follow InternVL preprocessing with one tile per image: the current RGB is first placed
+on the directive canvas (:class:`g2p.canvas.Canvas`), every image is padded to a square
+(centred, black, so the square padding cannot be mistaken for the gray directive pads),
+resized bicubically to ``image_size`` and normalised with the ImageNet mean and std. History
+frames get the blue trajectory dots (:mod:`g2p.history.overlay`) unless the overlay is off.
+
+Semantic-token flags (Sec. 3.3.1): the vision tower turns an image into a
+``tokens_per_side`` x ``tokens_per_side`` grid of visual tokens in row-major order (patches
+merged 2x2 by pixel shuffle). A token is flagged *directive* if its cell of the square image
+overlaps a directive-region pixel of the current canvas, *trajectory* if it overlaps a pixel
+a trajectory dot touched on a history frame. Flags of a disabled embedding are all False.
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image
+
+from g2p.canvas import Canvas
+from g2p.history.overlay import DOT_RADIUS, draw_dots
+from g2p.model.tokenizer import IM_END, IM_START, IMAGE_TOKEN_ID, IMG_END, IMG_START
+from g2p.paradigms import PARADIGMS, SELECT_PIXEL
+
+PROMPTS = Path(__file__).parent / "prompts"
+IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
+IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
+SQUARE_FILL = 0
+IGNORE = -100  # label of tokens without loss (transformers' convention)
+DIRECTIVE, TRAJECTORY = 0, 1  # columns of the flag arrays
+HISTORY_SLOT = "<image> (latest), <image>, ...., <image>, <image> (oldest)"
+
+
+@dataclass(frozen=True)
+class InputConfig:
+    """How samples are rendered for one model and one ablation setting."""
+
+    paradigm: str = "pixel"
+    image_size: int = 448
+    patch_size: int = 14
+    downsample_ratio: float = 0.5
+    overlay: bool = True
+    directive_embedding: bool = True
+    trajectory_embedding: bool = True
+    prompt_version: str = "v1"
+    canvas: Canvas = field(default_factory=Canvas)
+    dot_radius: int = DOT_RADIUS
+
+    def __post_init__(self) -> None:
+        if self.paradigm not in PARADIGMS:
+            raise ValueError(f"unknown paradigm {self.paradigm!r}; choose one of {', '.join(PARADIGMS)}")
+        patches = self.image_size / self.patch_size
+        if patches != int(patches) or (patches * self.downsample_ratio) != int(patches * self.downsample_ratio):
+            raise ValueError(f"image_size {self.image_size} must be a multiple of patch_size {self.patch_size} "
+                             f"divided by downsample_ratio {self.downsample_ratio}")
+
+    @property
+    def tokens_per_side(self) -> int:
+        return int(self.image_size / self.patch_size * self.downsample_ratio)
+
+    @property
+    def tokens_per_image(self) -> int:
+        return self.tokens_per_side**2
+
+
+# --- prompt -----------------------------------------------------------------------------------
+@functools.cache
+def load_template(paradigm: str, version: str = "v1", round: int = 1) -> str:
+    name = f"{paradigm}_round2" if round == 2 else paradigm
+    path = PROMPTS / f"{name}.{version}.txt"
+    if not path.exists():
+        have = sorted(p.name for p in PROMPTS.glob("*.txt"))
+        raise FileNotFoundError(f"no prompt template {path.name} in {PROMPTS}; have {', '.join(have)}")
+    text = path.read_text().strip("\n")
+    if round == 1 and (text.count(HISTORY_SLOT) != 1 or text.replace(HISTORY_SLOT, "").count("<image>") != 1):
+        raise ValueError(f"{path} needs one current-image <image> and one history slot {HISTORY_SLOT!r}")
+    return text
+
+
+def render_prompt(template: str, instruction: str, n_history: int) -> str:
+    """Fill the template: the instruction, ``<N>``, and the history slot with ``n_history``
+    images latest first; with no history the history line is dropped."""
+    if n_history == 0:
+        body = "\n".join(line for line in template.split("\n") if HISTORY_SLOT not in line)
+    else:
+        slots = ["<image> (latest)"] + ["<image>"] * (n_history - 2) + ["<image> (oldest)"] if n_history > 1 \
+            else ["<image> (latest)"]
+        body = template.replace(HISTORY_SLOT, ", ".join(slots))
+    return body.replace("<N>", str(n_history)).replace("<Current Episode Instruction>", instruction.strip())
+
+
+# --- images -----------------------------------------------------------------------------------
+def preprocess(img: np.ndarray, image_size: int) -> tuple[np.ndarray, tuple[int, int, int]]:
+    """Pad ``(H, W, 3)`` uint8 to a centred square, resize, normalise: ``(3, S, S)`` float32,
+    and ``(side, dx, dy)``: the square's side and where the image's top-left went in it."""
+    h, w = img.shape[:2]
+    side, dx, dy = square_placement(h, w)
+    sq = np.full((side, side, 3), SQUARE_FILL, dtype=np.uint8)
+    sq[dy:dy + h, dx:dx + w] = img
+    if side != image_size:
+        sq = np.asarray(Image.fromarray(sq).resize((image_size, image_size), Image.BICUBIC))
+    x = (sq.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
+    return x.transpose(2, 0, 1), (side, dx, dy)
+
+
+def square_placement(height: int, width: int) -> tuple[int, int, int]:
+    """``(side, dx, dy)`` of an image centred on its padded square."""
+    side = max(height, width)
+    return side, (side - width) // 2, (side - height) // 2
+
+
+def token_flags(mask: np.ndarray, placement: tuple[int, int, int], tokens_per_side: int) -> np.ndarray:
+    """``(tokens_per_side**2,)`` bool: visual tokens whose square-image cell contains a True
+    pixel of ``mask (H, W)`` (the image before squaring, placed by :func:`preprocess`)."""
+    side, dx, dy = placement
+    rows, cols = np.nonzero(mask)
+    g = tokens_per_side
+    out = np.zeros(g * g, dtype=bool)
+    out[((rows + dy) * g // side) * g + (cols + dx) * g // side] = True
+    return out
+
+
+@functools.cache
+def directive_flags(canvas: Canvas, tokens_per_side: int) -> np.ndarray:
+    """Directive-token flags of the current image: fixed by the canvas geometry, so computed once."""
+    flags = token_flags(canvas.directive_mask(), square_placement(canvas.height, canvas.width), tokens_per_side)
+    flags.setflags(write=False)
+    return flags
+
+
+# --- one sample -------------------------------------------------------------------------------
+@dataclass
+class Encoded:
+    """One tokenised sample: ``input_ids``/``labels (L,)``, ``pixel_values (N, 3, S, S)``,
+    ``image_flags (N, tokens_per_image, 2)`` (directive, trajectory)."""
+
+    input_ids: np.ndarray
+    labels: np.ndarray
+    pixel_values: np.ndarray
+    image_flags: np.ndarray
+
+    @property
+    def n_images(self) -> int:
+        return len(self.pixel_values)
+
+
+def encode(tok, cfg: InputConfig, instruction: str, current: np.ndarray, history: list[np.ndarray],
+           dots: list[np.ndarray], answers: tuple[str, ...] = (), generate: bool = False) -> Encoded:
+    """Encode one decision step.
+
+    ``current`` is the ``(H, W, 3)`` RGB observation, ``history`` the history frames latest
+    first and ``dots`` their trajectory pixels ``(N_k, 2)``. ``answers`` are the assistant
+    turns (training targets, or round 1's answer when generating round 2); ``generate`` ends
+    the chat with an open assistant turn for the model to complete.
+    """
+    if len(dots) != len(history):
+        raise ValueError(f"need one dot array per history frame, got {len(dots)} for {len(history)} frames")
+    g = cfg.tokens_per_side
+    images, flags = [], []
+    x, _ = preprocess(cfg.canvas.pad(current), cfg.image_size)
+    f = np.zeros((g * g, 2), dtype=bool)
+    if cfg.directive_embedding:
+        f[:, DIRECTIVE] = directive_flags(cfg.canvas, g)
+    images.append(x), flags.append(f)
+    for frame, d in zip(history, dots):
+        drawn, touched = draw_dots(frame, d, cfg.dot_radius) if cfg.overlay else (frame, None)
+        x, placement = preprocess(drawn, cfg.image_size)
+        f = np.zeros((g * g, 2), dtype=bool)
+        if cfg.trajectory_embedding and touched is not None:
+            f[:, TRAJECTORY] = token_flags(touched, placement, g)
+        images.append(x), flags.append(f)
+
+    prompt = render_prompt(load_template(cfg.paradigm, cfg.prompt_version), instruction, len(history))
+    users = [prompt]
+    if cfg.paradigm == "action_pixel_seq" and (answers[:1] == (SELECT_PIXEL,) and (len(answers) > 1 or generate)):
+        users.append(load_template(cfg.paradigm, cfg.prompt_version, round=2))
+    if len(answers) != len(users) - int(generate):
+        raise ValueError(f"{cfg.paradigm}: {len(answers)} answers for {len(users)} user turns (generate={generate})")
+    ids, labels = [], []
+
+    def add(text: str, supervised: bool) -> None:
+        t = _tokens(tok, text)
+        ids.extend(t), labels.extend(t if supervised else [IGNORE] * len(t))
+
+    for i, user in enumerate(users):
+        add(f"{IM_START}user\n{_expand_images(user)}{IM_END}\n{IM_START}assistant\n", False)
+        if i < len(answers):
+            add(f"{answers[i]}{IM_END}", True)
+            if i + 1 < len(users):
+                add("\n", False)
+    input_ids = _insert_image_tokens(np.array(ids, dtype=np.int64), tok, cfg.tokens_per_image, len(images))
+    lab = np.full(len(input_ids), IGNORE, dtype=np.int64)
+    text_pos = input_ids != IMAGE_TOKEN_ID
+    lab[text_pos] = labels
+    return Encoded(input_ids, lab, np.stack(images), np.stack(flags))
+
+
+def _expand_images(text: str) -> str:
+    return text.replace("<image>", f"{IMG_START}{IMG_END}")
+
+
+def _tokens(tok, text: str) -> list[int]:
+    return tok(text, add_special_tokens=False)["input_ids"]
+
+
+def _insert_image_tokens(ids: np.ndarray, tok, per_image: int, n_images: int) -> np.ndarray:
+    starts = np.flatnonzero(ids == tok.convert_tokens_to_ids(IMG_START))
+    if len(starts) != n_images:
+        raise ValueError(f"prompt has {len(starts)} <image> slots for {n_images} images")
+    return np.insert(ids, np.repeat(starts + 1, per_image), IMAGE_TOKEN_ID)
+
+
+# --- batches ----------------------------------------------------------------------------------
+def collate(samples: list[Encoded], pad_id: int, left_pad: bool = False) -> dict[str, torch.Tensor]:
+    """Pad to one batch (right padding for training, left for generation). Images of all
+    samples are concatenated in order, matching the order of their tokens in the batch."""
+    n = max(len(s.input_ids) for s in samples)
+    ids = np.full((len(samples), n), pad_id, dtype=np.int64)
+    labels = np.full((len(samples), n), IGNORE, dtype=np.int64)
+    mask = np.zeros((len(samples), n), dtype=np.int64)
+    for i, s in enumerate(samples):
+        sl = slice(n - len(s.input_ids), n) if left_pad else slice(0, len(s.input_ids))
+        ids[i, sl], labels[i, sl], mask[i, sl] = s.input_ids, s.labels, 1
+    return {
+        "input_ids": torch.from_numpy(ids), "labels": torch.from_numpy(labels), "attention_mask": torch.from_numpy(mask),
+        "pixel_values": torch.from_numpy(np.concatenate([s.pixel_values for s in samples])),
+        "image_flags": torch.from_numpy(np.concatenate([s.image_flags.reshape(-1, 2) for s in samples])),
+    }

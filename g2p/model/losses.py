@@ -1,0 +1,87 @@
+"""The Goal2Pixel training objective (Sec. 3.3.2, App. E).
+
+``L = L_CE + lambda_num * L_num + lambda_ang * L_ang`` with, from the logits ``z_k`` of the
+six digit positions of ``"XXX, YYY"`` restricted to the ten digit tokens,
+
+* ``pi_k = softmax(z_k)``, ``d_k = sum_d d * pi_k(d)`` (Eq. 1),
+* ``u = 100 d_1 + 10 d_2 + d_3``, ``v = 100 d_4 + 10 d_5 + d_6`` (Eq. 2), normalised by 999,
+* ``L_num = ||(u_n, v_n)^ - (u_n, v_n)||_1`` and
+  ``L_ang = 1 - cos(theta^ - theta)``, ``theta = atan2(v_0 - v_n, u_n - u_0)`` from the
+  bottom-centre anchor ``(u_0, v_0) = (0.5, 1.0)`` (Eq. 3).
+
+``L_CE`` is the token-level cross-entropy over every answer token. The auxiliary terms apply
+to every sample whose answer holds a coordinate (exactly six digit tokens: the pixel
+paradigm, ``Forward,XXX,YYY`` and action_pixel_seq's second round), averaged over those
+samples; action-only answers train with ``L_CE`` alone.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+ANCHOR = (0.5, 1.0)
+COORD_SCALE = 999.0
+PLACE = torch.tensor([100.0, 10.0, 1.0])
+
+
+@dataclass
+class LossConfig:
+    """``loss=full|no_angular|no_numeric`` (Table 3b); weights of App. B."""
+
+    name: str = "full"
+    num_weight: float = 0.3
+    ang_weight: float = 0.03
+
+
+def soft_coordinate(z: torch.Tensor) -> torch.Tensor:
+    """``z (K, 6, 10)`` digit logits -> ``(K, 2)`` soft ``(u, v)`` in 0-999 (Eq. 1-2)."""
+    d = (z.float().softmax(-1) * torch.arange(10.0, device=z.device)).sum(-1)
+    return (d.view(-1, 2, 3) * PLACE.to(z.device)).sum(-1)
+
+
+def direction(uv_n: torch.Tensor) -> torch.Tensor:
+    """Egocentric direction of normalised pixels ``(K, 2)`` from the anchor (Eq. 3's theta)."""
+    return torch.atan2(ANCHOR[1] - uv_n[:, 1], uv_n[:, 0] - ANCHOR[0])
+
+
+def numeric_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Per-sample L1 distance of normalised coordinates ``(K, 2)`` (in 0-999 units in)."""
+    return ((pred - target) / COORD_SCALE).abs().sum(-1)
+
+
+def angular_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Per-sample ``1 - cos(theta^ - theta)`` of coordinates ``(K, 2)`` in 0-999 units."""
+    return 1 - torch.cos(direction(pred / COORD_SCALE) - direction(target / COORD_SCALE))
+
+
+def coordinate_digits(logits: torch.Tensor, targets: torch.Tensor, rows: torch.Tensor, digit_ids: list[int]):
+    """From answer-position logits ``(M, V)``, their targets and sample rows, pick the samples
+    whose answer has exactly six digit tokens: ``(z (K, 6, 10), gt (K, 2) in 0-999)``."""
+    ids = torch.tensor(digit_ids, device=targets.device)
+    lookup = torch.full((logits.shape[-1],), -1, device=targets.device)
+    lookup[ids] = torch.arange(10, device=targets.device)
+    value = lookup[targets]
+    is_digit = value >= 0
+    counts = torch.bincount(rows[is_digit], minlength=int(rows.max()) + 1 if len(rows) else 0)
+    sel = is_digit & (counts[rows] == 6)
+    z = logits[sel][:, ids].view(-1, 6, 10)
+    gt = (value[sel].view(-1, 2, 3).float() * PLACE.to(targets.device)).sum(-1)
+    return z, gt
+
+
+def goal2pixel_loss(logits: torch.Tensor, targets: torch.Tensor, rows: torch.Tensor, digit_ids: list[int],
+                    cfg: LossConfig) -> dict[str, torch.Tensor]:
+    """The objective and its parts: ``loss``, ``ce``, ``num``, ``ang`` and ``coord_samples``."""
+    ce = F.cross_entropy(logits.float(), targets)
+    z, gt = coordinate_digits(logits, targets, rows, digit_ids)
+    zero = ce.new_zeros(())
+    if len(z):
+        pred = soft_coordinate(z)
+        num, ang = numeric_loss(pred, gt).mean(), angular_loss(pred, gt).mean()
+    else:
+        num, ang = zero, zero
+    loss = ce + cfg.num_weight * num + cfg.ang_weight * ang
+    return {"loss": loss, "ce": ce.detach(), "num": num.detach(), "ang": ang.detach(),
+            "coord_samples": torch.tensor(float(len(z)))}

@@ -1,0 +1,142 @@
+"""The Goal2Pixel VLM: InternVL3 with visual semantic embeddings (Sec. 3.3.1, App. B).
+
+:class:`Goal2PixelVLM` *is* a ``transformers.InternVLForConditionalGeneration`` (so real
+InternVL3 ``-hf`` checkpoints load into it, and ``save_pretrained`` / ``from_pretrained``
+round-trip it) with two extra learnable vectors in the language model's width: the
+*directive* embedding, added to the visual tokens of the current image that overlap a
+directive region, and the *trajectory* embedding, added to history-image tokens that contain
+trajectory dots (:mod:`g2p.model.inputs` computes which). Both start at zero, so a freshly
+loaded checkpoint behaves exactly like InternVL3. They act wherever visual tokens are
+embedded, i.e. in training and in generation alike (:meth:`Goal2PixelVLM.embed`).
+
+Presets (``conf/model/*.yaml``):
+
+============  ===============================================================  ==========
+``tiny``      built offline by :func:`tiny_config`: 2-layer ViT (hidden 64, patch  CPU tests,
+              14, 112 px -> 16 tokens per image), 2-layer Qwen2 (hidden 128, GQA    laptop runs
+              4/2 heads); 0.68 M parameters besides the 19.4 M of (tied) token
+              embeddings; the real 151,674-token vocabulary
+``internvl3_2b``  ``OpenGVLab/InternVL3-2B-hf`` (or a local copy): 448 px, 256       cluster
+              tokens per image, vision encoder frozen, LLM + projector trained, bf16
+``internvl3_8b``  ``OpenGVLab/InternVL3-8B-hf``, likewise                          cluster
+============  ===============================================================  ==========
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torch import nn
+from transformers import InternVLConfig, InternVLForConditionalGeneration
+from transformers import initialization as init
+
+from g2p.model.inputs import DIRECTIVE, IGNORE, TRAJECTORY, InputConfig
+from g2p.model.tokenizer import IMAGE_TOKEN_ID, VOCAB_SIZE
+
+
+@dataclass
+class ModelConfig:
+    """A model preset (``conf/model``). ``path`` is a local folder or hub id of an InternVL3
+    ``-hf`` checkpoint; ``None`` builds the tiny architecture from :func:`tiny_config` with
+    random weights. ``lr`` is the preset's learning rate, ``deepspeed`` its ZeRO config."""
+
+    name: str = "tiny"
+    path: str | None = None
+    image_size: int = 112
+    patch_size: int = 14
+    freeze_vision: bool = True
+    dtype: str = "float32"
+    lr: float = 1e-3
+    deepspeed: str | None = None
+
+    def input_config(self, **kw) -> InputConfig:
+        return InputConfig(image_size=self.image_size, patch_size=self.patch_size, **kw)
+
+
+def tiny_config(image_size: int = 112, patch_size: int = 14) -> InternVLConfig:
+    """The InternVL3 architecture at toy width (see the module table)."""
+    vision = dict(hidden_size=64, num_hidden_layers=2, num_attention_heads=2, intermediate_size=256,
+                  image_size=image_size, patch_size=patch_size)
+    text = dict(model_type="qwen2", vocab_size=VOCAB_SIZE, hidden_size=128, num_hidden_layers=2,
+                num_attention_heads=4, num_key_value_heads=2, intermediate_size=512, max_position_embeddings=8192,
+                tie_word_embeddings=True)
+    tokens = (image_size // patch_size // 2) ** 2
+    return InternVLConfig(vision_config=vision, text_config=text, image_token_id=IMAGE_TOKEN_ID,
+                          image_seq_length=tokens, tie_word_embeddings=True)
+
+
+class SemanticEmbeddings(nn.Module):
+    """The learnable directive and trajectory embeddings of Sec. 3.3.1."""
+
+    def __init__(self, hidden: int) -> None:
+        super().__init__()
+        self.directive = nn.Parameter(torch.zeros(hidden))
+        self.trajectory = nn.Parameter(torch.zeros(hidden))
+
+    def forward(self, flags: torch.Tensor) -> torch.Tensor:
+        """``flags (N, 2)`` bool -> the ``(N, hidden)`` offsets to add to those visual tokens."""
+        f = flags.to(self.directive.dtype)
+        return f[:, DIRECTIVE:DIRECTIVE + 1] * self.directive + f[:, TRAJECTORY:TRAJECTORY + 1] * self.trajectory
+
+
+class Goal2PixelVLM(InternVLForConditionalGeneration):
+    def __init__(self, config: InternVLConfig) -> None:
+        super().__init__(config)
+        self.semantic = SemanticEmbeddings(config.text_config.hidden_size)
+        self.post_init()
+
+    def _init_weights(self, module: nn.Module) -> None:
+        super()._init_weights(module)
+        if isinstance(module, SemanticEmbeddings):  # also for checkpoints that lack them
+            init.zeros_(module.directive)
+            init.zeros_(module.trajectory)
+
+    def configure(self, freeze_vision: bool, directive: bool, trajectory: bool) -> None:
+        """Which parameters train: the vision tower unless frozen (App. B freezes it), and each
+        semantic embedding only when its ablation switch is on."""
+        self.model.vision_tower.requires_grad_(not freeze_vision)
+        self.semantic.directive.requires_grad_(directive)
+        self.semantic.trajectory.requires_grad_(trajectory)
+
+    def embed(self, input_ids: torch.Tensor, pixel_values: torch.Tensor, image_flags: torch.Tensor) -> torch.Tensor:
+        """Token embeddings with every ``<IMG_CONTEXT>`` replaced by its visual token plus its
+        semantic embeddings. Images (and ``image_flags`` rows) are in the order their tokens
+        appear in the row-major flattened batch (:func:`g2p.model.inputs.collate`)."""
+        embeds = self.get_input_embeddings()(input_ids)
+        feats = self.get_image_features(pixel_values=pixel_values.to(self.dtype)).pooler_output
+        feats = feats.reshape(-1, feats.shape[-1]) + self.semantic(image_flags)
+        slots = input_ids == self.config.image_token_id
+        if int(slots.sum()) != len(feats):
+            raise ValueError(f"{int(slots.sum())} image-token slots for {len(feats)} visual tokens; the prompt and the "
+                             f"model's image size disagree")
+        return embeds.masked_scatter(slots.unsqueeze(-1), feats.to(embeds.dtype))
+
+    def answer_logits(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Next-token logits at every supervised position only (the vocabulary is 151k wide,
+        so full-sequence logits are never formed): ``(logits (M, V), targets (M,), row (M,))``."""
+        hidden = self.model.language_model(inputs_embeds=self.embed(batch["input_ids"], batch["pixel_values"],
+                                                                    batch["image_flags"]),
+                                           attention_mask=batch["attention_mask"]).last_hidden_state
+        labels = batch["labels"][:, 1:]
+        where = labels != IGNORE
+        rows = torch.arange(len(labels), device=labels.device)[:, None].expand_as(labels)[where]
+        return self.lm_head(hidden[:, :-1][where]), labels[where], rows
+
+
+def load_model(cfg: ModelConfig, seed: int = 0) -> Goal2PixelVLM:
+    """Build (tiny) or load (checkpoint) the model of a preset; a checkpoint written by
+    ``save_pretrained`` of a Goal2Pixel run loads the same way."""
+    dtype = getattr(torch, cfg.dtype)
+    if cfg.path is None:
+        torch.manual_seed(seed)
+        return Goal2PixelVLM(tiny_config(cfg.image_size, cfg.patch_size)).to(dtype)
+    src = Path(cfg.path)
+    if src.is_absolute() and not (src / "config.json").exists():
+        raise FileNotFoundError(f"model.path={cfg.path} has no config.json; point it at an InternVL3 -hf checkpoint "
+                                f"folder (or a hub id such as OpenGVLab/InternVL3-2B-hf where the hub is reachable)")
+    model = Goal2PixelVLM.from_pretrained(cfg.path, dtype=dtype)
+    if model.config.vision_config.image_size[0] != cfg.image_size:
+        raise ValueError(f"checkpoint {cfg.path} uses {model.config.vision_config.image_size[0]} px images but the "
+                         f"preset says model.image_size={cfg.image_size}")
+    return model

@@ -1,0 +1,196 @@
+"""Fine-tune the Goal2Pixel VLM on a corpus (Sec. 4.1, App. B). Hydra entry point::
+
+    python -m g2p.train                                   # tiny model, smoke R2R-like corpus
+    python -m g2p.train model=internvl3_2b dataset=... scale=paper train.batch_size=1 train.grad_accum=4
+    python -m g2p.train loss=no_angular embedding=no_directive history=uniform paradigm=one_action
+
+Built on transformers' ``Trainer``: AdamW, cosine schedule with 3% linear warm-up, gradient
+accumulation, bf16 and DeepSpeed ZeRO-3 when the preset asks and a GPU is there, checkpoints
+every ``train.save_steps`` with optimizer, scheduler and RNG state. One optimisation step is
+:meth:`Goal2PixelTrainer.compute_loss`: answer-position logits -> :func:`goal2pixel_loss`.
+
+Resuming: rerunning the same command continues from the newest *complete* checkpoint in the
+run folder (one whose ``trainer_state.json``, written last, exists), to the same weights an
+uninterrupted run reaches; a finished run (``train_record.json`` with the same config hash)
+is not redone. The record holds wall-clock, device-hours (the paper's "Train T"), samples,
+images and image tokens seen, the loss parts, the config and the final checkpoint path.
+Logs go to wandb, offline by default (``wandb sync`` later), and the console progress bar.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import hydra
+import torch
+from omegaconf import OmegaConf
+from transformers import Trainer, TrainerCallback, TrainingArguments
+from transformers.trainer_callback import ExportableState
+
+from g2p.config import TrainConfig, register_configs
+from g2p.model.dataset import CorpusDataset, history_option
+from g2p.model.inputs import collate
+from g2p.model.losses import goal2pixel_loss
+from g2p.model.tokenizer import digit_token_ids, load_tokenizer
+from g2p.model.vlm import load_model
+from g2p.results import atomic_write, config_hash
+
+log = logging.getLogger(__name__)
+RECORD = "train_record.json"
+FINAL = "model"
+_CKPT = re.compile(r"^checkpoint-(\d+)$")
+
+
+class Tally(TrainerCallback, ExportableState):
+    """Running totals that survive a resume (saved inside ``trainer_state.json``)."""
+
+    def __init__(self) -> None:
+        self.wall_s, self.samples, self.images, self.image_tokens = 0.0, 0, 0, 0
+        self._since = time.time()
+
+    def elapsed(self) -> float:
+        return self.wall_s + time.time() - self._since
+
+    def state(self) -> dict:
+        return {"args": {}, "attributes": {"wall_s": self.elapsed(), "samples": self.samples, "images": self.images,
+                                           "image_tokens": self.image_tokens}}
+
+
+class Goal2PixelTrainer(Trainer):
+    def __init__(self, *args, loss_cfg, digit_ids: list[int], tokens_per_image: int, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.loss_cfg, self.digit_ids, self.tokens_per_image = loss_cfg, digit_ids, tokens_per_image
+        self._window = self._new_window()
+
+    @property
+    def tally(self) -> Tally:  # the Trainer swaps in a restored instance on resume
+        return next(c for c in self.callback_handler.callbacks if isinstance(c, Tally))
+
+    def compute_loss(self, model, inputs, return_outputs=False, num_items_in_batch=None):
+        logits, targets, rows = model.answer_logits(inputs)
+        parts = goal2pixel_loss(logits, targets, rows, self.digit_ids, self.loss_cfg)
+        n, images = len(inputs["input_ids"]), len(inputs["pixel_values"])
+        t, w = self.tally, self._window
+        t.samples, t.images, t.image_tokens = t.samples + n, t.images + images, t.image_tokens + images * self.tokens_per_image
+        for k in ("ce", "num", "ang"):
+            w[k] += float(parts[k])
+        w["batches"], w["samples"], w["images"] = w["batches"] + 1, w["samples"] + n, w["images"] + images
+        return (parts["loss"], parts) if return_outputs else parts["loss"]
+
+    def log(self, logs: dict[str, float], start_time: float | None = None) -> None:
+        w = self._window
+        if "loss" in logs and w["batches"]:
+            logs.update({f"loss_{k}": w[k] / w["batches"] for k in ("ce", "num", "ang")})
+            logs["samples_per_s"] = w["samples"] / max(time.time() - w["t0"], 1e-9)
+            logs["images_per_sample"] = w["images"] / w["samples"]
+            self._window = self._new_window()
+        super().log(logs, start_time)
+
+    def _load_from_checkpoint(self, resume_from_checkpoint: str, model=None) -> None:
+        """transformers 5 saves InternVL weights under the original checkpoints' key names, but
+        its Trainer reloads the file raw with ``strict=False``, silently skipping the whole
+        language model (found by the exact-resume test). Load through ``from_pretrained``,
+        which maps the names, and strictly."""
+        if self.is_deepspeed_enabled or self.is_fsdp_enabled:
+            return super()._load_from_checkpoint(resume_from_checkpoint, model)
+        target = model if model is not None else self.model
+        saved = type(target).from_pretrained(resume_from_checkpoint, dtype=target.dtype)
+        target.load_state_dict(saved.state_dict(), strict=True)
+
+    @staticmethod
+    def _new_window() -> dict:
+        return {"ce": 0.0, "num": 0.0, "ang": 0.0, "batches": 0, "samples": 0, "images": 0, "t0": time.time()}
+
+
+def last_checkpoint(out: Path) -> Path | None:
+    """Newest complete checkpoint; incomplete ones (killed mid-save) are removed, and said so."""
+    found = sorted((int(m.group(1)), p) for p in out.glob("checkpoint-*") if (m := _CKPT.match(p.name)) and p.is_dir())
+    for _, p in reversed(found):
+        if (p / "trainer_state.json").exists():
+            return p
+        log.warning("removing incomplete checkpoint %s (no trainer_state.json: the run was killed while saving)", p)
+        shutil.rmtree(p)
+    return None
+
+
+def train(cfg: TrainConfig) -> dict:
+    """Train one configuration to ``cfg.out``; return its record (also ``cfg.out/train_record.json``)."""
+    out = Path(cfg.out)
+    key = config_hash(asdict(cfg))
+    record_file = out / RECORD
+    if record_file.exists() and (done := json.loads(record_file.read_text())).get("config_hash") == key:
+        log.info("already trained: %s", record_file)
+        return done
+    s = cfg.train
+    column, overlay = history_option(cfg.history.name)
+    tok = load_tokenizer()
+    icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=overlay, directive_embedding=cfg.embedding.directive,
+                                  trajectory_embedding=cfg.embedding.trajectory)
+    data = CorpusDataset(cfg.corpus, tok, icfg, cfg.history.name, s.max_images)
+    model = load_model(cfg.model, s.seed)
+    model.configure(cfg.model.freeze_vision, cfg.embedding.directive, cfg.embedding.trajectory)
+    out.mkdir(parents=True, exist_ok=True)
+    resume = last_checkpoint(out) if s.resume else None
+    os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")  # DataLoader workers fork after tokenising
+    if s.wandb != "disabled":
+        os.environ.update(WANDB_MODE=s.wandb, WANDB_DIR=str(out), WANDB_PROJECT=s.wandb_project, WANDB_SILENT="true")
+    gpu = torch.cuda.is_available()
+    args = TrainingArguments(
+        output_dir=str(out), run_name=out.name, per_device_train_batch_size=s.batch_size,
+        gradient_accumulation_steps=s.grad_accum, learning_rate=cfg.model.lr, lr_scheduler_type="cosine",
+        warmup_steps=s.warmup_ratio, weight_decay=s.weight_decay, optim="adamw_torch", num_train_epochs=s.epochs,
+        max_steps=s.max_steps, logging_steps=s.logging_steps, save_steps=s.save_steps, save_total_limit=s.save_total_limit,
+        seed=s.seed, data_seed=s.seed, dataloader_num_workers=s.workers, dataloader_pin_memory=gpu,
+        bf16=gpu and cfg.model.dtype == "bfloat16", deepspeed=cfg.model.deepspeed if gpu else None,
+        report_to=["wandb"] if s.wandb != "disabled" else "none", remove_unused_columns=False,
+        restore_callback_states_from_checkpoint=True, disable_tqdm=not s.progress,
+    )
+    trainer = Goal2PixelTrainer(
+        model=model, args=args, train_dataset=data, callbacks=[Tally()],
+        data_collator=lambda samples: collate(samples, tok.pad_token_id), loss_cfg=cfg.loss,
+        digit_ids=digit_token_ids(tok), tokens_per_image=icfg.tokens_per_image,
+    )
+    if resume is not None:
+        log.info("resuming from %s", resume)
+    result = trainer.train(resume_from_checkpoint=str(resume) if resume is not None else None)
+    trainer.save_model(str(out / FINAL))
+    tok.save_pretrained(out / FINAL)
+    t = trainer.tally
+    devices = max(args.world_size, 1)
+    history = [h for h in trainer.state.log_history if "loss_ce" in h]
+    record = {
+        "stage": "train", "status": "complete", "config_hash": key, "config": asdict(cfg),
+        "checkpoint": str(out / FINAL), "corpus": _corpus_identity(Path(cfg.corpus)), "resumed_from": str(resume) if resume else None,
+        "steps": trainer.state.global_step, "train_loss": result.training_loss,
+        "last_log": history[-1] if history else None,
+        "wall_s": t.elapsed(), "device": torch.cuda.get_device_name(0) if gpu else "cpu", "devices": devices,
+        "device_hours": t.elapsed() * devices / 3600, "samples_seen": t.samples, "images_seen": t.images,
+        "image_tokens_seen": t.image_tokens, "images_per_sample": t.images / max(t.samples, 1),
+    }
+    atomic_write(record_file, lambda p: p.write_text(json.dumps(record, indent=1, default=str)))
+    return record
+
+
+def _corpus_identity(corpus: Path) -> dict:
+    manifest = json.loads((corpus / "corpus.json").read_text()) if (corpus / "corpus.json").exists() else {}
+    return {"path": str(corpus), "fingerprint": manifest.get("fingerprint"), "episodes_sha256": manifest.get("episodes_sha256")}
+
+
+register_configs()
+
+
+@hydra.main(config_path="../conf", config_name="train", version_base="1.3")
+def main(cfg) -> None:
+    record = train(OmegaConf.to_object(cfg))
+    print(f"trained {record['steps']} steps in {record['wall_s']:.1f} s ({record['device_hours']:.4f} device-hours); "
+          f"checkpoint {record['checkpoint']}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,350 @@
+"""The VLM adapter: tokenizer, prompt, inputs and semantic-token flags, losses, decoding, training."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
+from safetensors.torch import load_file
+from transformers import InternVLForConditionalGeneration
+
+from g2p.canvas import Canvas
+from g2p.model.dataset import CorpusDataset
+from g2p.model.decode import OutputGrammar, greedy
+from g2p.model.inputs import (DIRECTIVE, IGNORE, TRAJECTORY, InputConfig, collate, encode, load_template, preprocess,
+                              render_prompt, token_flags)
+from g2p.model.losses import (LossConfig, angular_loss, coordinate_digits, goal2pixel_loss, numeric_loss,
+                              soft_coordinate)
+from g2p.model.tokenizer import IMAGE_TOKEN_ID, VOCAB_SIZE, digit_token_ids, load_tokenizer
+from g2p.model.vlm import Goal2PixelVLM, ModelConfig, load_model, tiny_config
+from g2p.paradigms import PARADIGMS, parse_output
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def tok():
+    return load_tokenizer()
+
+
+@pytest.fixture(scope="module")
+def tiny_input():
+    return ModelConfig().input_config()
+
+
+def _rgb(seed=0, shape=(256, 256, 3)):
+    return np.random.default_rng(seed).integers(0, 255, shape, dtype=np.uint8)
+
+
+# --- tokenizer and prompt ---------------------------------------------------------------------
+def test_tokenizer_matches_qwen2_and_internvl3_ids(tok):
+    assert len(tok) == VOCAB_SIZE == 151674
+    assert tok("Hello world")["input_ids"] == [9707, 1879]  # Qwen2's ids
+    assert digit_token_ids(tok) == list(range(15, 25))
+    assert tok("987, 050")["input_ids"] == [24, 23, 22, 11, 220, 15, 20, 15]  # single digits, ',', ' '
+    assert tok.convert_tokens_to_ids(["<|im_start|>", "<|im_end|>", "<img>", "</img>", "<IMG_CONTEXT>"]) == \
+        [151644, 151645, 151665, 151666, IMAGE_TOKEN_ID]
+    assert tok.eos_token_id == 151645
+
+
+def test_pixel_prompt_is_appendix_a_verbatim():
+    t = load_template("pixel")
+    for sentence in (
+        "You are an indoor navigation agent following a language instruction.",
+        "Use the following exact coordinates for special actions: TURN_LEFT = (000, 500), TURN_RIGHT = (999, 500), "
+        "and STOP = (500, 999).",
+        "If the agent is within 1.5 meters of the destination, output the STOP coordinate on the bottom auxiliary "
+        "directive regions.",
+        "Output: A pixel coordinate pair in the format XXX, YYY.",
+    ):
+        assert sentence in t
+
+
+def test_prompt_history_slots():
+    t = load_template("pixel")
+    none = render_prompt(t, " go left ", 0)
+    assert none.count("<image>") == 1 and "History images" not in none and "Instruction: go left\n" in none
+    one = render_prompt(t, "x", 1)
+    assert one.count("<image>") == 2 and "<image> (latest)." in one and "Previous 1 egocentric" in one
+    four = render_prompt(t, "x", 4)
+    assert "<image> (latest), <image>, <image>, <image> (oldest)." in four
+    for p in PARADIGMS:
+        assert render_prompt(load_template(p), "x", 3).count("<image>") == 4
+
+
+# --- images and semantic-token flags ----------------------------------------------------------
+def test_directive_tokens_of_the_padded_canvas():
+    canvas = Canvas()  # 320 x 262: pads x < 32, x >= 288, rows >= 256; squared with 29 rows above
+    _, placement = preprocess(canvas.pad(_rgb()), 112)
+    assert placement == (320, 0, 29)
+    got = np.flatnonzero(token_flags(canvas.directive_mask(), placement, 4))
+    assert got.tolist() == [0, 3, 4, 7, 8, 11, 12, 13, 14, 15]  # columns 0 and 3, and row 3 (stop rows 285-290)
+    grid = token_flags(canvas.directive_mask(), placement, 16).reshape(16, 16)
+    expected = np.zeros((16, 16), bool)
+    # 20-px cells: x < 32 -> cols 0-1, x >= 288 -> cols 14-15, on rows 1-14 (rows 0 and 15 hold only the
+    # black squaring fill: square rows 0-19 and 300-319 lie outside the canvas' rows 29-290)
+    expected[1:15, [0, 1, 14, 15]] = True
+    expected[14, :] = True  # canvas rows 256-261 -> square rows 285-290 -> token row 14
+    assert np.array_equal(grid, expected)
+
+
+def test_trajectory_tokens_of_known_dots(tok, tiny_input):
+    dots = np.array([[10.0, 20.0], [127.0, 63.0]])  # radius 2: cells (0,0) and rows 0-1 x cols 1-2 of 64 px
+    e = encode(tok, tiny_input, "go", _rgb(1), [_rgb(2)], [dots], answers=("500, 500",))
+    assert e.pixel_values.shape == (2, 3, 112, 112) and e.image_flags.shape == (2, 16, 2)
+    assert np.flatnonzero(e.image_flags[1, :, TRAJECTORY]).tolist() == [0, 1, 2, 5, 6]
+    assert not e.image_flags[1, :, DIRECTIVE].any() and not e.image_flags[0, :, TRAJECTORY].any()
+    off = encode(tok, InputConfig(image_size=112, trajectory_embedding=False, directive_embedding=False), "go", _rgb(1),
+                 [_rgb(2)], [dots], answers=("500, 500",))
+    assert not off.image_flags.any()
+    assert np.array_equal(off.pixel_values, e.pixel_values)  # switches change flags, never pixels
+
+
+def test_flag_order_matches_internvl_token_order():
+    """Visual token k of transformers' pixel shuffle covers patches (2i..2i+1, 2j..2j+1), k = 4i + j."""
+    m = Goal2PixelVLM(tiny_config())
+    patches = torch.arange(64.0).reshape(1, 8, 8, 1)  # row-major patch ids of a 112-px image
+    tokens = m.model.pixel_shuffle(patches).reshape(16, 4)
+    for k in range(16):
+        i, j = divmod(k, 4)
+        assert sorted(tokens[k].tolist()) == sorted(float(r * 8 + c) for r in (2 * i, 2 * i + 1) for c in (2 * j, 2 * j + 1))
+
+
+def test_encoding_layout_and_labels(tok, tiny_input):
+    e = encode(tok, tiny_input, "walk ahead", _rgb(), [_rgb(1), _rgb(2)], [np.zeros((0, 2))] * 2, answers=("987, 050",))
+    assert (e.input_ids == IMAGE_TOKEN_ID).sum() == 3 * 16
+    assert tok.decode(e.labels[e.labels != IGNORE]) == "987, 050<|im_end|>"
+    assert tok.decode(e.input_ids).endswith("<|im_start|>assistant\n987, 050<|im_end|>")
+    seq = InputConfig(image_size=112, paradigm="action_pixel_seq")
+    two = encode(tok, seq, "x", _rgb(), [], [], answers=("Select_Pixel", "123,456"))
+    assert tok.decode(two.labels[two.labels != IGNORE]) == "Select_Pixel<|im_end|>123,456<|im_end|>"
+    assert "Output the 2D pixel coordinate" in tok.decode(two.input_ids)
+    with pytest.raises(ValueError, match="2 answers for 1 user turns"):
+        encode(tok, seq, "x", _rgb(), [], [], answers=("Left", "123,456"))
+
+
+# --- semantic embeddings ----------------------------------------------------------------------
+def test_semantic_embeddings_touch_exactly_the_flagged_tokens(tok, tiny_input):
+    m = load_model(ModelConfig())
+    with torch.no_grad():
+        m.semantic.directive.copy_(torch.randn(128))
+        m.semantic.trajectory.copy_(torch.randn(128))
+    dots = [np.array([[10.0, 20.0]])]
+    b = collate([encode(tok, tiny_input, "go", _rgb(), [_rgb(1)], dots, answers=("500, 500",))], tok.pad_token_id)
+    with torch.no_grad():
+        on = m.embed(b["input_ids"], b["pixel_values"], b["image_flags"])
+        off = m.embed(b["input_ids"], b["pixel_values"], torch.zeros_like(b["image_flags"]))
+    diff = (on - off)[0]
+    slots = torch.nonzero(b["input_ids"][0] == IMAGE_TOKEN_ID).squeeze(1)
+    flags = b["image_flags"]
+    changed = torch.nonzero(diff.abs().sum(-1) > 0).squeeze(1)
+    assert torch.equal(changed, slots[flags.any(-1)])
+    torch.testing.assert_close(diff[slots[flags[:, DIRECTIVE]]], m.semantic.directive.expand(10, -1).detach())
+    torch.testing.assert_close(diff[slots[flags[:, TRAJECTORY]]], m.semantic.trajectory.expand(1, -1).detach())
+
+
+@pytest.mark.parametrize("directive,trajectory", [(True, True), (False, True), (True, False)])
+def test_gradients_reach_an_embedding_only_when_enabled(tok, directive, trajectory):
+    cfg = InputConfig(image_size=112, directive_embedding=directive, trajectory_embedding=trajectory)
+    m = load_model(ModelConfig())
+    m.configure(freeze_vision=True, directive=directive, trajectory=trajectory)
+    b = collate([encode(tok, cfg, "go", _rgb(), [_rgb(1)], [np.array([[50.0, 60.0]])], answers=("321, 654",))],
+                tok.pad_token_id)
+    logits, targets, rows = m.answer_logits(b)
+    goal2pixel_loss(logits, targets, rows, digit_token_ids(tok), LossConfig())["loss"].backward()
+    for on, p in ((directive, m.semantic.directive), (trajectory, m.semantic.trajectory)):
+        assert (p.grad is not None and p.grad.abs().sum() > 0) if on else p.grad is None
+    assert all(p.grad is None for p in m.model.vision_tower.parameters())  # frozen (App. B)
+
+
+def test_semantic_embeddings_act_in_generation(tok, tiny_input):
+    m = load_model(ModelConfig())
+    b = collate([encode(tok, tiny_input, "go", _rgb(), [], [], generate=True)], tok.pad_token_id, left_pad=True)
+    before = greedy(m, b, tok, OutputGrammar(tok, "pixel"))
+    with torch.no_grad():
+        m.semantic.directive.copy_(torch.randn(128) * 5)
+    after = greedy(m, b, tok, OutputGrammar(tok, "pixel"))
+    assert before.logprobs[0][0] != after.logprobs[0][0]
+
+
+# --- losses -----------------------------------------------------------------------------------
+def _one_hot(digits):
+    z = torch.full((1, 6, 10), -1e4)
+    z[0, torch.arange(6), torch.tensor(digits)] = 1e4
+    return z
+
+
+def test_soft_coordinate_of_one_hot_and_uniform_logits():
+    torch.testing.assert_close(soft_coordinate(_one_hot([9, 8, 7, 0, 5, 0])), torch.tensor([[987.0, 50.0]]))
+    torch.testing.assert_close(soft_coordinate(torch.zeros(1, 6, 10)), torch.tensor([[499.5, 499.5]]))
+    z = torch.zeros(1, 6, 10)
+    z[0, 0, [1, 3]] = 1e4  # half 1, half 3 in the hundreds digit -> 200 + 4.5 * 11
+    torch.testing.assert_close(soft_coordinate(z), torch.tensor([[249.5, 499.5]]))
+
+
+def test_numeric_and_angular_losses_by_hand():
+    target = torch.tensor([[987.0, 50.0]])
+    assert float(numeric_loss(target, target)) == 0 and float(angular_loss(target, target)) == 0
+    pred, gt = torch.tensor([[499.5, 499.5]]), torch.tensor([[0.0, 999.0]])
+    # |0.5 - 0| + |0.5 - 1| = 1; theta^ = atan2(0.5, 0) = pi/2, theta = atan2(0, -0.5) = pi -> 1 - cos(-pi/2) = 1
+    torch.testing.assert_close(numeric_loss(pred, gt), torch.tensor([1.0]))
+    torch.testing.assert_close(angular_loss(pred, gt), torch.tensor([1.0]))
+    left, right = torch.tensor([[0.0, 500.0]]), torch.tensor([[999.0, 500.0]])
+    assert float(angular_loss(left, right)) > 1.0 > float(angular_loss(torch.tensor([[600.0, 500.0]]), right))
+
+
+def test_objective_combines_parts_over_coordinate_answers_only(tok):
+    digits = digit_token_ids(tok)
+    pixel = tok("987, 050<|im_end|>")["input_ids"]
+    action = tok("Forward<|im_end|>")["input_ids"]
+    targets = torch.tensor(pixel + action)
+    rows = torch.tensor([0] * len(pixel) + [1] * len(action))
+    logits = torch.zeros(len(targets), VOCAB_SIZE)
+    logits[torch.arange(len(targets)), targets] = 5.0
+    z, gt = coordinate_digits(logits, targets, rows, digits)
+    assert z.shape == (1, 6, 10) and gt.tolist() == [[987.0, 50.0]]
+    parts = goal2pixel_loss(logits, targets, rows, digits, LossConfig(num_weight=0.3, ang_weight=0.03))
+    pred = soft_coordinate(z)
+    expected = (torch.nn.functional.cross_entropy(logits, targets) + 0.3 * numeric_loss(pred, gt)
+                + 0.03 * angular_loss(pred, gt)).squeeze()
+    torch.testing.assert_close(parts["loss"], expected)
+    assert float(parts["coord_samples"]) == 1
+    off = goal2pixel_loss(logits, targets, rows, digits, LossConfig(num_weight=0.0, ang_weight=0.0))
+    torch.testing.assert_close(off["loss"], parts["ce"])
+
+
+# --- decoding ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("paradigm,round", [(p, 1) for p in PARADIGMS] + [("action_pixel_seq", 2)])
+def test_constrained_decoding_always_parses(tok, paradigm, round):
+    m = load_model(ModelConfig(), seed=round)
+    cfg = InputConfig(image_size=112, paradigm=paradigm)
+    answers = ("Select_Pixel",) if round == 2 else ()
+    b = collate([encode(tok, cfg, f"go {i}", _rgb(i), [_rgb(i + 9)] * i, [np.zeros((0, 2))] * i, answers=answers,
+                        generate=True) for i in range(3)], tok.pad_token_id, left_pad=True)
+    gen = greedy(m, b, tok, OutputGrammar(tok, paradigm, round))
+    assert all(parse_output(paradigm, t, round).ok for t in gen.texts), gen.texts
+    free = greedy(m, b, tok, None, max_new_tokens=6)  # an untrained model's free text: parsed, never raised
+    assert all(parse_output(paradigm, t, round).failure in (None, "empty", "malformed") for t in free.texts)
+
+
+def test_grammar_allows_only_the_next_legal_tokens(tok):
+    g = OutputGrammar(tok, "four_actions")
+    node = g.advance(0, tok.convert_tokens_to_ids("Forward"))
+    assert g.allowed(node) == [tok.convert_tokens_to_ids(",")]
+    p = OutputGrammar(tok, "pixel")
+    assert sorted(p.allowed(0)) == digit_token_ids(tok) and p.depth == 9
+
+
+# --- whole-model behaviour --------------------------------------------------------------------
+def test_tiny_model_overfits_and_generates_the_exact_strings(tok, corpus):
+    torch.manual_seed(0)
+    m = load_model(ModelConfig())
+    m.configure(freeze_vision=True, directive=True, trajectory=True)
+    data = CorpusDataset(corpus.root, tok, ModelConfig().input_config(), rows=np.array([0, 7, 15, 30]))
+    wanted = [data.answers(i)[0] for i in range(len(data))]
+    assert len(set(wanted)) > 1
+    batch = collate([data[i] for i in range(len(data))], tok.pad_token_id)
+    opt = torch.optim.AdamW([p for p in m.parameters() if p.requires_grad], lr=3e-3)
+    for _ in range(60):
+        logits, targets, rows = m.answer_logits(batch)
+        loss = goal2pixel_loss(logits, targets, rows, digit_token_ids(tok), LossConfig())["loss"]
+        opt.zero_grad(), loss.backward(), opt.step()
+    prompts = collate([data.prompt(i) for i in range(len(data))], tok.pad_token_id, left_pad=True)
+    assert greedy(m, prompts, tok, OutputGrammar(tok, "pixel")).texts == wanted
+    assert greedy(m, prompts, tok, None, max_new_tokens=12).texts == wanted  # unconstrained too
+
+
+def test_dataset_sample_matches_the_corpus(tok, corpus):
+    for history, overlay in (("vikeymem", True), ("vikeymem_no_overlay", False), ("uniform", True)):
+        cfg = ModelConfig().input_config(overlay=overlay)
+        data = CorpusDataset(corpus.root, tok, cfg, history=history, max_images=3)
+        dots = [sum(map(len, data.dots(j))) for j in range(len(data))]
+        i = int(np.argmax(dots))  # the row with the most trajectory dots on its history frames
+        assert dots[i] > 0
+        e = data[i]
+        assert e.n_images == 1 + min(3, len(data.table[data.column][i]))
+        assert tok.decode(e.labels[e.labels != IGNORE]) == data.table["target_pixel"][i] + "<|im_end|>"
+        assert e.image_flags[1:, :, TRAJECTORY].any() == overlay
+
+
+def test_save_load_round_trip_and_plain_internvl_checkpoints(tok, tiny_input, tmp_path):
+    m = load_model(ModelConfig())
+    with torch.no_grad():
+        m.semantic.directive.copy_(torch.randn(128))
+    b = collate([encode(tok, tiny_input, "go", _rgb(), [_rgb(1)], [np.array([[9.0, 9.0]])], answers=("111, 222",))],
+                tok.pad_token_id)
+    m.save_pretrained(tmp_path / "g2p")
+    again = load_model(ModelConfig(path=str(tmp_path / "g2p")))
+    with torch.no_grad():
+        assert torch.equal(m.answer_logits(b)[0], again.answer_logits(b)[0])
+    plain = InternVLForConditionalGeneration(tiny_config())  # an InternVL3-format checkpoint without our vectors
+    plain.save_pretrained(tmp_path / "internvl")
+    loaded = load_model(ModelConfig(path=str(tmp_path / "internvl")))
+    assert not loaded.semantic.directive.any() and not loaded.semantic.trajectory.any()
+    with torch.no_grad():
+        ref = plain(input_ids=b["input_ids"], pixel_values=b["pixel_values"], attention_mask=b["attention_mask"]).logits
+        ours, _, _ = loaded.answer_logits(b)
+    where = b["labels"][0, 1:] != IGNORE
+    torch.testing.assert_close(ours, ref[0, :-1][where])
+    with pytest.raises(FileNotFoundError, match="no config.json"):
+        load_model(ModelConfig(path=str(tmp_path / "missing")))
+
+
+# --- training entry point ---------------------------------------------------------------------
+def test_config_typos_fail_at_composition():
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        from g2p.config import register_configs
+        register_configs()
+        cfg = compose("train", overrides=["model=internvl3_2b", "loss=no_angular", "embedding=no_directive"])
+        assert cfg.model.image_size == 448 and cfg.loss.ang_weight == 0 and not cfg.embedding.directive
+        assert OmegaConf.to_object(cfg).model.lr == 2e-5
+        with pytest.raises(ConfigCompositionException, match="model/tny"):
+            compose("train", overrides=["model=tny"])
+        with pytest.raises(ConfigCompositionException, match="lr"):
+            compose("train", overrides=["train.lr=3"])
+
+
+def _train_cmd(corpus, out, **over):
+    args = {"corpus": str(corpus.root), "out": str(out), "train.max_steps": 8, "train.save_steps": 2,
+            "train.batch_size": 2, "train.wandb": "disabled", "train.workers": 0, "train.progress": "false", **over}
+    return [sys.executable, "-m", "g2p.train", *(f"{k}={v}" for k, v in args.items())]
+
+
+def test_killed_training_resumes_to_the_same_weights(corpus, tmp_path):
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    subprocess.run(_train_cmd(corpus, tmp_path / "a", **{"train.wandb": "offline"}), check=True, env=env,
+                   capture_output=True)
+    rec = json.loads((tmp_path / "a" / "train_record.json").read_text())
+    assert rec["steps"] == 8 and rec["samples_seen"] == 16 and rec["resumed_from"] is None
+    assert rec["image_tokens_seen"] == 16 * rec["images_seen"] and rec["device_hours"] > 0
+    assert rec["last_log"] is None or {"loss_ce", "loss_num", "loss_ang"} <= set(rec["last_log"])
+    assert list((tmp_path / "a" / "wandb").glob("offline-run-*"))  # offline wandb run, to sync later
+
+    proc = subprocess.Popen(_train_cmd(corpus, tmp_path / "b"), env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    first = tmp_path / "b" / "checkpoint-2" / "trainer_state.json"
+    deadline = time.time() + 120
+    while not first.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (tmp_path / "b" / "train_record.json").exists(), "the run finished before it could be killed"
+    done = subprocess.run(_train_cmd(corpus, tmp_path / "b"), env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    resumed = json.loads((tmp_path / "b" / "train_record.json").read_text())
+    assert resumed["resumed_from"] is not None and resumed["samples_seen"] == 16
+    a, b = (load_file(tmp_path / r / "model" / "model.safetensors") for r in ("a", "b"))
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    again = subprocess.run(_train_cmd(corpus, tmp_path / "b"), env=env, capture_output=True, text=True)
+    assert "trained 8 steps" in again.stdout  # the finished record is returned, nothing retrained
+    assert json.loads((tmp_path / "b" / "train_record.json").read_text())["wall_s"] == resumed["wall_s"]
