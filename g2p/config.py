@@ -67,6 +67,52 @@ class TrainConfig:
     out: str = "${runs}/train/${dataset}-${scale}/${model.name}-${paradigm.name}-${history.name}-${loss.name}-${embedding.name}"
 
 
+@dataclass
+class PolicyConfig:
+    """``policy=vlm|oracle_pixel|oracle_action|noisy_oracle|random|forward_only`` (g2p/policies.py)."""
+
+    name: str = "oracle_pixel"
+    checkpoint: str | None = None  # vlm: a trained model folder
+    constrained: bool = True  # vlm: constrained decoding (else free, validated by the parser)
+    pixel_sigma: float = 20.0  # noisy_oracle
+    flip_rate: float = 0.1  # noisy_oracle
+
+
+@dataclass
+class HorizonConfig:
+    """``horizon=t1|t2|t5|t10|unlimited``: low-level actions per VLM decision (App. C)."""
+
+    name: str = "t5"
+    steps: int | None = 5
+
+
+@dataclass
+class EvalConfig:
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    paradigm: Choice = field(default_factory=Choice)
+    history: Choice = field(default_factory=Choice)
+    horizon: HorizonConfig = field(default_factory=HorizonConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    embedding: EmbeddingConfig = field(default_factory=EmbeddingConfig)
+    dataset: str = "embedded_r2r"
+    scale: str = "smoke"
+    split: str = "val_unseen"
+    role: str | None = None  # RxR-CE role file (guide / follower); found by itself when there is one
+    sim: str = "embedded"
+    runs: str = "runs"
+    data_root: str = "${runs}/data/${dataset}/${scale}"
+    max_steps: int = 500
+    max_images: int = 8
+    shard: int = 0
+    shards: int = 1
+    workers: int = 1
+    progress: bool = True
+    out: str = ("${runs}/eval/${dataset}-${scale}-${split}/"
+                "${policy.name}-${model.name}-${paradigm.name}-${history.name}-${loss.name}-${embedding.name}-${horizon.name}")
+
+
 def register_configs() -> None:
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
+    cs.store(name="evaluate_schema", node=EvalConfig)

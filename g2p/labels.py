@@ -29,7 +29,7 @@ from enum import IntEnum
 import numpy as np
 
 from g2p.canvas import DIRECTIVE_COORDS, Canvas, Region
-from g2p.geometry import egocentric_angles
+from g2p.geometry import VISIBILITY_THRESHOLD_M, Camera, egocentric_angles, visibility
 from g2p.track import Track
 
 
@@ -77,30 +77,53 @@ def pixel_targets(track: Track, canvas: Canvas, goal: np.ndarray, config: LabelC
     paper's 0.6 m by default); ``goal (3,)`` is the episode goal. The future waypoints of
     step t are ``track.positions[t + 1:]``.
     """
-    g = np.asarray(goal, dtype=np.float64)
-    if g.shape != (3,) or not np.all(np.isfinite(g)):
-        raise ValueError(f"goal must be a finite (x, y, z) point of shape (3,), got {np.asarray(goal).shape}")
-    camera = track.camera
-    if canvas.rgb_width != camera.width or canvas.rgb_height != camera.height:
-        raise ValueError(
-            f"canvas RGB region {canvas.rgb_width}x{canvas.rgb_height} does not match the camera "
-            f"{camera.width}x{camera.height}"
-        )
+    g = _goal(goal)
+    _check_canvas(canvas, track.camera)
     n = len(track)
-    seen = np.triu(track.visible, k=1)
-    # farthest along the path: the last visible future column of each row
-    last = np.where(seen.any(axis=1), n - 1 - np.argmax(seen[:, ::-1], axis=1), -1)
+    future = np.triu(np.ones((n, n), dtype=bool), k=1)
+    goal_angle = egocentric_angles(g[None], track.positions, track.headings)[:, 0]
+    return _decide(track.visible & future, track.uv, track.angle, future & (track.distance > config.same_position_eps),
+                   np.linalg.norm(track.positions - g, axis=1), goal_angle, canvas, config)
 
-    region = np.full(n, Region.RGB, dtype=np.int8)
+
+def pixel_target_at(camera: Camera, canvas: Canvas, position: np.ndarray, heading: float, depth: np.ndarray,
+                    path: np.ndarray, goal: np.ndarray, config: LabelConfig = LabelConfig(),
+                    threshold: float = VISIBILITY_THRESHOLD_M, goal_distance: float | None = None) -> PixelTargets:
+    """The same rule for one pose whose future waypoints are ``path (N, 3)`` (e.g. the
+    shortest path to the goal, for the ``oracle_pixel`` policy); arrays of length 1.
+    ``goal_distance`` replaces the Euclidean distance of the STOP test (a geodesic one keeps
+    an agent off the far side of a wall from the goal)."""
+    g = _goal(goal)
+    _check_canvas(canvas, camera)
+    pts = np.asarray(path, dtype=np.float64).reshape(-1, 3)
+    pose_p, pose_h = np.asarray(position, dtype=np.float64)[None], np.array([heading], dtype=np.float64)
+    v = visibility(camera, pose_p, pose_h, np.asarray(depth)[None], pts, threshold)
+    angle = egocentric_angles(pts, pose_p, pose_h)
+    away = np.linalg.norm(pts - pose_p, axis=1)[None] > config.same_position_eps
+    goal_angle = egocentric_angles(g[None], pose_p, pose_h)[:, 0]
+    to_goal = np.linalg.norm(pose_p - g, axis=1) if goal_distance is None else np.array([goal_distance])
+    return _decide(v.visible, v.uv, angle, away, to_goal, goal_angle, canvas, config)
+
+
+def _decide(seen: np.ndarray, uv: np.ndarray, angle: np.ndarray, usable: np.ndarray, to_goal: np.ndarray,
+            goal_angle: np.ndarray, canvas: Canvas, config: LabelConfig) -> PixelTargets:
+    """Sec. 3.2's precedence for S poses over N waypoints in path order: ``seen (S, N)``
+    visible, ``uv (S, N, 2)`` their pixels, ``angle (S, N)`` egocentric angles, ``usable``
+    waypoints that may steer a turn (future and away from the pose), ``to_goal (S,)``
+    Euclidean distance to the goal and ``goal_angle (S,)``."""
+    n = seen.shape[1]
+    # farthest along the path: the last visible waypoint of each row
+    last = np.where(seen.any(axis=1), n - 1 - np.argmax(seen[:, ::-1], axis=1), -1)
+    region = np.full(len(seen), Region.RGB, dtype=np.int8)
     blind = last < 0
     if blind.any():
-        region[blind] = np.where(_turns_left(track, g, blind, config), Region.LEFT, Region.RIGHT)
-    region[np.linalg.norm(track.positions - g, axis=1) < config.stop_radius] = Region.STOP
-
+        region[blind] = np.where(_turns_left(angle[blind], usable[blind], goal_angle[blind], config), Region.LEFT,
+                                 Region.RIGHT)
+    region[to_goal < config.stop_radius] = Region.STOP
     forward = region == Region.RGB
-    rgb_xy = np.full((n, 2), np.nan)
-    rgb_xy[forward] = track.uv[forward, last[forward]]
-    coord = np.zeros((n, 2), dtype=np.int64)
+    rgb_xy = np.full((len(seen), 2), np.nan)
+    rgb_xy[forward] = uv[forward, last[forward]]
+    coord = np.zeros((len(seen), 2), dtype=np.int64)
     coord[forward] = canvas.rgb_to_normalized(rgb_xy[forward])
     for r, xy in DIRECTIVE_COORDS.items():
         coord[region == r] = xy
@@ -108,21 +131,30 @@ def pixel_targets(track: Track, canvas: Canvas, goal: np.ndarray, config: LabelC
     return PixelTargets(region=region, coord=coord, waypoint=waypoint, rgb_xy=rgb_xy)
 
 
-def _turns_left(track: Track, goal: np.ndarray, rows: np.ndarray, config: LabelConfig) -> np.ndarray:
-    """For the steps in ``rows`` (bool mask): does the mean direction of the next waypoints point left?"""
-    n = len(track)
-    steps = np.flatnonzero(rows)
-    angles = track.angle[steps]  # (S, n): every waypoint from each step
-    away = track.distance[steps] > config.same_position_eps
-    usable = away & (np.arange(n)[None, :] > steps[:, None])
-    usable &= np.cumsum(usable, axis=1) <= config.turn_lookahead  # the next `turn_lookahead`
-    lateral = (np.sin(angles) * usable).sum(axis=1)
-    ahead = (np.cos(angles) * usable).sum(axis=1)
-    none = ~usable.any(axis=1)
-    if none.any():
-        goal_angle = egocentric_angles(goal[None], track.positions[steps[none]], track.headings[steps[none]])[:, 0]
-        lateral[none], ahead[none] = np.sin(goal_angle), np.cos(goal_angle)
+def _turns_left(angle: np.ndarray, usable: np.ndarray, goal_angle: np.ndarray, config: LabelConfig) -> np.ndarray:
+    """Does the mean direction of the next ``turn_lookahead`` usable waypoints point left?
+    (the goal's direction when none is usable)"""
+    use = usable & (np.cumsum(usable, axis=1) <= config.turn_lookahead)
+    lateral = (np.sin(angle) * use).sum(axis=1)
+    ahead = (np.cos(angle) * use).sum(axis=1)
+    none = ~use.any(axis=1)
+    lateral[none], ahead[none] = np.sin(goal_angle[none]), np.cos(goal_angle[none])
     return np.arctan2(lateral, ahead) >= 0
+
+
+def _goal(goal: np.ndarray) -> np.ndarray:
+    g = np.asarray(goal, dtype=np.float64)
+    if g.shape != (3,) or not np.all(np.isfinite(g)):
+        raise ValueError(f"goal must be a finite (x, y, z) point of shape (3,), got {np.asarray(goal).shape}")
+    return g
+
+
+def _check_canvas(canvas: Canvas, camera: Camera) -> None:
+    if canvas.rgb_width != camera.width or canvas.rgb_height != camera.height:
+        raise ValueError(
+            f"canvas RGB region {canvas.rgb_width}x{canvas.rgb_height} does not match the camera "
+            f"{camera.width}x{camera.height}"
+        )
 
 
 def action_targets(actions: np.ndarray, k: int) -> np.ndarray:

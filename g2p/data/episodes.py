@@ -212,6 +212,21 @@ def split_path(root: str | Path, split: str, role: str | None = None) -> Path:
     return Path(root) / split / f"{stem}.json.gz"
 
 
+def find_split(root: str | Path, split: str, role: str | None = None) -> Path:
+    """The episode file of ``split`` under ``root``; with ``role=None`` an RxR-CE split's single
+    role file (``{split}_guide.json.gz``, say) is found by itself."""
+    path = split_path(root, split, role)
+    if path.exists() or role is not None:
+        return path
+    roles = sorted(p for p in (Path(root) / split).glob(f"{split}_*.json.gz") if not p.name.endswith("_gt.json.gz"))
+    if len(roles) == 1:
+        return roles[0]
+    if roles:
+        raise FileNotFoundError(f"{path.parent} holds several role files ({', '.join(p.name for p in roles)}); "
+                                f"choose one with role=...")
+    raise FileNotFoundError(f"episode file {path} does not exist; build the dataset first (python -m g2p.data)")
+
+
 def load_split(path: str | Path, gt_path: str | Path | None = None, languages: tuple[str, ...] | None = None) -> EpisodeSet:
     """Read and validate an R2R-CE or RxR-CE episode file (and its ``_gt`` file when present).
 

@@ -59,6 +59,7 @@ def greedy(model, batch: dict[str, torch.Tensor], tok, grammar: OutputGrammar | 
            max_new_tokens: int = 32) -> Generation:
     """Greedy answers for a left-padded batch (:func:`g2p.model.inputs.collate` with
     ``left_pad=True``); ``grammar=None`` decodes freely."""
+    batch = {k: v.to(model.device) for k, v in batch.items()}
     mask = batch["attention_mask"]
     embeds = model.embed(batch["input_ids"], batch["pixel_values"], batch["image_flags"])
     pos = (mask.cumsum(-1) - 1).clamp(min=0)

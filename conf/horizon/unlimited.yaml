@@ -1,0 +1,3 @@
+# App. C horizon table: follow each waypoint until reached
+name: unlimited
+steps: null

@@ -1,0 +1,2 @@
+# reference policy (g2p/policies.py)
+name: oracle_pixel

@@ -1,0 +1,299 @@
+"""The execution pipeline: a model answer -> low-level actions (Sec. 3.3, App. C).
+
+One *decision* asks the policy for an answer in the paradigm's language (two calls for
+action_pixel_seq when round 1 says ``Select_Pixel``), parses it (:func:`parse_output`) and
+executes it:
+
+* a canvas coordinate in the RGB region -> :func:`waypoint_from_pixel` (depth back-projection,
+  snapped to the navigable floor) -> the shortest-path follower tracks it for at most
+  ``horizon`` low-level actions (``None`` = until reached);
+* a coordinate in the LEFT / RIGHT pad -> ``turn_actions`` turns; in the bottom pad -> STOP;
+* action words (one_action, four_actions, action-pixel directives) -> those actions in order.
+
+The episode ends at STOP or after ``max_steps`` low-level actions (then unsuccessful).
+
+Fallbacks, each counted in the result and never raised:
+
+* ``oscillation`` (App. C): when the last ``oscillation_window`` (20) low-level actions are all
+  turns that switch direction at least ``oscillation_switches`` (5) times, the decision's answer
+  is overridden by the forward pixel (500, 970). A policy turning one way never triggers it.
+* ``parse``: an answer that does not parse executes the forward fallback as well (the
+  pixel (500, 970), or one MOVE_FORWARD for the action paradigms); its failure kind is counted.
+* ``depth``: no valid depth around the pixel -> the first valid depth along the image segment
+  from the pixel to the bottom centre (``depth_hole``), none at all -> the pixel is ignored.
+* ``unreachable`` (the follower cannot reach the snapped waypoint) and ``no_motion`` (it is
+  already within ``waypoint_radius``): no action is executed; every decision counts against
+  ``max_steps`` as well, so an episode always ends.
+
+Call kinds: ``forward`` (an answer that named a forward pixel: the paper's pixel-selection
+count), ``directive`` (turn/stop through a pad or a word, in a pixel-capable paradigm),
+``action`` (one_action / four_actions answers), ``select`` (action_pixel_seq's round 1
+``Select_Pixel``), ``failed`` (unparsable). ``calls`` is their sum: every model call.
+"""
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from g2p.canvas import FORWARD_FALLBACK, Canvas, Region
+from g2p.data.episodes import Episode
+from g2p.geometry import Camera, back_project, camera_to_world
+from g2p.labels import Action
+from g2p.paradigms import PARADIGMS, Decision, parse_output
+from g2p.sim.protocol import Obs, Simulator
+from g2p.track import Track
+
+ACTION_PARADIGMS = ("one_action", "four_actions")
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    paradigm: str = "pixel"
+    horizon: int | None = 5  # App. C: t = 5; None = until the waypoint is reached
+    max_steps: int = 500
+    turn_actions: int = 1
+    waypoint_radius: float = 0.25
+    depth_window: int = 2  # median over a (2w+1)^2 window
+    oscillation_window: int = 20
+    oscillation_switches: int = 5
+    canvas: Canvas = field(default_factory=Canvas)
+
+    def __post_init__(self) -> None:
+        if self.paradigm not in PARADIGMS:
+            raise ValueError(f"unknown paradigm {self.paradigm!r}; choose one of {', '.join(PARADIGMS)}")
+        if self.horizon is not None and (int(self.horizon) != self.horizon or self.horizon < 1):
+            raise ValueError(f"horizon must be a positive integer or None (unlimited), got {self.horizon!r}")
+        if self.max_steps < 1 or self.turn_actions < 1 or self.oscillation_window < 2:
+            raise ValueError("max_steps and turn_actions must be >= 1 and oscillation_window >= 2")
+
+
+class Trajectory:
+    """What the agent has executed so far: one pose and frame per low-level step (the
+    history strategies and the overlay read it exactly as they read a corpus episode)."""
+
+    def __init__(self, camera: Camera, obs: Obs, keep_frames: bool) -> None:
+        self.camera, self.keep_frames = camera, keep_frames
+        self.positions, self.headings = [obs.position], [obs.heading]
+        self.rgb, self.depth = ([obs.rgb], [obs.depth]) if keep_frames else ([], [])
+        self._track: Track | None = None
+
+    def add(self, obs: Obs) -> None:
+        self.positions.append(obs.position)
+        self.headings.append(obs.heading)
+        if self.keep_frames:
+            self.rgb.append(obs.rgb)
+            self.depth.append(obs.depth)
+
+    def track(self) -> Track:
+        """The executed trajectory as a :class:`Track`, grown incrementally."""
+        if not self.keep_frames:
+            raise RuntimeError("this trajectory keeps no frames; the policy must declare needs_frames = True")
+        if self._track is None:
+            self._track = Track(self.camera, np.stack(self.positions), np.asarray(self.headings), np.stack(self.depth))
+        for i in range(len(self._track), len(self.positions)):
+            self._track.append(self.positions[i], self.headings[i], self.depth[i])
+        return self._track
+
+
+@dataclass
+class View:
+    """What a policy is shown for one call."""
+
+    episode: Episode
+    obs: Obs
+    trajectory: Trajectory
+    paradigm: str
+    round: int = 1
+    answers: tuple[str, ...] = ()  # earlier rounds of this decision
+
+
+class Policy(Protocol):
+    name: str
+    needs_frames: bool  # keep every frame of the executed trajectory (history images)
+
+    def reset(self, episode: Episode, sim: Simulator) -> None: ...
+
+    def answer(self, view: View) -> str: ...
+
+
+@dataclass
+class EpisodeResult:
+    episode_id: str
+    positions: np.ndarray  # (steps + 1, 3): start, then after every low-level action
+    headings: list[float]  # (steps + 1,) likewise
+    actions: list[int]
+    called_stop: bool
+    calls: Counter = field(default_factory=Counter)
+    failures: Counter = field(default_factory=Counter)
+    fallbacks: Counter = field(default_factory=Counter)
+    answers: list[tuple[int, str]] = field(default_factory=list)  # (step, answer) per call
+    policy_s: float = 0.0
+    sim_s: float = 0.0
+    wall_s: float = 0.0
+    decisions: int = 0
+
+    @property
+    def steps(self) -> int:
+        return len(self.actions)
+
+
+class _TimedSim:
+    """Forwards to the simulator and adds the time spent there to ``seconds``."""
+
+    def __init__(self, sim: Simulator) -> None:
+        self._sim, self.seconds = sim, 0.0
+
+    def __getattr__(self, name):
+        target = getattr(self._sim, name)
+        if not callable(target):
+            return target
+
+        def timed(*args, **kwargs):
+            t = time.perf_counter()
+            try:
+                return target(*args, **kwargs)
+            finally:
+                self.seconds += time.perf_counter() - t
+        return timed
+
+
+def waypoint_from_pixel(coord: tuple[int, int], obs: Obs, camera: Camera, canvas: Canvas,
+                        window: int = 2) -> tuple[np.ndarray | None, str | None]:
+    """Back-project a canvas coordinate in the RGB region with the depth there (median of the
+    valid depths in a ``(2 window + 1)^2`` window; a hole -> the first valid depth on the image
+    segment towards the bottom centre). Returns ``(world point, fallback or None)``."""
+    uv = np.clip(canvas.normalized_to_rgb(np.asarray(coord)), [0.0, 0.0], [camera.width - 1e-6, camera.height - 1e-6])
+    d, fallback = _depth_at(obs.depth, uv, window), None
+    if d is None:
+        fallback = "depth_hole"
+        bottom = np.array([camera.width / 2, camera.height - 0.5])
+        for a in np.linspace(0.0, 1.0, 64)[1:]:
+            p = uv + a * (bottom - uv)
+            if (d := _depth_at(obs.depth, p, 0)) is not None:
+                uv = p
+                break
+        else:
+            return None, "no_depth"
+    cam = back_project(uv[None, None], np.array([[d]]), camera)
+    return camera_to_world(cam, obs.position[None], np.array([obs.heading]), camera)[0, 0], fallback
+
+
+def _depth_at(depth: np.ndarray, uv: np.ndarray, w: int) -> float | None:
+    r, c = int(uv[1]), int(uv[0])
+    patch = depth[max(r - w, 0):r + w + 1, max(c - w, 0):c + w + 1]
+    valid = patch[patch > 0]
+    return float(np.median(valid)) if valid.size else None
+
+
+def oscillating(actions: list[int], window: int, switches: int) -> bool:
+    """The last ``window`` actions are all turns with at least ``switches`` direction changes."""
+    if len(actions) < window:
+        return False
+    tail = np.asarray(actions[-window:])
+    if not np.all((tail == Action.TURN_LEFT) | (tail == Action.TURN_RIGHT)):
+        return False
+    return int(np.sum(tail[1:] != tail[:-1])) >= switches
+
+
+def run_episode(sim: Simulator, episode: Episode, policy: Policy, cfg: AgentConfig) -> EpisodeResult:
+    """Navigate one episode with ``policy``; never raises for anything the policy answers."""
+    t_start = time.perf_counter()
+    tsim = _TimedSim(sim)
+    policy.reset(episode, tsim)
+    obs = tsim.reset(episode.start_position, episode.start_heading)
+    traj = Trajectory(sim.config.camera, obs, policy.needs_frames)
+    res = EpisodeResult(episode.episode_id, np.empty((0, 3)), [], [], False)
+
+    def ask(round_: int, answers: tuple[str, ...]) -> str:
+        t, s0 = time.perf_counter(), tsim.seconds
+        try:
+            return policy.answer(View(episode, obs, traj, cfg.paradigm, round_, answers))
+        finally:  # simulator queries of privileged policies count as simulator time
+            res.policy_s += time.perf_counter() - t - (tsim.seconds - s0)
+
+    def execute(action: Action) -> bool:
+        """One low-level action; True when the episode is over."""
+        nonlocal obs
+        if action == Action.STOP:
+            res.called_stop = True
+            return True
+        obs = tsim.step(action)
+        res.actions.append(int(action))
+        traj.add(obs)
+        return res.steps >= cfg.max_steps
+
+    def follow(coord: tuple[int, int]) -> bool:
+        region = Region(int(cfg.canvas.region(np.asarray(coord))))
+        if region == Region.STOP:
+            return execute(Action.STOP)
+        if region != Region.RGB:
+            turn = Action.TURN_LEFT if region == Region.LEFT else Action.TURN_RIGHT
+            return any(execute(turn) for _ in range(cfg.turn_actions))
+        target, fallback = waypoint_from_pixel(coord, obs, sim.config.camera, cfg.canvas, cfg.depth_window)
+        if fallback:
+            res.fallbacks[fallback] += 1
+        if target is None:
+            return False
+        target = tsim.snap_point(target)
+        for n in range(cfg.horizon or cfg.max_steps):
+            step = tsim.next_action(target, cfg.waypoint_radius)
+            if step.reason != "moving":
+                if n == 0:
+                    res.fallbacks["unreachable" if step.reason == "unreachable" else "no_motion"] += 1
+                return False
+            if execute(step.action):
+                return True
+        return False
+
+    def run(decision: Decision) -> bool:
+        if decision.coord is not None:
+            return follow(decision.coord)
+        for a in decision.actions:
+            if execute(a):
+                return True
+        return False
+
+    done, since_override = False, 0
+    while not done and res.decisions < cfg.max_steps:
+        res.decisions += 1
+        text = ask(1, ())
+        res.answers.append((res.steps, text))
+        decision = parse_output(cfg.paradigm, text)
+        if decision.select_pixel:
+            res.calls["select"] += 1
+            text2 = ask(2, (text,))
+            res.answers.append((res.steps, text2))
+            decision = parse_output(cfg.paradigm, text2, round=2)
+        res.calls[_kind(decision, cfg)] += 1
+        if not decision.ok:
+            res.failures[decision.failure] += 1
+            res.fallbacks["parse"] += 1
+            decision = _forward_fallback(cfg)
+        if oscillating(res.actions[since_override:], cfg.oscillation_window, cfg.oscillation_switches):
+            res.fallbacks["oscillation"] += 1
+            decision = Decision(coord=FORWARD_FALLBACK)
+            since_override = res.steps  # a new window must fill before the next override
+        done = run(decision)
+    res.positions, res.headings = np.stack(traj.positions), [float(h) for h in traj.headings]
+    res.sim_s, res.wall_s = tsim.seconds, time.perf_counter() - t_start
+    return res
+
+
+def _kind(decision: Decision, cfg: AgentConfig) -> str:
+    if not decision.ok:
+        return "failed"
+    if cfg.paradigm in ACTION_PARADIGMS:
+        return "action"
+    if decision.coord is not None and cfg.canvas.region(np.asarray(decision.coord)) == Region.RGB:
+        return "forward"
+    return "directive"
+
+
+def _forward_fallback(cfg: AgentConfig) -> Decision:
+    if cfg.paradigm in ACTION_PARADIGMS:
+        return Decision(actions=(Action.MOVE_FORWARD,))
+    return Decision(coord=FORWARD_FALLBACK)

@@ -1,0 +1,242 @@
+"""Evaluate a policy on a split (Sec. 4.1, App. C). Hydra entry point::
+
+    python -m g2p.evaluate                                    # oracle_pixel, smoke R2R-like val_unseen
+    python -m g2p.evaluate policy=vlm                         # the model trained with the same groups
+    python -m g2p.evaluate policy=oracle_action paradigm=one_action horizon=t1
+    python -m g2p.evaluate shards=4 shard=2                   # one array task's share
+
+Each episode's record (metrics, calls by kind, parse failures, fallbacks, policy / simulator /
+wall time, the executed trajectory and the answers) is written atomically to
+``{out}/records/{episode_id}.parquet`` as soon as the episode ends, so a killed or rerun job
+skips what is recorded and never duplicates it; shards are a pure function of the sorted
+episode ids (:func:`shard_ids`), so any shard layout merges into one record set. When every
+episode of the split is recorded, ``records.parquet`` (all of them) and ``summary.json``
+(means with 95% bootstrap confidence intervals, counts, completeness) are written.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections import OrderedDict
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict
+from multiprocessing import get_context
+from pathlib import Path
+
+import hydra
+import numpy as np
+import pandas as pd
+from omegaconf import OmegaConf
+from tqdm import tqdm
+
+from g2p.agent import AgentConfig, EpisodeResult, run_episode
+from g2p.config import EvalConfig, register_configs
+from g2p.data.episodes import Episode, EpisodeSet, find_split, load_split
+from g2p.data.generate import scenes_dir
+from g2p.metrics import SUCCESS_DISTANCE_M, episode_metrics
+from g2p.policies import VLMPolicy, make_policy
+from g2p.results import atomic_write, config_hash, stale_temps
+from g2p.sim import make_simulator
+from g2p.sim.protocol import SimConfig
+
+log = logging.getLogger(__name__)
+METRICS = ("success", "spl", "ne", "oracle_success", "ndtw", "sdtw", "path_length", "steps", "calls", "calls_forward")
+CALL_KINDS = ("forward", "directive", "action", "select", "failed")
+
+
+def shard_ids(ids: list[str], shards: int, shard: int) -> list[str]:
+    """Episode ids of one shard: every ``shards``-th of the sorted ids, from ``shard``."""
+    if not (shards >= 1 and 0 <= shard < shards):
+        raise ValueError(f"need shards >= 1 and 0 <= shard < shards, got shard={shard} shards={shards}")
+    return sorted(ids)[shard::shards]
+
+
+def build_policy(cfg: EvalConfig):
+    p = cfg.policy
+    if p.name != "vlm":
+        params = {"pixel_sigma": p.pixel_sigma, "flip_rate": p.flip_rate} if p.name == "noisy_oracle" else {}
+        return make_policy(p.name, cfg.paradigm.name, **params)
+    from g2p.model.dataset import history_option
+    from g2p.model.tokenizer import load_tokenizer
+    from g2p.model.vlm import load_model
+
+    ckpt = Path(p.checkpoint)
+    if not (ckpt / "config.json").exists():
+        raise FileNotFoundError(f"policy.checkpoint={ckpt} holds no model; train it first (python -m g2p.train with "
+                                f"the same model/paradigm/history/loss/embedding) or point policy.checkpoint at one")
+    model = load_model(type(cfg.model)(**{**asdict(cfg.model), "path": str(ckpt)})).eval()
+    import torch
+
+    if torch.cuda.is_available():
+        model = model.cuda()
+    _, overlay = history_option(cfg.history.name)
+    icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=overlay,
+                                  directive_embedding=cfg.embedding.directive,
+                                  trajectory_embedding=cfg.embedding.trajectory)
+    return VLMPolicy(model, load_tokenizer(), icfg, cfg.history.name, cfg.max_images, p.constrained)
+
+
+# --- one episode -> one record -----------------------------------------------------------------
+def episode_record(res: EpisodeResult, e: Episode, reference: np.ndarray, sim) -> dict:
+    """The stored record of one episode (metrics recomputable from its ``trajectory``)."""
+    m = episode_metrics(res.positions, reference, res.called_stop, lambda q: sim.geodesic_distance(q, e.goal))
+    calls = {f"calls_{k}": int(res.calls.get(k, 0)) for k in CALL_KINDS}
+    return {
+        "episode_id": e.episode_id, "scene_id": e.scene_id, **asdict(m), "called_stop": res.called_stop,
+        "steps": res.steps, "decisions": res.decisions, "calls": int(sum(res.calls.values())), **calls,
+        "parse_failures": int(sum(res.failures.values())), "failures": json.dumps(dict(res.failures)),
+        "fallbacks": json.dumps(dict(res.fallbacks)), "policy_s": res.policy_s, "sim_s": res.sim_s,
+        "wall_s": res.wall_s, "harness_s": max(res.wall_s - res.policy_s - res.sim_s, 0.0),
+        "trajectory": res.positions.astype(np.float64).ravel().tolist(), "headings": list(res.headings),
+        "actions": list(res.actions), "answers": json.dumps(res.answers),
+    }
+
+
+_SIMS: OrderedDict = OrderedDict()
+_STATE: dict = {}
+
+
+def _worker_init(cfg: EvalConfig, episodes: EpisodeSet, root: str) -> None:
+    _STATE.update(cfg=cfg, episodes={e.episode_id: e for e in episodes.episodes}, gt=episodes.gt, root=root,
+                  policy=build_policy(cfg))
+
+
+def _sim(scene_id: str):
+    cfg = _STATE["cfg"]
+    if scene_id not in _SIMS:
+        _SIMS[scene_id] = make_simulator(cfg.sim, scene_id, scenes_dir(_STATE["root"]), SimConfig())
+        if len(_SIMS) > 4:
+            _SIMS.popitem(last=False)
+    return _SIMS[scene_id]
+
+
+def _run_one(episode_id: str) -> dict:
+    cfg, episodes = _STATE["cfg"], _STATE["episodes"]
+    e = episodes[episode_id]
+    sim = _sim(e.scene_id)
+    agent = AgentConfig(paradigm=cfg.paradigm.name, horizon=cfg.horizon.steps, max_steps=cfg.max_steps)
+    gt = _STATE["gt"]
+    reference = gt[episode_id].locations if episode_id in gt else e.reference_path
+    rec = episode_record(run_episode(sim, e, _STATE["policy"], agent), e, reference, sim)
+    path = Path(cfg.out) / "records" / f"{episode_id}.parquet"
+    atomic_write(path, lambda p: pd.DataFrame([rec]).to_parquet(p, index=False))
+    return rec
+
+
+# --- the split ---------------------------------------------------------------------------------
+def evaluate(cfg: EvalConfig) -> dict:
+    """Evaluate this shard's missing episodes; return the summary (complete or not)."""
+    root = Path(cfg.data_root)
+    episodes = load_split(find_split(root, cfg.split, cfg.role))
+    out = Path(cfg.out)
+    records = out / "records"
+    records.mkdir(parents=True, exist_ok=True)
+    for stale in stale_temps(records):
+        stale.unlink()
+    key = config_hash({k: v for k, v in asdict(cfg).items() if k not in ("shard", "shards", "workers", "progress")})
+    _claim(out, key, cfg)
+    mine = shard_ids([e.episode_id for e in episodes.episodes], cfg.shards, cfg.shard)
+    todo = [i for i in mine if not (records / f"{i}.parquet").exists()]
+    scene = {e.episode_id: e.scene_id for e in episodes.episodes}
+    by_scene = sorted(todo, key=lambda i: (scene[i], i))
+    bar = tqdm(total=len(mine), initial=len(mine) - len(todo), desc=f"eval {cfg.policy.name}", unit="ep",
+               disable=not cfg.progress)
+    done = [pd.read_parquet(records / f"{i}.parquet") for i in mine if i not in set(todo)]
+    success = [float(d["success"].iloc[0]) for d in done]
+    spl = [float(d["spl"].iloc[0]) for d in done]
+
+    def tick(rec: dict) -> None:
+        success.append(rec["success"]), spl.append(rec["spl"])
+        bar.update(1)
+        bar.set_postfix(SR=f"{np.mean(success):.3f}", SPL=f"{np.mean(spl):.3f}")
+
+    if cfg.workers > 1 and cfg.policy.name != "vlm" and len(by_scene) > 1:
+        chunk = max(1, len(by_scene) // (cfg.workers * 8))
+        with ProcessPoolExecutor(cfg.workers, mp_context=get_context("fork"), initializer=_worker_init,
+                                 initargs=(cfg, episodes, str(root))) as pool:
+            for rec in pool.map(_run_one, by_scene, chunksize=chunk):
+                tick(rec)
+    elif by_scene:
+        _worker_init(cfg, episodes, str(root))
+        for i in by_scene:
+            tick(_run_one(i))
+    bar.close()
+    return merge(out, [e.episode_id for e in episodes.episodes])
+
+
+def merge(out: Path, expected: list[str]) -> dict:
+    """Merge the per-episode records; write ``records.parquet`` and ``summary.json`` when complete."""
+    files = sorted((out / "records").glob("*.parquet"))
+    have = {f.stem for f in files}
+    missing, extra = sorted(set(expected) - have), sorted(have - set(expected))
+    if extra:
+        raise ValueError(f"{out}/records holds {len(extra)} episodes not in the split (e.g. {extra[:3]}); it was "
+                         f"written for another dataset: use a new out folder")
+    summary = {"episodes": len(have), "expected": len(expected), "complete": not missing, "missing": missing[:20]}
+    if missing:
+        log.info("%d of %d episodes recorded; rerun (any shard layout) to finish", len(have), len(expected))
+        return summary
+    table = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True).sort_values("episode_id")
+    atomic_write(out / "records.parquet", lambda p: table.to_parquet(p, index=False))
+    summary.update(summarise(table))
+    atomic_write(out / "summary.json", lambda p: p.write_text(json.dumps(summary, indent=1)))
+    return summary
+
+
+def summarise(table: pd.DataFrame, resamples: int = 1000, seed: int = 0) -> dict:
+    """Means and 95% bootstrap intervals of the episode metrics; NE over reachable episodes
+    only (an unreachable goal has NE = inf: counted in ``unreachable`` instead)."""
+    rng = np.random.default_rng(seed)
+    out = {}
+    for k in METRICS:
+        x = table[k].to_numpy(dtype=np.float64)
+        x = x[np.isfinite(x)]
+        if not len(x):
+            out[k] = {"mean": None, "ci95": None, "n": 0}
+            continue
+        boots = rng.choice(x, size=(resamples, len(x))).mean(axis=1)
+        out[k] = {"mean": float(x.mean()), "ci95": [float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))],
+                  "n": int(len(x))}
+    out["unreachable"] = int((~table["reachable"]).sum())
+    out["parse_failure_rate"] = float(table["parse_failures"].sum() / max(table["calls"].sum(), 1))
+    fallbacks: dict[str, int] = {}
+    for f in table["fallbacks"]:
+        for name, n in json.loads(f).items():
+            fallbacks[name] = fallbacks.get(name, 0) + n
+    out["fallbacks"] = fallbacks
+    out["policy_s_per_call"] = float(table["policy_s"].sum() / max(table["calls"].sum(), 1))
+    out["policy_s_per_episode"] = float(table["policy_s"].mean())
+    out["harness_ms_per_decision"] = float(1000 * table["harness_s"].sum() / max(table["decisions"].sum(), 1))
+    out["success_distance_m"] = SUCCESS_DISTANCE_M
+    return out
+
+
+def _claim(out: Path, key: str, cfg: EvalConfig) -> None:
+    path = out / "eval.json"
+    if path.exists():
+        old = json.loads(path.read_text())
+        if old["config_hash"] != key:
+            raise ValueError(f"{out} holds records of another configuration (config hash {old['config_hash']} != "
+                             f"{key}); evaluate into a new out folder or delete it")
+        return
+    body = {"config_hash": key, "config": asdict(cfg)}
+    atomic_write(path, lambda p: p.write_text(json.dumps(body, indent=1, default=str)))
+
+
+register_configs()
+
+
+@hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
+def main(cfg) -> None:
+    summary = evaluate(OmegaConf.to_object(cfg))
+    if not summary["complete"]:
+        print(f"recorded {summary['episodes']} of {summary['expected']} episodes (this shard is done)")
+        return
+    print(f"{summary['episodes']} episodes: SR {summary['success']['mean']:.3f} SPL {summary['spl']['mean']:.3f} "
+          f"NE {summary['ne']['mean']:.2f} calls {summary['calls']['mean']:.2f}; "
+          f"parse failures {summary['parse_failure_rate']:.3%}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,251 @@
+"""Policies behind one interface (:class:`g2p.agent.Policy`): each answers a text in the
+paradigm's language, so the agent parses every policy's answers the same way.
+
+=================  ===========================================================================
+``vlm``            the trained Goal2Pixel VLM (:class:`VLMPolicy`), history from the agent's
+                   own executed trajectory with the configured strategy
+``oracle_pixel``   the GT pixel label (Sec. 3.2's rule, :func:`g2p.labels.pixel_target_at`) of
+                   the current view against the privileged shortest path to the goal: the upper
+                   bound of the pixel interface (pixel, action_pixel_par, action_pixel_seq)
+``oracle_action``  the follower's next action(s) to the goal: the upper bound of the action
+                   interface (one_action; four_actions peeks four follower steps ahead and
+                   restores the pose)
+``noisy_oracle``   an oracle with Gaussian pixel noise (``pixel_sigma``, in 000-999 units) and a
+                   ``flip_rate``: a directive (or, for action paradigms, an action) is replaced by a
+                   uniformly chosen different one; seeded by the episode id
+``random``         a uniformly random well-formed answer, seeded by the episode id
+``forward_only``   always forward: the pixel (500, 970), or ``Forward``
+=================  ===========================================================================
+"""
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from g2p.agent import ACTION_PARADIGMS, View
+from g2p.canvas import DIRECTIVE_COORDS, FORWARD_FALLBACK, Canvas, Region, format_coordinate
+from g2p.data.episodes import Episode
+from g2p.labels import Action, LabelConfig, pixel_target_at
+from g2p.paradigms import ACTION_WORDS, DIGIT, REGION_WORDS, SELECT_PIXEL, output_forms
+from g2p.sim.protocol import Simulator
+
+PIXEL_PARADIGMS = ("pixel", "action_pixel_par", "action_pixel_seq")
+GOAL_RADIUS = 0.25  # where the oracles stop, as the GT rollouts do
+
+
+def render_pixel_answer(paradigm: str, round_: int, coord: tuple[int, int], canvas: Canvas) -> str:
+    """A canvas coordinate as ``paradigm``'s answer (its region decides the action words)."""
+    region = Region(int(canvas.region(np.asarray(coord))))
+    bare = f"{int(coord[0]):03d},{int(coord[1]):03d}"
+    if paradigm == "pixel":
+        return format_coordinate(coord)
+    if paradigm == "action_pixel_par":
+        return f"Forward,{bare}" if region == Region.RGB else REGION_WORDS[region]
+    if round_ == 2:
+        return bare
+    return SELECT_PIXEL if region == Region.RGB else REGION_WORDS[region]
+
+
+def _seed(name: str, episode: Episode) -> int:
+    return zlib.crc32(f"{name}:{episode.episode_id}".encode())
+
+
+class _Base:
+    name = "base"
+    needs_frames = False
+    paradigms: tuple[str, ...] = ()
+
+    def __init__(self, paradigm: str, canvas: Canvas = Canvas()) -> None:
+        if paradigm not in self.paradigms:
+            raise ValueError(f"policy {self.name!r} answers {', '.join(self.paradigms)}, not paradigm={paradigm!r}")
+        self.paradigm, self.canvas = paradigm, canvas
+        self.sim: Simulator | None = None
+        self.episode: Episode | None = None
+
+    def reset(self, episode: Episode, sim: Simulator) -> None:
+        self.episode, self.sim = episode, sim
+
+
+class OraclePixel(_Base):
+    name, paradigms = "oracle_pixel", PIXEL_PARADIGMS
+
+    def __init__(self, paradigm: str, canvas: Canvas = Canvas(), label: LabelConfig = LabelConfig()) -> None:
+        super().__init__(paradigm, canvas)
+        self.label = label
+
+    def coord(self, view: View) -> tuple[int, int]:
+        obs, goal = view.obs, self.episode.goal
+        try:
+            path = self.sim.shortest_path(obs.position, goal)
+        except ValueError:  # the goal is unreachable from here: head for it in a straight line
+            path = np.stack([obs.position, goal])
+        step = self.sim.config.forward_step
+        target = pixel_target_at(self.sim.config.camera, self.canvas, obs.position, obs.heading, obs.depth,
+                                 resample(path, step), goal, self.label,
+                                 goal_distance=float(self.sim.geodesic_distance(obs.position[None], goal)[0]))
+        if target.region[0] in (Region.LEFT, Region.RIGHT):
+            # No waypoint is visible. Sec. 3.2's rule turns towards the next waypoints' mean
+            # direction, but when they lie ahead inside the camera's blind band (around a door
+            # frame, say) a turn cannot reveal them and the rule flips sign turn after turn. The
+            # oracle then does what the follower does: step forward (the App. C forward pixel)
+            # or turn its way.
+            follower = self.sim.next_action(goal, GOAL_RADIUS).action
+            if follower == Action.MOVE_FORWARD:
+                return FORWARD_FALLBACK
+            return DIRECTIVE_COORDS[Region.LEFT if follower == Action.TURN_LEFT else Region.RIGHT] \
+                if follower != Action.STOP else DIRECTIVE_COORDS[Region.STOP]
+        return tuple(int(x) for x in target.coord[0])
+
+    def answer(self, view: View) -> str:
+        return render_pixel_answer(self.paradigm, view.round, self.coord(view), self.canvas)
+
+
+def resample(path: np.ndarray, spacing: float) -> np.ndarray:
+    """Points every ``spacing`` metres along a polyline (after its first point), ending at its end."""
+    p = np.asarray(path, dtype=np.float64)
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] == 0:
+        return p[-1:]
+    at = np.append(np.arange(spacing, s[-1], spacing), s[-1])
+    return np.stack([np.interp(at, s, p[:, k]) for k in range(3)], axis=1)
+
+
+class OracleAction(_Base):
+    name, paradigms = "oracle_action", ACTION_PARADIGMS
+
+    def actions(self, view: View) -> list[Action]:
+        goal, sim = self.episode.goal, self.sim
+        if self.paradigm == "one_action":
+            return [sim.next_action(goal, GOAL_RADIUS).action]
+        position, heading = sim.agent_state()
+        out: list[Action] = []
+        for _ in range(4):  # peek four follower steps, then put the agent back
+            a = sim.next_action(goal, GOAL_RADIUS).action if not out or out[-1] != Action.STOP else Action.STOP
+            out.append(a)
+            if a != Action.STOP:
+                sim.step(a)
+        sim.reset(position, heading)
+        return out
+
+    def answer(self, view: View) -> str:
+        return ",".join(ACTION_WORDS[a] for a in self.actions(view))
+
+
+class NoisyOracle(_Base):
+    name, paradigms = "noisy_oracle", PIXEL_PARADIGMS + ACTION_PARADIGMS
+
+    def __init__(self, paradigm: str, canvas: Canvas = Canvas(), pixel_sigma: float = 20.0, flip_rate: float = 0.1) -> None:
+        super().__init__(paradigm, canvas)
+        if pixel_sigma < 0 or not 0 <= flip_rate <= 1:
+            raise ValueError(f"noisy_oracle needs pixel_sigma >= 0 and flip_rate in [0, 1], got {pixel_sigma}, {flip_rate}")
+        self.sigma, self.flip = pixel_sigma, flip_rate
+        self.inner = (OracleAction if paradigm in ACTION_PARADIGMS else OraclePixel)(paradigm, canvas)
+
+    def reset(self, episode: Episode, sim: Simulator) -> None:
+        super().reset(episode, sim)
+        self.inner.reset(episode, sim)
+        self.rng = np.random.default_rng(_seed(self.name, episode))
+
+    def answer(self, view: View) -> str:
+        if self.paradigm in ACTION_PARADIGMS:
+            acts = [self._flip(a, list(Action)) for a in self.inner.actions(view)]
+            return ",".join(ACTION_WORDS[a] for a in acts)
+        if view.round == 2:  # the pixel of a Select_Pixel decision: noise only
+            return render_pixel_answer(self.paradigm, 2, self._jitter(self.inner.coord(view)), self.canvas)
+        coord = self.inner.coord(view)
+        region = Region(int(self.canvas.region(np.asarray(coord))))
+        if region == Region.RGB:
+            coord = self._jitter(coord)
+        else:
+            coord = DIRECTIVE_COORDS[self._flip(region, list(DIRECTIVE_COORDS))]
+        return render_pixel_answer(self.paradigm, view.round, coord, self.canvas)
+
+    def _jitter(self, coord: tuple[int, int]) -> tuple[int, int]:
+        noisy = np.rint(np.asarray(coord) + self.rng.normal(0.0, self.sigma, 2))
+        return tuple(int(x) for x in np.clip(noisy, 0, 999))
+
+    def _flip(self, value, choices: list):
+        if self.rng.random() >= self.flip:
+            return value
+        others = [c for c in choices if c != value]
+        return others[int(self.rng.integers(len(others)))]
+
+
+class RandomPolicy(_Base):
+    name, paradigms = "random", PIXEL_PARADIGMS + ACTION_PARADIGMS
+
+    def reset(self, episode: Episode, sim: Simulator) -> None:
+        super().reset(episode, sim)
+        self.rng = np.random.default_rng(_seed(self.name, episode))
+
+    def answer(self, view: View) -> str:
+        forms = output_forms(self.paradigm, view.round)
+        form = forms[int(self.rng.integers(len(forms)))]
+        return "".join(str(int(self.rng.integers(10))) if ch == DIGIT else ch for ch in form)
+
+
+class ForwardOnly(_Base):
+    name, paradigms = "forward_only", PIXEL_PARADIGMS + ACTION_PARADIGMS
+
+    def answer(self, view: View) -> str:
+        if self.paradigm in ACTION_PARADIGMS:
+            return ",".join(["Forward"] * (4 if self.paradigm == "four_actions" else 1))
+        return render_pixel_answer(self.paradigm, view.round, FORWARD_FALLBACK, self.canvas)
+
+
+@dataclass
+class VLMPolicy:
+    """The trained model: the current view plus history frames chosen by ``history`` from the
+    executed trajectory (with its dots), encoded exactly as in training, greedy-decoded."""
+
+    model: object
+    tok: object
+    input_cfg: object  # g2p.model.inputs.InputConfig
+    history: str = "vikeymem"
+    max_images: int = 8
+    constrained: bool = True
+    name: str = "vlm"
+    needs_frames: bool = True
+
+    def __post_init__(self) -> None:
+        from g2p.data.corpus import HISTORIES
+        from g2p.history import build_history
+        from g2p.history.overlay import trajectory_dots
+        from g2p.model.dataset import history_option
+
+        column, _ = history_option(self.history)
+        name, kw = HISTORIES[column.removeprefix("hist_")]
+        self.strategy = build_history(name, **({"max_images": self.max_images} if name != "none" else {}), **kw)
+        self._dots = trajectory_dots
+        self.grammars: dict[int, object] = {}
+
+    def reset(self, episode: Episode, sim: Simulator) -> None:
+        self.episode = episode
+
+    def answer(self, view: View) -> str:
+        from g2p.model.decode import OutputGrammar, greedy
+        from g2p.model.inputs import collate, encode
+
+        track = view.trajectory.track()
+        t = len(track) - 1
+        frames = [int(k) for k in self.strategy.select(track, t)][: self.max_images]
+        sample = encode(self.tok, self.input_cfg, view.episode.instruction.text, view.obs.rgb,
+                        [view.trajectory.rgb[k] for k in frames], [self._dots(track, k, t) for k in frames],
+                        answers=view.answers, generate=True)
+        if self.constrained and view.round not in self.grammars:
+            self.grammars[view.round] = OutputGrammar(self.tok, view.paradigm, view.round)
+        batch = collate([sample], self.tok.pad_token_id, left_pad=True)
+        return greedy(self.model, batch, self.tok, self.grammars.get(view.round) if self.constrained else None).texts[0]
+
+
+POLICIES = {p.name: p for p in (OraclePixel, OracleAction, NoisyOracle, RandomPolicy, ForwardOnly)}
+
+
+def make_policy(name: str, paradigm: str, **params):
+    """A reference policy by name (``vlm`` is built by :func:`g2p.evaluate.build_policy`)."""
+    if name not in POLICIES:
+        raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(list(POLICIES) + ['vlm'])}")
+    return POLICIES[name](paradigm, **params)

@@ -1,0 +1,233 @@
+"""The execution pipeline, the reference policies and the evaluation entry point."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from g2p.agent import AgentConfig, oscillating, run_episode, waypoint_from_pixel
+from g2p.canvas import Canvas
+from g2p.config import EvalConfig, PolicyConfig
+from g2p.data.episodes import load_split, split_path
+from g2p.data.generate import DatasetSpec, build_dataset, scenes_dir
+from g2p.evaluate import evaluate, shard_ids
+from g2p.geometry import Camera, project, world_to_camera
+from g2p.labels import Action
+from g2p.metrics import episode_metrics
+from g2p.paradigms import PARADIGMS, output_forms, parse_output
+from g2p.policies import make_policy
+from g2p.sim import make_simulator
+from g2p.sim.planar import WallWorld
+from g2p.sim.protocol import Obs, SimConfig
+
+
+@pytest.fixture(scope="module")
+def unseen(tmp_path_factory) -> Path:
+    spec = DatasetSpec(train_scenes=1, episodes_per_scene=1, val_seen_episodes=1, unseen_scenes=2,
+                       unseen_episodes_per_scene=10)
+    return build_dataset(spec, tmp_path_factory.mktemp("unseen"), progress=False)
+
+
+@pytest.fixture(scope="module")
+def episodes(unseen):
+    return load_split(split_path(unseen, "val_unseen"))
+
+
+def _sim(root, episode):
+    return make_simulator("embedded", episode.scene_id, scenes_dir(root), SimConfig())
+
+
+def _eval(root, out, **kw) -> EvalConfig:
+    cfg = EvalConfig(policy=PolicyConfig(name=kw.pop("policy", "oracle_pixel")), data_root=str(root), out=str(out),
+                     progress=False, **kw)
+    cfg.paradigm.name = cfg.paradigm.name if cfg.paradigm.name != "???" else "pixel"
+    cfg.history.name = "vikeymem"
+    return cfg
+
+
+class Scripted:
+    """A policy answering from a fixed cycle of strings."""
+
+    name, needs_frames = "scripted", False
+
+    def __init__(self, answers):
+        self.answers, self.i = list(answers), 0
+
+    def reset(self, episode, sim):
+        self.i = 0
+
+    def answer(self, view):
+        self.i += 1
+        return self.answers[(self.i - 1) % len(self.answers)]
+
+
+# --- reference policies ------------------------------------------------------------------------
+@pytest.mark.parametrize("policy,paradigm", [("oracle_pixel", "pixel"), ("oracle_action", "one_action")])
+def test_oracles_succeed_on_unseen_episodes(unseen, tmp_path, policy, paradigm, capsys):
+    cfg = _eval(unseen, tmp_path, policy=policy)
+    cfg.paradigm.name = paradigm
+    summary = evaluate(cfg)
+    sr = summary["success"]["mean"]
+    with capsys.disabled():
+        print(f"\n{policy} ({paradigm}) SR on {summary['episodes']} embedded val_unseen episodes: {sr:.3f}")
+    assert summary["complete"] and summary["episodes"] == 20
+    assert sr >= 0.95 and summary["parse_failure_rate"] == 0
+
+
+def test_calls_fall_as_the_horizon_grows(unseen, episodes):
+    calls = {}
+    for horizon in (1, 2, 5, 10, None):
+        total = 0
+        for e in episodes.episodes[:6]:
+            r = run_episode(_sim(unseen, e), e, make_policy("oracle_pixel", "pixel"), AgentConfig(horizon=horizon))
+            total += sum(r.calls.values())
+        calls[horizon] = total / 6
+    print("oracle_pixel calls per episode by horizon:", calls)
+    assert calls[1] > calls[2] > calls[5] > calls[10] >= calls[None]
+
+
+def test_one_action_needs_one_call_per_low_level_action(unseen, episodes):
+    for e in episodes.episodes[:4]:
+        r = run_episode(_sim(unseen, e), e, make_policy("oracle_action", "one_action"), AgentConfig(paradigm="one_action"))
+        assert r.called_stop and sum(r.calls.values()) == r.steps + 1  # the last call is the STOP
+
+
+@pytest.mark.parametrize("paradigm", ["action_pixel_par", "action_pixel_seq"])
+def test_action_pixel_paradigms_with_the_pixel_oracle(unseen, episodes, paradigm):
+    e = episodes.episodes[0]
+    r = run_episode(_sim(unseen, e), e, make_policy("oracle_pixel", paradigm), AgentConfig(paradigm=paradigm))
+    assert r.called_stop and not r.failures
+    if paradigm == "action_pixel_seq":  # every forward pixel took two calls
+        assert r.calls["select"] == r.calls["forward"] > 0
+
+
+def test_four_actions_oracle_peeks_without_moving_the_agent(unseen, episodes):
+    e = episodes.episodes[1]
+    sim = _sim(unseen, e)
+    r = run_episode(sim, e, make_policy("oracle_action", "four_actions"), AgentConfig(paradigm="four_actions"))
+    assert r.called_stop and sum(r.calls.values()) <= r.steps // 4 + 2
+    path = sim.geodesic_distance(r.positions[-1:], e.goal)[0]
+    assert path < 0.5
+
+
+# --- fallbacks and robustness ------------------------------------------------------------------
+def test_oscillation_rule():
+    L, R, F = Action.TURN_LEFT, Action.TURN_RIGHT, Action.MOVE_FORWARD
+    assert oscillating([L, R] * 10, 20, 5)
+    assert not oscillating([L] * 20, 20, 5)  # turning one way
+    assert not oscillating([L, R] * 9 + [F, L], 20, 5)
+    assert not oscillating([L, R] * 9, 20, 5)  # fewer than 20 actions
+
+
+def test_oscillation_fallback_in_episodes(unseen, episodes):
+    e = episodes.episodes[2]
+    cfg = AgentConfig(max_steps=80)
+    alternating = run_episode(_sim(unseen, e), e, Scripted(["000, 500", "999, 500"]), cfg)
+    assert alternating.fallbacks["oscillation"] >= 1
+    assert Action.MOVE_FORWARD in alternating.actions  # the forward pixel (500, 970) moved the agent
+    one_way = run_episode(_sim(unseen, e), e, Scripted(["000, 500"]), cfg)
+    assert one_way.fallbacks["oscillation"] == 0 and set(one_way.actions) == {Action.TURN_LEFT}
+    assert one_way.steps == 80 and not one_way.called_stop  # never stops: ends at max_steps, unsuccessful
+
+
+def test_garbage_answers_complete_every_episode_with_failures_counted(unseen, episodes):
+    garbage = ["", "   ", "(12, 34", "Forward,", "turn left please", "1234, 5", "Select_Pixel", "Stop,Stop",
+               "\x00\xff", "NaN, inf", "-5, 10"]
+    for paradigm in PARADIGMS:
+        e = episodes.episodes[3]
+        r = run_episode(_sim(unseen, e), e, Scripted(garbage), AgentConfig(paradigm=paradigm, max_steps=40))
+        assert r.steps <= 40 and sum(r.failures.values()) > 0
+        assert r.fallbacks["parse"] == sum(r.failures.values()) == r.calls["failed"]
+
+
+def test_fuzzed_answers_never_raise():
+    rng = np.random.default_rng(0)
+    alphabet = list("0123456789, ()FLRSforwadlefrighstp_XY-.\n\t") + ["Forward", "Left", "Select_Pixel", "999"]
+    for paradigm in PARADIGMS:
+        for r in (1, 2) if paradigm == "action_pixel_seq" else (1,):
+            forms = output_forms(paradigm, r)
+            for i in range(2000):
+                text = "".join(rng.choice(alphabet, size=int(rng.integers(0, 12)))) if i % 2 else \
+                    forms[i % len(forms)].replace("0", str(i % 10))
+                d = parse_output(paradigm, text, r)
+                assert d.ok or d.failure in ("empty", "malformed")
+                assert i % 2 or d.ok  # every well-formed answer parses
+
+
+def test_waypoint_back_projects_the_pixel_of_a_floor_point():
+    cam, canvas = Camera(), Canvas()
+    position, heading = np.zeros(3), 0.3
+    depth = WallWorld(np.zeros((0, 4))).render_depth(cam, position[None], np.array([heading]))[0]  # open floor
+    obs = Obs(np.zeros((256, 256, 3), np.uint8), depth, position, heading)
+    ahead = 2.0 * np.array([-np.sin(heading), 0.0, -np.cos(heading)])  # 2 m straight ahead, on the floor
+    uv = project(world_to_camera(ahead[None], position[None], np.array([heading]), cam), cam)[0, 0]
+    coord = tuple(canvas.rgb_to_normalized(uv[None])[0])
+    point, fallback = waypoint_from_pixel(coord, obs, cam, canvas)
+    assert fallback is None and np.linalg.norm(point - ahead) < 0.03  # 000-999 quantisation + window median
+    r, c = int(uv[1]), int(uv[0])
+    obs.depth[r - 3:r + 4, c - 3:c + 4] = 0  # a hole: the first valid depth towards the bottom centre
+    near, fallback = waypoint_from_pixel(coord, obs, cam, canvas)
+    assert fallback == "depth_hole" and 1.25 < np.linalg.norm(near) < 2.0
+    obs.depth[:] = 0
+    assert waypoint_from_pixel(coord, obs, cam, canvas) == (None, "no_depth")
+
+
+# --- evaluation records ------------------------------------------------------------------------
+def test_record_metrics_equal_the_recomputed_ones(unseen, episodes, tmp_path):
+    summary = evaluate(_eval(unseen, tmp_path))
+    table = pd.read_parquet(tmp_path / "records.parquet")
+    assert len(table) == summary["episodes"] == len(episodes)
+    for _, row in table.iterrows():
+        e = episodes[row.episode_id]
+        sim = _sim(unseen, e)
+        path = np.asarray(row.trajectory).reshape(-1, 3)
+        assert len(path) == row.steps + 1 == len(row.headings)
+        m = episode_metrics(path, episodes.gt[e.episode_id].locations, row.called_stop,
+                            lambda q: sim.geodesic_distance(q, e.goal))
+        assert (m.success, m.spl, m.ne, m.ndtw, m.oracle_success) == (row.success, row.spl, row["ne"], row.ndtw,
+                                                                       row.oracle_success)
+    assert summary["success"]["ci95"][0] <= summary["success"]["mean"] <= summary["success"]["ci95"][1]
+
+
+def test_shards_merge_and_reruns_skip(unseen, episodes, tmp_path):
+    ids = [e.episode_id for e in episodes.episodes]
+    assert sorted(sum((shard_ids(ids, 3, i) for i in range(3)), [])) == sorted(ids)
+    first = evaluate(_eval(unseen, tmp_path, shards=2, shard=0))
+    assert not first["complete"] and first["episodes"] == 10
+    full = evaluate(_eval(unseen, tmp_path, shards=3, shard=1))  # another layout: only the missing ones run
+    assert not full["complete"]
+    for i in (0, 2):
+        full = evaluate(_eval(unseen, tmp_path, shards=3, shard=i))
+    assert full["complete"] and full["episodes"] == 20
+    stamp = {f.name: f.stat().st_mtime_ns for f in (tmp_path / "records").iterdir()}
+    again = evaluate(_eval(unseen, tmp_path))
+    assert again["success"] == full["success"]
+    assert {f.name: f.stat().st_mtime_ns for f in (tmp_path / "records").iterdir()} == stamp  # nothing re-run
+    with pytest.raises(ValueError, match="another configuration"):
+        evaluate(_eval(unseen, tmp_path, max_steps=100))
+
+
+def test_killed_evaluation_resumes_without_duplicates(unseen, tmp_path):
+    cmd = [sys.executable, "-m", "g2p.evaluate", f"data_root={unseen}", f"out={tmp_path}", "progress=false",
+           "policy=oracle_action", "paradigm=one_action"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "OMP_NUM_THREADS": "1"})
+    deadline = time.time() + 60
+    while len(list((tmp_path / "records").glob("*.parquet"))) < 3 and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (tmp_path / "summary.json").exists(), "the evaluation finished before it could be killed"
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-1500:]
+    table = pd.read_parquet(tmp_path / "records.parquet")
+    assert len(table) == table.episode_id.nunique() == 20
+    assert json.loads((tmp_path / "summary.json").read_text())["complete"]
