@@ -108,6 +108,7 @@ class EvalConfig:
     shards: int = 1
     workers: int = 1
     progress: bool = True
+    qualitative: int = 0  # figures of this many episodes: frames with the predicted pixel, top-down map
     out: str = ("${runs}/eval/${dataset}-${scale}-${split}/"
                 "${policy.name}-${model.name}-${paradigm.name}-${history.name}-${loss.name}-${embedding.name}-${horizon.name}")
 

@@ -61,10 +61,7 @@ def build_policy(cfg: EvalConfig):
     from g2p.model.tokenizer import load_tokenizer
     from g2p.model.vlm import load_model
 
-    ckpt = Path(p.checkpoint)
-    if not (ckpt / "config.json").exists():
-        raise FileNotFoundError(f"policy.checkpoint={ckpt} holds no model; train it first (python -m g2p.train with "
-                                f"the same model/paradigm/history/loss/embedding) or point policy.checkpoint at one")
+    ckpt = _checkpoint(cfg)
     model = load_model(type(cfg.model)(**{**asdict(cfg.model), "path": str(ckpt)})).eval()
     import torch
 
@@ -75,6 +72,14 @@ def build_policy(cfg: EvalConfig):
                                   directive_embedding=cfg.embedding.directive,
                                   trajectory_embedding=cfg.embedding.trajectory)
     return VLMPolicy(model, load_tokenizer(), icfg, cfg.history.name, cfg.max_images, p.constrained)
+
+
+def _checkpoint(cfg: EvalConfig) -> Path:
+    ckpt = Path(str(cfg.policy.checkpoint))
+    if not (ckpt / "config.json").exists():
+        raise FileNotFoundError(f"policy.checkpoint={ckpt} holds no model; train it first (python -m g2p.train with "
+                                f"the same model/paradigm/history/loss/embedding) or point policy.checkpoint at one")
+    return ckpt
 
 
 # --- one episode -> one record -----------------------------------------------------------------
@@ -127,6 +132,8 @@ def _run_one(episode_id: str) -> dict:
 # --- the split ---------------------------------------------------------------------------------
 def evaluate(cfg: EvalConfig) -> dict:
     """Evaluate this shard's missing episodes; return the summary (complete or not)."""
+    if cfg.policy.name == "vlm":
+        _checkpoint(cfg)  # fail before anything is written
     root = Path(cfg.data_root)
     episodes = load_split(find_split(root, cfg.split, cfg.role))
     out = Path(cfg.out)
@@ -134,7 +141,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     records.mkdir(parents=True, exist_ok=True)
     for stale in stale_temps(records):
         stale.unlink()
-    key = config_hash({k: v for k, v in asdict(cfg).items() if k not in ("shard", "shards", "workers", "progress")})
+    key = config_hash({k: v for k, v in asdict(cfg).items() if k not in ("shard", "shards", "workers", "progress", "qualitative")})
     _claim(out, key, cfg)
     mine = shard_ids([e.episode_id for e in episodes.episodes], cfg.shards, cfg.shard)
     todo = [i for i in mine if not (records / f"{i}.parquet").exists()]
@@ -162,7 +169,27 @@ def evaluate(cfg: EvalConfig) -> dict:
         for i in by_scene:
             tick(_run_one(i))
     bar.close()
-    return merge(out, [e.episode_id for e in episodes.episodes])
+    summary = merge(out, [e.episode_id for e in episodes.episodes])
+    if cfg.qualitative and summary["complete"]:
+        _qualitative(cfg, episodes, out)
+    return summary
+
+
+def _qualitative(cfg: EvalConfig, episodes: EpisodeSet, out: Path) -> None:
+    """Figures of the first ``cfg.qualitative`` episodes (by id) that do not exist yet."""
+    from g2p.qualitative import episode_figure, save_figure
+
+    table = pd.read_parquet(out / "records.parquet")
+    by_id = {e.episode_id: e for e in episodes.episodes}
+    for _, row in table.head(cfg.qualitative).iterrows():
+        png = out / "qualitative" / f"{row.episode_id}.png"
+        if png.exists():
+            continue
+        e = by_id[row.episode_id]
+        sim = make_simulator(cfg.sim, e.scene_id, scenes_dir(cfg.data_root), SimConfig())
+        reference = episodes.gt[e.episode_id].locations if e.episode_id in episodes.gt else e.reference_path
+        png.parent.mkdir(parents=True, exist_ok=True)
+        save_figure(episode_figure(row, sim, reference, e.goal, cfg.paradigm.name), png)
 
 
 def merge(out: Path, expected: list[str]) -> dict:

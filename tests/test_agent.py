@@ -182,7 +182,9 @@ def test_waypoint_back_projects_the_pixel_of_a_floor_point():
 
 # --- evaluation records ------------------------------------------------------------------------
 def test_record_metrics_equal_the_recomputed_ones(unseen, episodes, tmp_path):
-    summary = evaluate(_eval(unseen, tmp_path))
+    summary = evaluate(_eval(unseen, tmp_path, qualitative=1))
+    figures = list((tmp_path / "qualitative").glob("*.png"))
+    assert len(figures) == 1 and figures[0].stat().st_size > 10_000  # frames with the red dot + top-down map
     table = pd.read_parquet(tmp_path / "records.parquet")
     assert len(table) == summary["episodes"] == len(episodes)
     for _, row in table.iterrows():
@@ -231,3 +233,20 @@ def test_killed_evaluation_resumes_without_duplicates(unseen, tmp_path):
     table = pd.read_parquet(tmp_path / "records.parquet")
     assert len(table) == table.episode_id.nunique() == 20
     assert json.loads((tmp_path / "summary.json").read_text())["complete"]
+
+
+def test_vlm_policy_drives_episodes_end_to_end(unseen, tmp_path):
+    """The model path: history from the agent's own trajectory, encoding, constrained decoding."""
+    from g2p.model.vlm import ModelConfig, load_model
+
+    load_model(ModelConfig()).save_pretrained(tmp_path / "model")
+    cfg = _eval(unseen, tmp_path / "eval", policy="vlm", max_steps=8)
+    cfg.policy.checkpoint = str(tmp_path / "model")
+    summary = evaluate(cfg)
+    table = pd.read_parquet(tmp_path / "eval" / "records.parquet")
+    assert summary["complete"] and summary["parse_failure_rate"] == 0  # constrained: always parses
+    assert (table.steps <= 8).all() and (table.calls > 0).all() and (table.policy_s > 0).all()
+    cfg.policy.checkpoint = str(tmp_path / "nothing")
+    cfg.out = str(tmp_path / "eval2")
+    with pytest.raises(FileNotFoundError, match="train it first"):
+        evaluate(cfg)
