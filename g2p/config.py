@@ -53,16 +53,23 @@ class TrainSettings:
 
 
 @dataclass
-class TrainConfig:
+class Groups:
+    """The fields training and evaluation share: the groups that identify a trained model and
+    the data it comes from."""
+
     model: ModelConfig = field(default_factory=ModelConfig)
     loss: LossConfig = field(default_factory=LossConfig)
     embedding: EmbeddingConfig = field(default_factory=EmbeddingConfig)
     paradigm: Choice = field(default_factory=Choice)
     history: Choice = field(default_factory=Choice)
-    train: TrainSettings = field(default_factory=TrainSettings)
     dataset: str = "embedded_r2r"
     scale: str = "smoke"
     runs: str = "runs"
+
+
+@dataclass
+class TrainConfig(Groups):
+    train: TrainSettings = field(default_factory=TrainSettings)
     corpus: str = "${runs}/data/${dataset}/${scale}/corpus/train"
     out: str = "${runs}/train/${dataset}-${scale}/${model.name}-${paradigm.name}-${history.name}-${loss.name}-${embedding.name}"
 
@@ -87,20 +94,12 @@ class HorizonConfig:
 
 
 @dataclass
-class EvalConfig:
+class EvalConfig(Groups):
     policy: PolicyConfig = field(default_factory=PolicyConfig)
-    paradigm: Choice = field(default_factory=Choice)
-    history: Choice = field(default_factory=Choice)
     horizon: HorizonConfig = field(default_factory=HorizonConfig)
-    model: ModelConfig = field(default_factory=ModelConfig)
-    loss: LossConfig = field(default_factory=LossConfig)
-    embedding: EmbeddingConfig = field(default_factory=EmbeddingConfig)
-    dataset: str = "embedded_r2r"
-    scale: str = "smoke"
     split: str = "val_unseen"
     role: str | None = None  # RxR-CE role file (guide / follower); found by itself when there is one
     sim: str = "embedded"
-    runs: str = "runs"
     data_root: str = "${runs}/data/${dataset}/${scale}"
     max_steps: int = 500
     max_images: int = 8

@@ -36,7 +36,7 @@ from g2p.data.episodes import Episode, EpisodeSet, find_split, load_split
 from g2p.data.generate import scenes_dir
 from g2p.metrics import SUCCESS_DISTANCE_M, episode_metrics
 from g2p.policies import VLMPolicy, make_policy
-from g2p.results import atomic_write, config_hash, stale_temps
+from g2p.results import atomic_write, claim_folder, config_hash, stale_temps
 from g2p.sim import make_simulator
 from g2p.sim.protocol import SimConfig
 
@@ -142,14 +142,15 @@ def evaluate(cfg: EvalConfig) -> dict:
     for stale in stale_temps(records):
         stale.unlink()
     key = config_hash({k: v for k, v in asdict(cfg).items() if k not in ("shard", "shards", "workers", "progress", "qualitative")})
-    _claim(out, key, cfg)
+    claim_folder(out, "eval.json", key, cfg)
     mine = shard_ids([e.episode_id for e in episodes.episodes], cfg.shards, cfg.shard)
     todo = [i for i in mine if not (records / f"{i}.parquet").exists()]
     scene = {e.episode_id: e.scene_id for e in episodes.episodes}
     by_scene = sorted(todo, key=lambda i: (scene[i], i))
     bar = tqdm(total=len(mine), initial=len(mine) - len(todo), desc=f"eval {cfg.policy.name}", unit="ep",
                disable=not cfg.progress)
-    done = [pd.read_parquet(records / f"{i}.parquet") for i in mine if i not in set(todo)]
+    pending = set(todo)
+    done = [pd.read_parquet(records / f"{i}.parquet") for i in mine if i not in pending]
     success = [float(d["success"].iloc[0]) for d in done]
     spl = [float(d["spl"].iloc[0]) for d in done]
 
@@ -237,18 +238,6 @@ def summarise(table: pd.DataFrame, resamples: int = 1000, seed: int = 0) -> dict
     out["harness_ms_per_decision"] = float(1000 * table["harness_s"].sum() / max(table["decisions"].sum(), 1))
     out["success_distance_m"] = SUCCESS_DISTANCE_M
     return out
-
-
-def _claim(out: Path, key: str, cfg: EvalConfig) -> None:
-    path = out / "eval.json"
-    if path.exists():
-        old = json.loads(path.read_text())
-        if old["config_hash"] != key:
-            raise ValueError(f"{out} holds records of another configuration (config hash {old['config_hash']} != "
-                             f"{key}); evaluate into a new out folder or delete it")
-        return
-    body = {"config_hash": key, "config": asdict(cfg)}
-    atomic_write(path, lambda p: p.write_text(json.dumps(body, indent=1, default=str)))
 
 
 register_configs()

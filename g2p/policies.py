@@ -219,26 +219,28 @@ class VLMPolicy:
         column, _ = history_option(self.history)
         name, kw = HISTORIES[column.removeprefix("hist_")]
         self.strategy = build_history(name, **({"max_images": self.max_images} if name != "none" else {}), **kw)
-        self._dots = trajectory_dots
+        from g2p.model.decode import OutputGrammar, greedy
+        from g2p.model.inputs import collate, encode
+
+        self._dots, self._grammar, self._greedy, self._collate, self._encode = (trajectory_dots, OutputGrammar, greedy,
+                                                                             collate, encode)
         self.grammars: dict[int, object] = {}
 
     def reset(self, episode: Episode, sim: Simulator) -> None:
         self.episode = episode
 
     def answer(self, view: View) -> str:
-        from g2p.model.decode import OutputGrammar, greedy
-        from g2p.model.inputs import collate, encode
-
         track = view.trajectory.track()
         t = len(track) - 1
         frames = [int(k) for k in self.strategy.select(track, t)][: self.max_images]
-        sample = encode(self.tok, self.input_cfg, view.episode.instruction.text, view.obs.rgb,
-                        [view.trajectory.rgb[k] for k in frames], [self._dots(track, k, t) for k in frames],
-                        answers=view.answers, generate=True)
+        sample = self._encode(self.tok, self.input_cfg, view.episode.instruction.text, view.obs.rgb,
+                              [view.trajectory.rgb[k] for k in frames], [self._dots(track, k, t) for k in frames],
+                              answers=view.answers, generate=True)
         if self.constrained and view.round not in self.grammars:
-            self.grammars[view.round] = OutputGrammar(self.tok, view.paradigm, view.round)
-        batch = collate([sample], self.tok.pad_token_id, left_pad=True)
-        return greedy(self.model, batch, self.tok, self.grammars.get(view.round) if self.constrained else None).texts[0]
+            self.grammars[view.round] = self._grammar(self.tok, view.paradigm, view.round)
+        batch = self._collate([sample], self.tok.pad_token_id, left_pad=True)
+        grammar = self.grammars.get(view.round) if self.constrained else None
+        return self._greedy(self.model, batch, self.tok, grammar).texts[0]
 
 
 POLICIES = {p.name: p for p in (OraclePixel, OracleAction, NoisyOracle, RandomPolicy, ForwardOnly)}

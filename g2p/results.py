@@ -32,3 +32,18 @@ def config_hash(config: Any) -> str:
     """16 hex digits identifying a (dataclass or JSON-able) configuration."""
     data = asdict(config) if is_dataclass(config) else config
     return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def claim_folder(folder: Path, name: str, key: str, config: Any) -> None:
+    """Mark ``folder`` as holding the results of one configuration (``{name}`` file with its
+    hash), or refuse when it already holds another's: results of two configurations never mix,
+    and a resumed job never continues someone else's checkpoints."""
+    path = Path(folder) / name
+    if path.exists():
+        old = json.loads(path.read_text())["config_hash"]
+        if old != key:
+            raise ValueError(f"{folder} holds results of another configuration (config hash {old} != {key}); "
+                             f"write to a new out folder or delete it")
+        return
+    body = {"config_hash": key, "config": asdict(config) if is_dataclass(config) else config}
+    atomic_write(path, lambda p: p.write_text(json.dumps(body, indent=1, default=str)))

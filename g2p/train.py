@@ -39,7 +39,7 @@ from g2p.model.inputs import collate
 from g2p.model.losses import goal2pixel_loss
 from g2p.model.tokenizer import digit_token_ids, load_tokenizer
 from g2p.model.vlm import load_model
-from g2p.results import atomic_write, config_hash
+from g2p.results import atomic_write, claim_folder, config_hash
 
 log = logging.getLogger(__name__)
 RECORD = "train_record.json"
@@ -128,7 +128,7 @@ def train(cfg: TrainConfig) -> dict:
         log.info("already trained: %s", record_file)
         return done
     s = cfg.train
-    column, overlay = history_option(cfg.history.name)
+    _, overlay = history_option(cfg.history.name)
     tok = load_tokenizer()
     icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=overlay, directive_embedding=cfg.embedding.directive,
                                   trajectory_embedding=cfg.embedding.trajectory)
@@ -136,6 +136,7 @@ def train(cfg: TrainConfig) -> dict:
     model = load_model(cfg.model, s.seed)
     model.configure(cfg.model.freeze_vision, cfg.embedding.directive, cfg.embedding.trajectory)
     out.mkdir(parents=True, exist_ok=True)
+    claim_folder(out, "train.json", key, cfg)
     resume = last_checkpoint(out) if s.resume else None
     os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")  # DataLoader workers fork after tokenising
     if s.wandb != "disabled":

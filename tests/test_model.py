@@ -348,3 +348,6 @@ def test_killed_training_resumes_to_the_same_weights(corpus, tmp_path):
     again = subprocess.run(_train_cmd(corpus, tmp_path / "b"), env=env, capture_output=True, text=True)
     assert "trained 8 steps" in again.stdout  # the finished record is returned, nothing retrained
     assert json.loads((tmp_path / "b" / "train_record.json").read_text())["wall_s"] == resumed["wall_s"]
+    other = subprocess.run(_train_cmd(corpus, tmp_path / "b", **{"train.max_steps": 9}), env=env, capture_output=True,
+                           text=True)
+    assert other.returncode != 0 and "another configuration" in other.stderr  # never resumes another config's run

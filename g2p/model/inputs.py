@@ -178,14 +178,16 @@ def encode(tok, cfg: InputConfig, instruction: str, current: np.ndarray, history
     f = np.zeros((g * g, 2), dtype=bool)
     if cfg.directive_embedding:
         f[:, DIRECTIVE] = directive_flags(cfg.canvas, g)
-    images.append(x), flags.append(f)
+    images.append(x)
+    flags.append(f)
     for frame, d in zip(history, dots):
         drawn, touched = draw_dots(frame, d, cfg.dot_radius) if cfg.overlay else (frame, None)
         x, placement = preprocess(drawn, cfg.image_size)
         f = np.zeros((g * g, 2), dtype=bool)
         if cfg.trajectory_embedding and touched is not None:
             f[:, TRAJECTORY] = token_flags(touched, placement, g)
-        images.append(x), flags.append(f)
+        images.append(x)
+        flags.append(f)
 
     prompt = render_prompt(load_template(cfg.paradigm, cfg.prompt_version), instruction, len(history))
     users = [prompt]
@@ -197,7 +199,8 @@ def encode(tok, cfg: InputConfig, instruction: str, current: np.ndarray, history
 
     def add(text: str, supervised: bool) -> None:
         t = _tokens(tok, text)
-        ids.extend(t), labels.extend(t if supervised else [IGNORE] * len(t))
+        ids.extend(t)
+        labels.extend(t if supervised else [IGNORE] * len(t))
 
     for i, user in enumerate(users):
         add(f"{IM_START}user\n{_expand_images(user)}{IM_END}\n{IM_START}assistant\n", False)
@@ -207,8 +210,7 @@ def encode(tok, cfg: InputConfig, instruction: str, current: np.ndarray, history
                 add("\n", False)
     input_ids = _insert_image_tokens(np.array(ids, dtype=np.int64), tok, cfg.tokens_per_image, len(images))
     lab = np.full(len(input_ids), IGNORE, dtype=np.int64)
-    text_pos = input_ids != IMAGE_TOKEN_ID
-    lab[text_pos] = labels
+    lab[input_ids != IMAGE_TOKEN_ID] = labels
     return Encoded(input_ids, lab, np.stack(images), np.stack(flags))
 
 
