@@ -40,7 +40,6 @@ class TrainSettings:
     grad_accum: int = 1
     warmup_ratio: float = 0.03
     weight_decay: float = 0.0
-    max_images: int = 8
     save_steps: int = 100
     save_total_limit: int = 2
     logging_steps: int = 10
@@ -62,6 +61,7 @@ class Groups:
     embedding: EmbeddingConfig = field(default_factory=EmbeddingConfig)
     paradigm: Choice = field(default_factory=Choice)
     history: Choice = field(default_factory=Choice)
+    max_images: int = 8  # history images per sample (App. B), in training and evaluation alike
     dataset: str = "embedded_r2r"
     scale: str = "smoke"
     runs: str = "runs"
@@ -102,7 +102,6 @@ class EvalConfig(Groups):
     sim: str = "embedded"
     data_root: str = "${runs}/data/${dataset}/${scale}"
     max_steps: int = 500
-    max_images: int = 8
     shard: int = 0
     shards: int = 1
     workers: int = 1

@@ -20,7 +20,7 @@ import logging
 import time
 from collections import OrderedDict
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -62,7 +62,7 @@ def build_policy(cfg: EvalConfig):
     from g2p.model.vlm import load_model
 
     ckpt = _checkpoint(cfg)
-    model = load_model(type(cfg.model)(**{**asdict(cfg.model), "path": str(ckpt)})).eval()
+    model = load_model(replace(cfg.model, path=str(ckpt))).eval()
     import torch
 
     if torch.cuda.is_available():
@@ -150,7 +150,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     bar = tqdm(total=len(mine), initial=len(mine) - len(todo), desc=f"eval {cfg.policy.name}", unit="ep",
                disable=not cfg.progress)
     pending = set(todo)
-    done = [pd.read_parquet(records / f"{i}.parquet") for i in mine if i not in pending]
+    done = [pd.read_parquet(records / f"{i}.parquet", columns=["success", "spl"]) for i in mine if i not in pending]
     success = [float(d["success"].iloc[0]) for d in done]
     spl = [float(d["spl"].iloc[0]) for d in done]
 

@@ -32,6 +32,21 @@ REGION_WORDS = {Region.RGB: "Forward", Region.LEFT: "Left", Region.RIGHT: "Right
 SELECT_PIXEL = "Select_Pixel"
 
 
+def pixel_answer(paradigm: str, round: int, region: Region, coord) -> str:
+    """A canvas coordinate of ``region`` as the answer of a pixel-capable paradigm (the region
+    decides the action-pixel words; action_pixel_seq round 2 is the bare pixel, empty when
+    round 1 named no pixel)."""
+    bare = f"{int(coord[0]):03d},{int(coord[1]):03d}"
+    forward = region == Region.RGB
+    if paradigm == "pixel":
+        return format_coordinate(coord)
+    if paradigm == "action_pixel_par":
+        return f"Forward,{bare}" if forward else REGION_WORDS[Region(int(region))]
+    if round == 2:
+        return bare if forward else ""
+    return SELECT_PIXEL if forward else REGION_WORDS[Region(int(region))]
+
+
 def target_strings(region: np.ndarray, coord: np.ndarray, actions: np.ndarray) -> dict[str, list[str]]:
     """Per-step target strings of every paradigm (``action_pixel_seq`` gives two rounds).
 
@@ -42,17 +57,16 @@ def target_strings(region: np.ndarray, coord: np.ndarray, actions: np.ndarray) -
     if actions.ndim != 2 or actions.shape[1] < 4 or len(actions) != len(region) or coord.shape != (len(region), 2):
         raise ValueError(f"need region (T,), coord (T, 2) and actions (T, 4); got {region.shape}, {coord.shape}, "
                          f"{actions.shape}")
-    rgb = region == Region.RGB
-    pixel = [format_coordinate(c) for c in coord]
-    bare = [f"{int(u):03d},{int(v):03d}" for u, v in coord]
-    word = [REGION_WORDS[Region(int(r))] for r in region]
+    def pixels(paradigm: str, round: int = 1) -> list[str]:
+        return [pixel_answer(paradigm, round, Region(int(r)), c) for r, c in zip(region, coord)]
+
     return {
-        "pixel": pixel,
+        "pixel": pixels("pixel"),
         "one_action": [ACTION_WORDS[Action(int(a))] for a in actions[:, 0]],
         "four_actions": [",".join(ACTION_WORDS[Action(int(a))] for a in row[:4]) for row in actions],
-        "action_pixel_par": [f"Forward,{b}" if f else w for f, b, w in zip(rgb, bare, word)],
-        "action_pixel_seq_1": [SELECT_PIXEL if f else w for f, w in zip(rgb, word)],
-        "action_pixel_seq_2": [b if f else "" for f, b in zip(rgb, bare)],
+        "action_pixel_par": pixels("action_pixel_par"),
+        "action_pixel_seq_1": pixels("action_pixel_seq"),
+        "action_pixel_seq_2": pixels("action_pixel_seq", 2),
     }
 
 

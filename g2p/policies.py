@@ -25,10 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from g2p.agent import ACTION_PARADIGMS, View
-from g2p.canvas import DIRECTIVE_COORDS, FORWARD_FALLBACK, Canvas, Region, format_coordinate
+from g2p.canvas import DIRECTIVE_COORDS, FORWARD_FALLBACK, Canvas, Region
 from g2p.data.episodes import Episode
 from g2p.labels import Action, LabelConfig, pixel_target_at
-from g2p.paradigms import ACTION_WORDS, DIGIT, REGION_WORDS, SELECT_PIXEL, output_forms
+from g2p.paradigms import ACTION_WORDS, DIGIT, output_forms, pixel_answer
 from g2p.sim.protocol import Simulator
 
 PIXEL_PARADIGMS = ("pixel", "action_pixel_par", "action_pixel_seq")
@@ -37,15 +37,7 @@ GOAL_RADIUS = 0.25  # where the oracles stop, as the GT rollouts do
 
 def render_pixel_answer(paradigm: str, round_: int, coord: tuple[int, int], canvas: Canvas) -> str:
     """A canvas coordinate as ``paradigm``'s answer (its region decides the action words)."""
-    region = Region(int(canvas.region(np.asarray(coord))))
-    bare = f"{int(coord[0]):03d},{int(coord[1]):03d}"
-    if paradigm == "pixel":
-        return format_coordinate(coord)
-    if paradigm == "action_pixel_par":
-        return f"Forward,{bare}" if region == Region.RGB else REGION_WORDS[region]
-    if round_ == 2:
-        return bare
-    return SELECT_PIXEL if region == Region.RGB else REGION_WORDS[region]
+    return pixel_answer(paradigm, round_, Region(int(canvas.region(np.asarray(coord)))), coord)
 
 
 def _seed(name: str, episode: Episode) -> int:

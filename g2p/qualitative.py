@@ -28,14 +28,15 @@ def episode_figure(record, sim, reference: np.ndarray, goal: np.ndarray, paradig
     """A matplotlib figure for one evaluation record (a row of ``records.parquet``)."""
     path = np.asarray(record["trajectory"], dtype=np.float64).reshape(-1, 3)
     headings = np.asarray(record["headings"], dtype=np.float64)
-    answers = [(s, t) for s, t in json.loads(record["answers"]) if parse_output(paradigm, t).coord is not None]
+    parsed = [(s, t, parse_output(paradigm, t).coord) for s, t in json.loads(record["answers"])]
+    answers = [a for a in parsed if a[2] is not None]
     picks = [answers[i] for i in np.unique(np.linspace(0, len(answers) - 1, min(frames, len(answers))).astype(int))] \
         if answers else []
     fig, axes = plt.subplots(1, len(picks) + 1, figsize=(3.2 * (len(picks) + 1), 3.2), squeeze=False)
-    for ax, (step, text) in zip(axes[0], picks):
+    for ax, (step, text, coord) in zip(axes[0], picks):
         obs = sim.reset(path[step], headings[step])
         ax.imshow(canvas.pad(obs.rgb))
-        x, y = canvas.normalized_to_canvas(np.asarray(parse_output(paradigm, text).coord))
+        x, y = canvas.normalized_to_canvas(np.asarray(coord))
         ax.scatter([x], [y], s=40, c="red", edgecolors="white", linewidths=0.8)
         ax.set_title(f"step {step}: {text}", fontsize=8)
         ax.axis("off")

@@ -132,7 +132,7 @@ def train(cfg: TrainConfig) -> dict:
     tok = load_tokenizer()
     icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=overlay, directive_embedding=cfg.embedding.directive,
                                   trajectory_embedding=cfg.embedding.trajectory)
-    data = CorpusDataset(cfg.corpus, tok, icfg, cfg.history.name, s.max_images)
+    data = CorpusDataset(cfg.corpus, tok, icfg, cfg.history.name, cfg.max_images)
     model = load_model(cfg.model, s.seed)
     model.configure(cfg.model.freeze_vision, cfg.embedding.directive, cfg.embedding.trajectory)
     out.mkdir(parents=True, exist_ok=True)

@@ -60,32 +60,39 @@ class CorpusDataset(Dataset):
         return len(self.table)
 
     def answers(self, i: int) -> tuple[str, ...]:
-        row = self.table.iloc[i]
-        first, *rest = (row[c] for c in TARGETS[self.cfg.paradigm])
-        return (first, *rest) if first == SELECT_PIXEL else (first,)
+        return self._answers(self.table.iloc[i])
 
     def history(self, i: int) -> np.ndarray:
         """History frame indices of sample ``i``, latest first, capped at ``max_images``."""
-        return np.asarray(self.table.iloc[i][self.column], dtype=np.int64)[: self.max_images]
-
-    def __getitem__(self, i: int) -> Encoded:
-        return self._encode(i, self.answers(i), generate=False)
-
-    def prompt(self, i: int, answers: tuple[str, ...] = ()) -> Encoded:
-        """Sample ``i`` as the model sees it at inference: the chat up to an open answer turn."""
-        return self._encode(i, answers, generate=True)
-
-    def _encode(self, i: int, answers: tuple[str, ...], generate: bool) -> Encoded:
-        row = self.table.iloc[i]
-        ep, t = self._episode(row["episode_id"]), int(row["step"])
-        return encode(self.tok, self.cfg, row["instruction"], _frame(ep, t), [_frame(ep, k) for k in self.history(i)],
-                      self.dots(i), answers=answers, generate=generate)
+        return self._history(self.table.iloc[i])
 
     def dots(self, i: int) -> list[np.ndarray]:
         """Trajectory dots of each history frame of sample ``i``: positions ``0 .. t`` seen there."""
+        return self._dots(self.table.iloc[i])
+
+    def __getitem__(self, i: int) -> Encoded:
         row = self.table.iloc[i]
+        return self._encode(row, self._answers(row), generate=False)
+
+    def prompt(self, i: int, answers: tuple[str, ...] = ()) -> Encoded:
+        """Sample ``i`` as the model sees it at inference: the chat up to an open answer turn."""
+        return self._encode(self.table.iloc[i], answers, generate=True)
+
+    def _answers(self, row) -> tuple[str, ...]:
+        first, *rest = (row[c] for c in TARGETS[self.cfg.paradigm])
+        return (first, *rest) if first == SELECT_PIXEL else (first,)
+
+    def _history(self, row) -> np.ndarray:
+        return np.asarray(row[self.column], dtype=np.int64)[: self.max_images]
+
+    def _dots(self, row) -> list[np.ndarray]:
         ep, t = self._episode(row["episode_id"]), int(row["step"])
-        return [ep["uv"][k, : t + 1][ep["visible"][k, : t + 1]] for k in self.history(i)]
+        return [ep["uv"][k, : t + 1][ep["visible"][k, : t + 1]] for k in self._history(row)]
+
+    def _encode(self, row, answers: tuple[str, ...], generate: bool) -> Encoded:
+        ep, t = self._episode(row["episode_id"]), int(row["step"])
+        return encode(self.tok, self.cfg, row["instruction"], _frame(ep, t), [_frame(ep, k) for k in self._history(row)],
+                      self._dots(row), answers=answers, generate=generate)
 
     def _episode(self, episode_id: str) -> dict:
         if episode_id in self._episodes:
