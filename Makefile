@@ -5,6 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 SCALE ?= smoke
+ARGS ?=
 # per-core figures: one BLAS / OpenMP thread
 ONE_THREAD := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 NUMBA_NUM_THREADS=1
 
@@ -21,9 +22,9 @@ venv: $(STAMP)
 test: venv
 	$(BIN)/python -m pytest
 
+# every experiment as one sweep of submitit jobs, then reports/; last line: ablations_wall_s: N
 ablations: venv
-	$(BIN)/python -m experiments --scale $(SCALE)
-	$(BIN)/python -m analysis
+	$(BIN)/python -m experiments scale=$(SCALE) $(ARGS)
 
 bench: venv
 	$(ONE_THREAD) $(BIN)/python -m benchmarks.run

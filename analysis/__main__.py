@@ -1,82 +1,171 @@
-"""``python -m analysis [--runs DIR]``: regenerate ``reports/`` from what is on disk.
+"""``python -m analysis [--runs DIR] [--out DIR]``: regenerate ``reports/`` from what is on disk.
 
-* GT-pixel heatmaps (App. F) of every train corpus under ``runs/data/{dataset}/{scale}``,
-  each with a ``.json`` naming the corpus (path, fingerprint, episode-file hash) it came from;
-* the benchmark figures of ``make bench`` (``reports/bench.json``);
-* ``reports/index.html`` listing all of it with the commit that generated the page.
+For every experiment manifest the sweep wrote (``{runs}/experiments/{name}-{scale}.json``):
+the tables (``analysis/tables.py``: Markdown, LaTeX, HTML), the figures (GT-pixel heatmaps,
+training efficiency, qualitative episodes, ViKeyMem rows; PNG + PDF), and ``index.html``
+linking all of it, stating for each artefact which runs, which scale and which commit
+produced it. Nothing is simulated or trained here; an artefact whose runs are missing or
+incomplete says so.
 """
 from __future__ import annotations
 
 import argparse
 import html
 import json
-import subprocess
+import shutil
+import time
 from datetime import datetime, timezone
 from pathlib import Path
 
+import pandas as pd
+
+from analysis import figures, tables
 from analysis.heatmaps import write_heatmaps
-from g2p.results import atomic_write
+from g2p.results import atomic_write, git_commit
 
 ROOT = Path(__file__).resolve().parent.parent
 REPORTS = ROOT / "reports"
 
 
-def git_commit() -> str:
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True)
-        dirty = subprocess.run(["git", "status", "--porcelain"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-        return rev.stdout.strip() + ("-dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+def _provenance(rows: list[dict], scale: str, runs: Path) -> str:
+    """One line naming the runs behind an artefact, their scale and the commits that made them."""
+    outs = sorted({str(Path(r[k]).relative_to(runs)) if Path(r[k]).is_relative_to(runs) else r[k]
+                   for r in rows for k in ("eval_out", "train_out", "data_out") if r.get(k)})
+    commits = sorted({c for r in rows for c in r.get("commits", [])}) or ["(no job records)"]
+    listing = "".join(f"<li><code>{html.escape(o)}</code></li>" for o in outs)
+    return (f"<details><summary>scale <b>{html.escape(scale)}</b>; made by commit(s) "
+            f"<code>{html.escape(', '.join(commits))}</code>; {len(outs)} run folder(s)</summary><ul>{listing}</ul></details>")
 
 
-def figures(runs: Path) -> str:
-    """Write every figure the stored runs support; return their HTML section."""
+def table_section(name: str, runs: Path, out: Path, scale: str, paper: pd.DataFrame) -> str:
+    spec = tables.SPECS[name]
+    episodes, rows = tables.load(runs, spec.experiment, scale)
+    t = tables.build(spec, episodes, rows, paper, scale)
+    stem = out / f"{name}_{scale}"
+    for ext, render in (("md", tables.markdown), ("tex", tables.latex), ("html", tables.html)):
+        atomic_write(stem.with_suffix(f".{ext}"), lambda p, r=render: p.write_text(r(t)))
+    links = " · ".join(f"<a href='{stem.name}.{e}'>{e}</a>" for e in ("md", "tex", "html"))
+    return tables.html(t) + f"<p>{links}</p>" + _provenance(t.provenance, scale, runs)
+
+
+def training_efficiency_section(runs: Path, out: Path, scale: str, paper: pd.DataFrame) -> str:
+    episodes, rows = tables.load(runs, "training_efficiency", scale)
+    points = []
+    for _, r in rows.iterrows() if len(rows) else ():
+        if r.dataset == "r2r" and r.complete and pd.notna(r.get("device_hours")):
+            mine = episodes[(episodes.row == r.row) & (episodes.model == r.model) & (episodes.dataset == "r2r")]
+            points.append({"label": f"ours [{r.model}]", "model": r.model, "device_hours": r.device_hours,
+                           "success": 100 * mine.success.mean()})
+    pub = paper[paper.table == "training_efficiency"].pivot_table(index=["label", "size"], columns="metric",
+                                                                  values="value").reset_index()
+    stem = out / f"training_efficiency_{scale}"
+    figures.training_efficiency(pd.DataFrame(points, columns=["label", "model", "device_hours", "success"]), pub, stem)
+    return (f"<img src='{stem.name}.png' width='600'><p><a href='{stem.name}.pdf'>pdf</a>; {len(points)} of our runs "
+            f"(R2R-like), published point from the paper's text.</p>"
+            + _provenance(rows.to_dict("records") if len(rows) else [], scale, runs))
+
+
+def heatmap_section(manifest: dict, runs: Path, out: Path, scale: str) -> str:
     parts = []
-    for corpus in sorted(runs.glob("data/*/*/corpus/train")):
+    for r in manifest["rows"]:
+        corpus = Path(r["data_out"]) / "corpus" / "train"
         if not (corpus / "index.parquet").exists():
+            parts.append(f"<p>{html.escape(r['dataset'])}: corpus not built yet.</p>")
             continue
-        dataset, scale = corpus.parts[-4], corpus.parts[-3]
-        stem = REPORTS / f"gt_pixel_heatmap_{dataset}_{scale}"
-        prov = write_heatmaps(corpus, stem, f"{dataset} ({scale}) train corpus")
-        parts.append(f"<h3>GT-pixel distribution: {html.escape(dataset)} ({html.escape(scale)})</h3>"
-                     f"<img src='{stem.name}.png' width='900'><p>From corpus <code>{html.escape(prov['corpus'])}</code> "
-                     f"(fingerprint {prov['fingerprint']}, episodes file sha256 {prov['episodes_sha256'][:12]}): "
-                     f"{prov['samples']:,} samples, {prov['forward_samples']:,} forward targets on "
-                     f"{prov['pixels_with_labels']:,} distinct pixels.</p>")
-        print(f"wrote {stem}.png/.pdf")
-    if not parts:
-        return "<p>No stored runs yet: run <code>make ablations</code>.</p>"
-    return "".join(parts)
+        stem = out / f"gt_pixel_heatmap_{r['dataset']}_{scale}"
+        prov = write_heatmaps(corpus, stem, f"{r['dataset']} ({scale}) train corpus")
+        parts.append(f"<h4>{html.escape(r['dataset'])}</h4><img src='{stem.name}.png' width='900'>"
+                     f"<p>{prov['samples']:,} samples, {prov['forward_samples']:,} forward targets on "
+                     f"{prov['pixels_with_labels']:,} distinct pixels; corpus fingerprint {prov['fingerprint']}, "
+                     f"episodes file sha256 {prov['episodes_sha256'][:12]}.</p>")
+    return "".join(parts) + _provenance(manifest["rows"], scale, runs)
+
+
+def qualitative_section(manifest: dict, runs: Path, out: Path, scale: str) -> str:
+    parts = []
+    for r in manifest["rows"]:
+        found = sorted((Path(r["eval_out"]) / "qualitative").glob("*.png"))
+        for png in found:
+            dest = out / f"qualitative_{r['dataset']}_{scale}_{png.stem}.png"
+            shutil.copyfile(png, dest)
+            parts.append(f"<img src='{dest.name}' width='900'>")
+        if not found:
+            parts.append(f"<p>{html.escape(r['dataset'])}: no qualitative figures yet (evaluation incomplete).</p>")
+    return "".join(parts) + _provenance(manifest["rows"], scale, runs)
+
+
+def vikeymem_section(manifest: dict, runs: Path, out: Path, scale: str) -> str:
+    parts = []
+    for r in manifest["rows"]:
+        corpus = Path(r["data_out"]) / "corpus" / "train"
+        if not (corpus / "index.parquet").exists():
+            parts.append(f"<p>{html.escape(r['dataset'])}: corpus not built yet.</p>")
+            continue
+        stem = out / f"vikeymem_{r['dataset']}_{scale}"
+        prov = figures.vikeymem_rows(corpus, Path(r["data_out"]) / "scenes", stem)
+        steps = ", ".join(f"{e['steps']} steps / {len(e['keyframes'])} keyframes" for e in prov["episodes"])
+        parts.append(f"<h4>{html.escape(r['dataset'])}</h4><img src='{stem.name}.png' width='900'><p>{steps}.</p>")
+    return "".join(parts) + _provenance(manifest["rows"], scale, runs)
+
+
+def artefacts(runs: Path, out: Path) -> list[str]:
+    """Every artefact the stored manifests support, as HTML sections (in the paper's order)."""
+    from experiments import CATALOGUE
+
+    paper = tables.paper_numbers()
+    sections = []
+    for exp in CATALOGUE:
+        for path in sorted((runs / "experiments").glob(f"{exp.name}-*.json")):
+            manifest = json.loads(path.read_text())
+            scale, report = manifest["scale"], manifest["report"]
+            if report in tables.SPECS:
+                body = table_section(report, runs, out, scale, paper)
+            elif report == "training_efficiency":
+                body = training_efficiency_section(runs, out, scale, paper)
+            elif report == "gt_pixel_heatmaps":
+                body = heatmap_section(manifest, runs, out, scale)
+            elif report == "qualitative":
+                body = qualitative_section(manifest, runs, out, scale)
+            elif report == "vikeymem_visualisation":
+                body = vikeymem_section(manifest, runs, out, scale)
+            else:
+                raise ValueError(f"{path}: unknown report {report!r}")
+            sections.append(f"<h2 id='{exp.name}-{scale}'>{html.escape(exp.artefact)} ({html.escape(scale)})</h2>{body}")
+            print(f"wrote {exp.name} ({scale})")
+    return sections
+
+
+def bench_section(out: Path) -> str:
+    bench_file = out / "bench.json"
+    if not bench_file.exists():
+        return "<p>No benchmark figures yet: run <code>make bench</code>.</p>"
+    bench = json.loads(bench_file.read_text())
+    stamp = datetime.fromtimestamp(bench_file.stat().st_mtime, timezone.utc).isoformat(timespec="seconds")
+    rows = "".join(f"<tr><td>{html.escape(k)}</td><td>{v:.6g}</td></tr>" for k, v in sorted(bench.items()))
+    return f"<p>From <code>make bench</code>, written {stamp}.</p><table>{rows}</table>"
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=Path, default=ROOT / "runs")
+    ap.add_argument("--out", type=Path, default=REPORTS)
     args = ap.parse_args(argv)
-    REPORTS.mkdir(exist_ok=True)
-    figure_html = figures(args.runs)
-    bench_file = REPORTS / "bench.json"
-    if bench_file.exists():
-        bench = json.loads(bench_file.read_text())
-        stamp = datetime.fromtimestamp(bench_file.stat().st_mtime, timezone.utc).isoformat(timespec="seconds")
-        rows = "".join(f"<tr><td>{html.escape(k)}</td><td>{v:.6g}</td></tr>" for k, v in sorted(bench.items()))
-        bench_html = f"<p>From <code>make bench</code>, written {stamp}.</p><table>{rows}</table>"
-    else:
-        bench_html = "<p>No benchmark figures yet: run <code>make bench</code>.</p>"
+    t0 = time.perf_counter()
+    runs, out = args.runs.resolve(), args.out
+    out.mkdir(parents=True, exist_ok=True)
+    sections = artefacts(runs, out) or ["<p>No stored runs yet: run <code>make ablations</code>.</p>"]
     page = f"""<!doctype html><meta charset="utf-8"><title>g2p reports</title>
-<style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}td{{padding:2px 12px}}</style>
+<style>body{{font-family:sans-serif;max-width:72em;margin:2em auto}}td,th{{padding:2px 10px}}
+table.t{{border-collapse:collapse}}table.t td,table.t th{{border-bottom:1px solid #ddd}}.note{{font-size:80%}}</style>
 <h1>g2p reports</h1>
-<p>Generated from commit <code>{git_commit()}</code>.</p>
-<h2>Paper tables and figures</h2>
-<p>Tables need the train and evaluate stages (not built yet); <code>make ablations</code> lists what each
-artefact still needs.</p>
-{figure_html}
+<p>Generated {datetime.now(timezone.utc).isoformat(timespec="seconds")} by commit <code>{git_commit()}</code> from
+<code>{html.escape(str(runs))}</code>. Each artefact names the runs, scale and commits behind its numbers.</p>
+{''.join(sections)}
 <h2>Benchmarks</h2>
-{bench_html}
+{bench_section(out)}
 """
-    atomic_write(REPORTS / "index.html", lambda p: p.write_text(page))
-    print(f"wrote {REPORTS / 'index.html'}")
+    atomic_write(out / "index.html", lambda p: p.write_text(page))
+    print(f"wrote {out / 'index.html'} in {time.perf_counter() - t0:.1f} s")
     return 0
 
 

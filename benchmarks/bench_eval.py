@@ -11,7 +11,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from g2p.config import EvalConfig, PolicyConfig
+from g2p.config import DatasetConfig, EvalConfig, PolicyConfig
 from g2p.data.generate import DatasetSpec, build_dataset
 from g2p.evaluate import evaluate
 
@@ -23,7 +23,7 @@ def run() -> dict[str, tuple[float, str]]:
                        unseen_episodes_per_scene=EPISODES // 10)
     with tempfile.TemporaryDirectory() as tmp:
         root = build_dataset(spec, Path(tmp) / "data", progress=False, workers=2)
-        cfg = EvalConfig(policy=PolicyConfig(name="oracle_pixel"), data_root=str(root), out=str(Path(tmp) / "eval"),
+        cfg = EvalConfig(policy=PolicyConfig(name="oracle_pixel"), dataset=DatasetConfig.embedded_at(root), out=str(Path(tmp) / "eval"),
                          workers=2, progress=False)
         cfg.paradigm.name, cfg.history.name = "pixel", "vikeymem"
         t0 = time.perf_counter()

@@ -8,7 +8,12 @@ defaults:
   - model: tiny
   - loss: full
   - embedding: both
+  - dataset: embedded_r2r
+  - scale: smoke
+  - sim: embedded
   - _self_
+
+max_steps: ${scale.eval_max_steps}
 
 hydra:
   run:

@@ -4,9 +4,14 @@ defaults:
   - model: tiny
   - loss: full
   - embedding: both
+  - dataset: embedded_r2r
+  - scale: smoke
   - paradigm: pixel
   - history: vikeymem
   - _self_
+
+train:
+  max_steps: ${scale.train_max_steps}
 
 hydra:
   run:

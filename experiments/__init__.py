@@ -1,45 +1,31 @@
-"""The paper's tables and figures, one entry each: what it shows and which pipeline stages
-it needs (scenes -> corpus -> train -> evaluate, Sec. 4 and the appendices).
-
-An experiment with a ``run`` builds its stored results under ``runs/`` (``analysis``
-turns them into the figure); the others are reported with the stage they still lack, and
-nothing is run that cannot be.
-"""
+"""The paper's tables and figures, one ``{name}.yaml`` each: the grid of overrides it runs
+(rows of overrides of the full model, overrides every evaluation takes) and the analysis
+renderer that turns the runs into the artefact. :mod:`g2p.sweep` turns them into stages."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import fields
 from pathlib import Path
-from typing import Callable
 
-DATASETS = ("embedded_r2r", "embedded_rxr")  # each artefact is made on R2R-like and RxR-like data
+import yaml
 
+from g2p.sweep import Experiment
 
-def build_corpora(scale: str, runs: Path, workers: int) -> None:
-    """The data stage: embedded datasets and their train corpora (``runs/data/{dataset}/{scale}``)."""
-    from g2p.data.__main__ import main as data_main
-
-    data_main(["--scale", scale, "--out", str(runs / "data"), "--workers", str(workers), "--datasets", *DATASETS])
-
-
-@dataclass(frozen=True)
-class Experiment:
-    name: str
-    artefact: str
-    stages: tuple[str, ...]  # g2p modules (entry points) the experiment runs
-    run: Callable[[str, Path, int], None] | None = None  # (scale, runs dir, workers)
+HERE = Path(__file__).resolve().parent
+ORDER = (  # the paper's order; a new file goes after these
+    "table1_main", "table2_paradigm", "table3a_history", "table3b_components", "horizon",
+         "training_efficiency", "gt_pixel_heatmaps", "qualitative", "vikeymem_visualisation")
 
 
-_TRAIN_EVAL = ("g2p.data.corpus", "g2p.train", "g2p.evaluate")
+def load(path: Path) -> Experiment:
+    body = yaml.safe_load(path.read_text()) or {}
+    known = {f.name for f in fields(Experiment)} - {"name"}
+    if unknown := sorted(set(body) - known):
+        raise ValueError(f"{path}: unknown key(s) {unknown}; an experiment has {sorted(known)}")
+    rows = body.get("rows") or {}
+    if not all(isinstance(v, list) for v in rows.values()):
+        raise ValueError(f"{path}: every row must be a list of overrides, e.g. `pixel: [paradigm=pixel]`")
+    return Experiment(name=path.stem, **{**body, "rows": rows})
 
-CATALOGUE = (
-    Experiment("table1_main", "Table 1: comparison with published methods, R2R-CE / RxR-CE val-unseen", _TRAIN_EVAL),
-    Experiment("table2_paradigm", "Table 2: output paradigms (one/four actions, action-pixel par/seq, pixel)", _TRAIN_EVAL),
-    Experiment("table3a_history", "Table 3a: history image representation", _TRAIN_EVAL),
-    Experiment("table3b_components", "Table 3b: losses and semantic embeddings", _TRAIN_EVAL),
-    Experiment("horizon", "Appendix: max low-level execution steps t per VLM call", _TRAIN_EVAL),
-    Experiment("training_efficiency", "Appendix figure: SR vs training device-hours", _TRAIN_EVAL),
-    Experiment("gt_pixel_heatmaps", "Appendix figure: GT-pixel distribution (raw, p99.5, p98)", ("g2p.data.corpus",),
-               run=build_corpora),
-    Experiment("qualitative", "Appendix figures: qualitative R2R / RxR episodes", _TRAIN_EVAL),
-    Experiment("vikeymem_visualisation", "Appendix figure: ViKeyMem keyframes with BEV map", ("g2p.data.corpus",)),
-)
+
+CATALOGUE = tuple(load(p) for p in sorted(HERE.glob("*.yaml"), key=lambda p: (ORDER.index(p.stem) if p.stem in ORDER
+                                                                                 else len(ORDER), p.stem)))

@@ -1,61 +1,70 @@
-"""``python -m experiments [--scale S] [names...]``: run the paper's experiments that the
-installed stages can run, and say plainly which ones did not run and why."""
+"""``python -m experiments``: run the paper's experiments as one sweep, then write the report.
+
+    python -m experiments                                  # all of them, scale=smoke, local jobs
+    python -m experiments experiments=[table2_paradigm] scale=cpu
+    python -m experiments scale=paper hydra/launcher=submitit_slurm hydra.launcher.partition=gpu \\
+        hydra.launcher.gpus_per_node=1 hydra.launcher.array_parallelism=64
+
+Stages shared by several experiments run once; complete ones are skipped, so a rerun (or a
+rerun after a kill) launches only what is missing. The last line is ``ablations_wall_s: N``.
+"""
 from __future__ import annotations
 
-import argparse
-import importlib.util
 import os
 import time
 from pathlib import Path
 
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import OmegaConf
+
 from experiments import CATALOGUE
+from g2p import sweep
+from g2p.config import SweepConfig, register_configs
 
-SCALES = ("smoke", "cpu", "paper")
-
-
-def missing_stages(stages: tuple[str, ...]) -> list[str]:
-    out = []
-    for mod in stages:
-        try:
-            found = importlib.util.find_spec(mod) is not None
-        except ModuleNotFoundError:
-            found = False
-        if not found:
-            out.append(mod)
-    return out
+register_configs()
 
 
-def main() -> int:
+def select(names: list[str]) -> list:
+    known = {e.name: e for e in CATALOGUE}
+    if names == ["all"]:
+        return list(CATALOGUE)
+    if unknown := [n for n in names if n not in known]:
+        raise SystemExit(f"unknown experiment(s) {unknown}; choose from {sorted(known)} or all")
+    return [known[n] for n in names]
+
+
+@hydra.main(config_path="../conf", config_name="sweep", version_base="1.3")
+def main(raw) -> int:
     t0 = time.perf_counter()
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--scale", default="smoke", choices=SCALES)
-    ap.add_argument("--runs", type=Path, default=Path("runs"), help="where stored results go (default: runs/)")
-    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    ap.add_argument("names", nargs="*", help=f"experiments to run (default: all): {[e.name for e in CATALOGUE]}")
-    args = ap.parse_args()
-    known = {e.name for e in CATALOGUE}
-    unknown = sorted(set(args.names) - known)
-    if unknown:
-        ap.error(f"unknown experiment(s) {unknown}; choose from {sorted(known)}")
-    chosen = [e for e in CATALOGUE if not args.names or e.name in args.names]
-    runnable = [e for e in chosen if e.run is not None and not missing_stages(e.stages)]
-    lines = []
-    for exp in runnable:
-        t = time.perf_counter()
-        exp.run(args.scale, args.runs, args.workers)
-        lines.append(f"  RAN      {exp.name:24s} {exp.artefact}  ({time.perf_counter() - t:.1f} s)")
-    print(f"scale={args.scale}: ran {len(runnable)} of {len(chosen)} experiments")
-    for line in lines:
-        print(line)
-    for exp in chosen:
-        if exp in runnable:
-            continue
-        missing = missing_stages(exp.stages)
-        reason = f"missing stage: {', '.join(missing)}" if missing else "stages exist, no sweep runner yet"
-        print(f"  NOT RUN  {exp.name:24s} {exp.artefact}  ({reason})")
+    cfg: SweepConfig = OmegaConf.to_object(raw)
+    chosen = select(cfg.experiments)
+    p = sweep.plan(chosen, cfg.scale.name, cfg.runs, cfg.overrides, tuple(cfg.datasets))
+    sweep.write_manifests(p, cfg.runs)
+    launcher = OmegaConf.to_container(HydraConfig.get().launcher, resolve=True)
+    executor, parallel = sweep.make_executor(launcher, Path(cfg.runs) / "submitit")
+    parallel = cfg.parallel or parallel
+    threads = cfg.threads or launcher.get("cpus_per_task") or max((os.cpu_count() or 1) // parallel, 1)
+    kinds = {k: sum(s.kind == k for s in p.stages.values()) for k in ("data", "train", "eval")}
+    print(f"scale={cfg.scale.name}: {len(chosen)} experiments -> {len(p.stages)} stages "
+          f"({kinds['data']} data, {kinds['train']} train, {kinds['eval']} eval); "
+          f"{'inline' if cfg.inline else launcher['_target_'].rsplit('.', 1)[-1]}, {parallel} at a time")
+    out = sweep.run(p, None if cfg.inline else executor, parallel, threads, cfg.progress)
+    print(f"stages: {len(out.skipped)} already complete, {len(out.ran)} ran ({out.jobs} tasks), "
+          f"{len(out.failed)} failed, {len(out.blocked)} not run (needed a failed stage)")
+    for key, reason in out.failed.items():
+        print(f"  FAILED  {p.stages[key].label}: {reason}")
+    for key, need in out.blocked.items():
+        print(f"  NOT RUN {p.stages[key].label}: needs {p.stages[need].label}")
+    if cfg.report:
+        from analysis.__main__ import main as report
+
+        report(["--runs", cfg.runs])
     print(f"ablations_wall_s: {time.perf_counter() - t0:.1f}")
+    if out.failed or out.blocked:
+        raise SystemExit(1)
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    main()

@@ -31,12 +31,11 @@ from omegaconf import OmegaConf
 from tqdm import tqdm
 
 from g2p.agent import AgentConfig, EpisodeResult, run_episode
-from g2p.config import EvalConfig, register_configs
+from g2p.config import EvalConfig, register_configs, stage_key
 from g2p.data.episodes import Episode, EpisodeSet, find_split, load_split
-from g2p.data.generate import scenes_dir
-from g2p.metrics import SUCCESS_DISTANCE_M, episode_metrics
+from g2p.metrics import SUCCESS_DISTANCE_M, bootstrap_ci, episode_metrics
 from g2p.policies import VLMPolicy, make_policy
-from g2p.results import atomic_write, claim_folder, config_hash, stale_temps
+from g2p.results import atomic_write, claim_folder, stale_temps
 from g2p.sim import make_simulator
 from g2p.sim.protocol import SimConfig
 
@@ -102,15 +101,15 @@ _SIMS: OrderedDict = OrderedDict()
 _STATE: dict = {}
 
 
-def _worker_init(cfg: EvalConfig, episodes: EpisodeSet, root: str) -> None:
-    _STATE.update(cfg=cfg, episodes={e.episode_id: e for e in episodes.episodes}, gt=episodes.gt, root=root,
+def _worker_init(cfg: EvalConfig, episodes: EpisodeSet) -> None:
+    _STATE.update(cfg=cfg, episodes={e.episode_id: e for e in episodes.episodes}, gt=episodes.gt,
                   policy=build_policy(cfg))
 
 
 def _sim(scene_id: str):
     cfg = _STATE["cfg"]
     if scene_id not in _SIMS:
-        _SIMS[scene_id] = make_simulator(cfg.sim, scene_id, scenes_dir(_STATE["root"]), SimConfig())
+        _SIMS[scene_id] = make_simulator(cfg.sim.name, scene_id, cfg.dataset.scenes, SimConfig())
         if len(_SIMS) > 4:
             _SIMS.popitem(last=False)
     return _SIMS[scene_id]
@@ -134,14 +133,13 @@ def evaluate(cfg: EvalConfig) -> dict:
     """Evaluate this shard's missing episodes; return the summary (complete or not)."""
     if cfg.policy.name == "vlm":
         _checkpoint(cfg)  # fail before anything is written
-    root = Path(cfg.data_root)
-    episodes = load_split(find_split(root, cfg.split, cfg.role))
+    episodes = load_split(find_split(Path(cfg.dataset.root), cfg.split, cfg.dataset.role))
     out = Path(cfg.out)
     records = out / "records"
     records.mkdir(parents=True, exist_ok=True)
     for stale in stale_temps(records):
         stale.unlink()
-    key = config_hash({k: v for k, v in asdict(cfg).items() if k not in ("shard", "shards", "workers", "progress", "qualitative")})
+    key = stage_key(cfg)
     claim_folder(out, "eval.json", key, cfg)
     mine = shard_ids([e.episode_id for e in episodes.episodes], cfg.shards, cfg.shard)
     todo = [i for i in mine if not (records / f"{i}.parquet").exists()]
@@ -162,11 +160,11 @@ def evaluate(cfg: EvalConfig) -> dict:
     if cfg.workers > 1 and cfg.policy.name != "vlm" and len(by_scene) > 1:
         chunk = max(1, len(by_scene) // (cfg.workers * 8))
         with ProcessPoolExecutor(cfg.workers, mp_context=get_context("fork"), initializer=_worker_init,
-                                 initargs=(cfg, episodes, str(root))) as pool:
+                                 initargs=(cfg, episodes)) as pool:
             for rec in pool.map(_run_one, by_scene, chunksize=chunk):
                 tick(rec)
     elif by_scene:
-        _worker_init(cfg, episodes, str(root))
+        _worker_init(cfg, episodes)
         for i in by_scene:
             tick(_run_one(i))
     bar.close()
@@ -187,7 +185,7 @@ def _qualitative(cfg: EvalConfig, episodes: EpisodeSet, out: Path) -> None:
         if png.exists():
             continue
         e = by_id[row.episode_id]
-        sim = make_simulator(cfg.sim, e.scene_id, scenes_dir(cfg.data_root), SimConfig())
+        sim = make_simulator(cfg.sim.name, e.scene_id, cfg.dataset.scenes, SimConfig())
         reference = episodes.gt[e.episode_id].locations if e.episode_id in episodes.gt else e.reference_path
         png.parent.mkdir(parents=True, exist_ok=True)
         save_figure(episode_figure(row, sim, reference, e.goal, cfg.paradigm.name), png)
@@ -215,17 +213,12 @@ def merge(out: Path, expected: list[str]) -> dict:
 def summarise(table: pd.DataFrame, resamples: int = 1000, seed: int = 0) -> dict:
     """Means and 95% bootstrap intervals of the episode metrics; NE over reachable episodes
     only (an unreachable goal has NE = inf: counted in ``unreachable`` instead)."""
-    rng = np.random.default_rng(seed)
     out = {}
     for k in METRICS:
         x = table[k].to_numpy(dtype=np.float64)
         x = x[np.isfinite(x)]
-        if not len(x):
-            out[k] = {"mean": None, "ci95": None, "n": 0}
-            continue
-        boots = rng.choice(x, size=(resamples, len(x))).mean(axis=1)
-        out[k] = {"mean": float(x.mean()), "ci95": [float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))],
-                  "n": int(len(x))}
+        out[k] = ({"mean": float(x.mean()), "ci95": list(bootstrap_ci(x, resamples, seed)), "n": int(len(x))} if len(x)
+                  else {"mean": None, "ci95": None, "n": 0})
     out["unreachable"] = int((~table["reachable"]).sum())
     out["parse_failure_rate"] = float(table["parse_failures"].sum() / max(table["calls"].sum(), 1))
     fallbacks: dict[str, int] = {}

@@ -128,3 +128,24 @@ def _dedup(p: np.ndarray) -> np.ndarray:
     keep = np.ones(p.shape[0], dtype=bool)
     keep[1:] = np.any(p[1:] != p[:-1], axis=1)
     return p[keep]
+
+
+# --- statistics over episodes (tables, summaries) -------------------------------------------------
+def bootstrap_ci(x: np.ndarray, resamples: int = 1000, seed: int = 0) -> tuple[float, float]:
+    """95% percentile-bootstrap interval of the mean of ``x`` (finite values)."""
+    rng = np.random.default_rng(seed)
+    boots = rng.choice(x, size=(resamples, len(x))).mean(axis=1)
+    return float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))
+
+
+def paired_p_value(a: np.ndarray, b: np.ndarray, resamples: int = 2000, seed: int = 0) -> float:
+    """Two-sided paired sign-flip permutation test of mean(a - b) = 0 (a, b: the same episodes).
+    Signs are drawn as int8 and summed by one float32 product; sums within 1e-3 of the
+    observed one count as at least as extreme (float32 rounding on thousands of episodes)."""
+    d = np.asarray(a, np.float64) - np.asarray(b, np.float64)
+    if not len(d) or not np.any(d):
+        return 1.0
+    signs = np.random.default_rng(seed).integers(0, 2, size=(resamples, len(d)), dtype=np.int8) * 2 - 1
+    sums = np.abs(signs.astype(np.float32) @ d.astype(np.float32))
+    extreme = sums >= abs(d.sum()) - 1e-3
+    return float((extreme.sum() + 1) / (resamples + 1))

@@ -232,7 +232,7 @@ class VLMPolicy:
             self.grammars[view.round] = self._grammar(self.tok, view.paradigm, view.round)
         batch = self._collate([sample], self.tok.pad_token_id, left_pad=True)
         grammar = self.grammars.get(view.round) if self.constrained else None
-        return self._greedy(self.model, batch, self.tok, grammar).texts[0]
+        return self._greedy(self.model, batch, self.tok, grammar, scores=False).texts[0]
 
 
 POLICIES = {p.name: p for p in (OraclePixel, OracleAction, NoisyOracle, RandomPolicy, ForwardOnly)}

@@ -40,21 +40,24 @@ def episode_figure(record, sim, reference: np.ndarray, goal: np.ndarray, paradig
         ax.scatter([x], [y], s=40, c="red", edgecolors="white", linewidths=0.8)
         ax.set_title(f"step {step}: {text}", fontsize=8)
         ax.axis("off")
-    _top_down(axes[0][-1], sim, path, np.asarray(reference, dtype=np.float64), np.asarray(goal, dtype=np.float64))
+    top_down(axes[0][-1], sim, path, np.asarray(reference, dtype=np.float64), np.asarray(goal, dtype=np.float64))
     axes[0][-1].set_title(f"{record['episode_id']}: SR {record['success']:.0f}, NE {record['ne']:.2f} m", fontsize=8)
     fig.tight_layout()
     return fig
 
 
-def _top_down(ax, sim, path: np.ndarray, reference: np.ndarray, goal: np.ndarray) -> None:
-    pts = np.vstack([path, reference, goal[None]])
+def top_down(ax, sim, path: np.ndarray, reference: np.ndarray | None, goal: np.ndarray) -> None:
+    """The navigable area around a path (sampled through `is_navigable`), the reference path
+    (when given) and the executed one, start and goal."""
+    pts = np.vstack([path, goal[None]] + ([reference] if reference is not None else []))
     lo, hi = pts[:, [0, 2]].min(0) - 1.5, pts[:, [0, 2]].max(0) + 1.5
     xs, zs = np.arange(lo[0], hi[0], MAP_CELL_M), np.arange(lo[1], hi[1], MAP_CELL_M)
     gx, gz = np.meshgrid(xs, zs)
     grid = np.stack([gx.ravel(), np.full(gx.size, path[0, 1]), gz.ravel()], axis=1)
     free = np.asarray(sim.is_navigable(grid)).reshape(gx.shape)
     ax.imshow(free, cmap="Greys_r", origin="lower", extent=(lo[0], hi[0], lo[1], hi[1]), alpha=0.6)
-    ax.plot(reference[:, 0], reference[:, 2], "--", color="tab:green", lw=1.5, label="reference")
+    if reference is not None:
+        ax.plot(reference[:, 0], reference[:, 2], "--", color="tab:green", lw=1.5, label="reference")
     ax.plot(path[:, 0], path[:, 2], "-", color="tab:blue", lw=1.5, label="executed")
     ax.scatter(path[0, 0], path[0, 2], c="tab:blue", marker="o", s=30, label="start")
     ax.scatter(goal[0], goal[2], c="red", marker="*", s=80, label="goal")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import subprocess
 from dataclasses import asdict, is_dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -47,3 +48,14 @@ def claim_folder(folder: Path, name: str, key: str, config: Any) -> None:
         return
     body = {"config_hash": key, "config": asdict(config) if is_dataclass(config) else config}
     atomic_write(path, lambda p: p.write_text(json.dumps(body, indent=1, default=str)))
+
+
+def git_commit(root: str | Path = Path(__file__).resolve().parent.parent) -> str:
+    """The checkout's short commit, ``-dirty`` when it has uncommitted changes (``unknown`` outside git)."""
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root, capture_output=True,
+                               text=True).stdout.strip()
+        return rev.stdout.strip() + ("-dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"

@@ -33,13 +33,13 @@ from omegaconf import OmegaConf
 from transformers import Trainer, TrainerCallback, TrainingArguments
 from transformers.trainer_callback import ExportableState
 
-from g2p.config import TrainConfig, register_configs
+from g2p.config import TrainConfig, register_configs, stage_key
 from g2p.model.dataset import CorpusDataset, history_option
 from g2p.model.inputs import collate
 from g2p.model.losses import goal2pixel_loss
 from g2p.model.tokenizer import digit_token_ids, load_tokenizer
 from g2p.model.vlm import load_model
-from g2p.results import atomic_write, claim_folder, config_hash
+from g2p.results import atomic_write, claim_folder
 
 log = logging.getLogger(__name__)
 RECORD = "train_record.json"
@@ -122,7 +122,7 @@ def last_checkpoint(out: Path) -> Path | None:
 def train(cfg: TrainConfig) -> dict:
     """Train one configuration to ``cfg.out``; return its record (also ``cfg.out/train_record.json``)."""
     out = Path(cfg.out)
-    key = config_hash(asdict(cfg))
+    key = stage_key(cfg)
     record_file = out / RECORD
     if record_file.exists() and (done := json.loads(record_file.read_text())).get("config_hash") == key:
         log.info("already trained: %s", record_file)

@@ -15,7 +15,7 @@ import pytest
 
 from g2p.agent import AgentConfig, oscillating, run_episode, waypoint_from_pixel
 from g2p.canvas import Canvas
-from g2p.config import EvalConfig, PolicyConfig
+from g2p.config import DatasetConfig, EvalConfig, PolicyConfig
 from g2p.data.episodes import load_split, split_path
 from g2p.data.generate import DatasetSpec, build_dataset, scenes_dir
 from g2p.evaluate import evaluate, shard_ids
@@ -46,7 +46,7 @@ def _sim(root, episode):
 
 
 def _eval(root, out, **kw) -> EvalConfig:
-    cfg = EvalConfig(policy=PolicyConfig(name=kw.pop("policy", "oracle_pixel")), data_root=str(root), out=str(out),
+    cfg = EvalConfig(policy=PolicyConfig(name=kw.pop("policy", "oracle_pixel")), dataset=DatasetConfig.embedded_at(root), out=str(out),
                      progress=False, **kw)
     cfg.paradigm.name = cfg.paradigm.name if cfg.paradigm.name != "???" else "pixel"
     cfg.history.name = "vikeymem"
@@ -218,7 +218,7 @@ def test_shards_merge_and_reruns_skip(unseen, episodes, tmp_path):
 
 
 def test_killed_evaluation_resumes_without_duplicates(unseen, tmp_path):
-    cmd = [sys.executable, "-m", "g2p.evaluate", f"data_root={unseen}", f"out={tmp_path}", "progress=false",
+    cmd = [sys.executable, "-m", "g2p.evaluate", f"dataset.root={unseen}", f"out={tmp_path}", "progress=false",
            "policy=oracle_action", "paradigm=one_action"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             env={**os.environ, "OMP_NUM_THREADS": "1"})

@@ -5,35 +5,33 @@ import sys
 from pathlib import Path
 
 import benchmarks.run as bench_run
-from experiments import CATALOGUE
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_ablations_runs_what_it_can_and_reports_the_rest(tmp_path):
-    runs = tmp_path / "runs"
-    out = subprocess.run([sys.executable, "-m", "experiments", "--runs", str(runs), "--workers", "1"], cwd=ROOT,
-                         capture_output=True, text=True, check=True).stdout
-    lines = out.strip().splitlines()
-    runnable = [e for e in CATALOGUE if e.run is not None]
-    assert f"scale=smoke: ran {len(runnable)} of {len(CATALOGUE)} experiments" in lines
-    assert sum(line.lstrip().startswith("RAN ") for line in lines) == len(runnable) == 1
-    assert sum("NOT RUN" in line for line in lines) == len(CATALOGUE) - len(runnable)
+def test_data_only_experiments_run_and_report_with_provenance(tmp_path):
+    """The figures that need only the data stage, through the same entry point as make ablations."""
+    runs, reports = tmp_path / "runs", tmp_path / "reports"
+    out = subprocess.run([sys.executable, "-m", "experiments", "experiments=[gt_pixel_heatmaps,vikeymem_visualisation]",
+                          f"runs={runs}", "report=false", "progress=false"], cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    lines = out.stdout.strip().splitlines()
+    assert "2 experiments -> 2 stages (2 data, 0 train, 0 eval)" in lines[0]
     assert lines[-1].startswith("ablations_wall_s: ")
     for name in ("embedded_r2r", "embedded_rxr"):
         assert (runs / "data" / name / "smoke" / "corpus" / "train" / "index.parquet").exists()
-    # the report's figures come from those runs and say which corpus made them
-    subprocess.run([sys.executable, "-m", "analysis", "--runs", str(runs)], cwd=ROOT, check=True, capture_output=True)
-    prov = json.loads((ROOT / "reports" / "gt_pixel_heatmap_embedded_r2r_smoke.json").read_text())
+        job = json.loads((runs / "data" / name / "smoke" / "jobs" / "data-0.json").read_text())
+        assert job["launcher"] == "local" and job["result"]["samples"] > 0
+    subprocess.run([sys.executable, "-m", "analysis", "--runs", str(runs), "--out", str(reports)], cwd=ROOT, check=True,
+                   capture_output=True)
+    prov = json.loads((reports / "gt_pixel_heatmap_embedded_r2r_smoke.json").read_text())
     manifest = json.loads((runs / "data" / "embedded_r2r" / "smoke" / "corpus" / "train" / "corpus.json").read_text())
     assert prov["fingerprint"] == manifest["fingerprint"] and prov["samples"] > 0
-    assert (ROOT / "reports" / "gt_pixel_heatmap_embedded_r2r_smoke.png").stat().st_size > 0
-    assert "gt_pixel_heatmap_embedded_rxr_smoke.png" in (ROOT / "reports" / "index.html").read_text()
-
-
-def test_ablations_rejects_unknown_experiment():
-    r = subprocess.run([sys.executable, "-m", "experiments", "table9"], cwd=ROOT, capture_output=True, text=True)
-    assert r.returncode == 2 and "unknown experiment(s) ['table9']" in r.stderr
+    for figure in ("gt_pixel_heatmap_embedded_r2r_smoke", "vikeymem_embedded_rxr_smoke"):
+        assert (reports / f"{figure}.png").stat().st_size > 0 and (reports / f"{figure}.pdf").exists()
+    index = (reports / "index.html").read_text()
+    assert "gt_pixel_heatmap_embedded_rxr_smoke.png" in index and "vikeymem_embedded_r2r_smoke.png" in index
+    assert "data/embedded_r2r/smoke" in index  # which runs made them
 
 
 def test_bench_prints_name_value_unit_and_writes_json(tmp_path, monkeypatch, capsys):

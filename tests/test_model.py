@@ -233,6 +233,8 @@ def test_constrained_decoding_always_parses(tok, paradigm, round):
                         generate=True) for i in range(3)], tok.pad_token_id, left_pad=True)
     gen = greedy(m, b, tok, OutputGrammar(tok, paradigm, round))
     assert all(parse_output(paradigm, t, round).ok for t in gen.texts), gen.texts
+    fast = greedy(m, b, tok, OutputGrammar(tok, paradigm, round), scores=False)  # only the allowed tokens scored
+    assert fast.tokens == gen.tokens and fast.logprobs == [[]] * 3 and all(len(x) for x in gen.logprobs)
     free = greedy(m, b, tok, None, max_new_tokens=6)  # an untrained model's free text: parsed, never raised
     assert all(parse_output(paradigm, t, round).failure in (None, "empty", "malformed") for t in free.texts)
 

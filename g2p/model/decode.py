@@ -56,9 +56,13 @@ class Generation:
 
 @torch.no_grad()
 def greedy(model, batch: dict[str, torch.Tensor], tok, grammar: OutputGrammar | None,
-           max_new_tokens: int = 32) -> Generation:
+           max_new_tokens: int = 32, scores: bool = True) -> Generation:
     """Greedy answers for a left-padded batch (:func:`g2p.model.inputs.collate` with
-    ``left_pad=True``); ``grammar=None`` decodes freely."""
+    ``left_pad=True``); ``grammar=None`` decodes freely.
+
+    ``scores=False`` with a grammar skips the log-probabilities (``logprobs`` stay empty):
+    each step then scores only the tokens the grammar allows (a few of 151k), the same
+    choice at a fraction of the cost of the full vocabulary head."""
     batch = {k: v.to(model.device) for k, v in batch.items()}
     mask = batch["attention_mask"]
     embeds = model.embed(batch["input_ids"], batch["pixel_values"], batch["image_flags"])
@@ -71,15 +75,20 @@ def greedy(model, batch: dict[str, torch.Tensor], tok, grammar: OutputGrammar | 
     logprobs: list[list[float]] = [[] for _ in range(n)]
     eos = tok.convert_tokens_to_ids(IM_END)
     steps = grammar.depth if grammar is not None else max_new_tokens
+    head = model.lm_head.weight
     for _ in range(steps):
-        logits = model.lm_head(hidden).float()
-        logp = logits.log_softmax(-1)
-        if grammar is not None:
-            allow = torch.full_like(logits, float("-inf"))
-            for i in range(n):
-                allow[i, grammar.allowed(nodes[i]) if not done[i] else [eos]] = 0.0
-            logits = logits + allow
-        nxt = logits.argmax(-1)
+        allowed = [grammar.allowed(nodes[i]) if not done[i] else [eos] for i in range(n)] if grammar is not None else None
+        if allowed is not None and not scores:
+            nxt = torch.tensor([a[int((head[a] @ hidden[i]).argmax())] for i, a in enumerate(allowed)], device=hidden.device)
+        else:
+            logits = model.lm_head(hidden).float()
+            logp = logits.log_softmax(-1)
+            if allowed is not None:
+                allow = torch.full_like(logits, float("-inf"))
+                for i, a in enumerate(allowed):
+                    allow[i, a] = 0.0
+                logits = logits + allow
+            nxt = logits.argmax(-1)
         for i in range(n):
             if done[i]:
                 continue
@@ -88,7 +97,8 @@ def greedy(model, batch: dict[str, torch.Tensor], tok, grammar: OutputGrammar | 
                 done[i] = True
                 continue
             tokens[i].append(t)
-            logprobs[i].append(float(logp[i, t]))
+            if scores or grammar is None:
+                logprobs[i].append(float(logp[i, t]))
             if grammar is not None:
                 nodes[i] = grammar.advance(nodes[i], t)
         if all(done):

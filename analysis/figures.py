@@ -1,0 +1,87 @@
+"""The paper's figures other than the GT-pixel heatmaps (analysis/heatmaps.py):
+
+* training efficiency (App., Fig. "training_efficiency"): R2R SR against training
+  device-hours, log x, marker area by model size, our runs next to the published point;
+* ViKeyMem visualisation (App. D.2, Fig. "VikeyMem_all"): per training episode the
+  keyframes ViKeyMem keeps at the episode's last step, chronologically, each with the
+  later trajectory points it sees coloured by time, and a BEV map with the same colours.
+
+Each writes ``{stem}.png`` / ``.pdf`` and returns the provenance the report prints.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from g2p.data.corpus import load_frames  # noqa: E402
+from g2p.qualitative import top_down  # noqa: E402
+from g2p.sim import make_simulator  # noqa: E402
+
+MODEL_BILLIONS = {"tiny": 0.02, "internvl3_2b": 2.0, "internvl3_8b": 8.0}
+
+
+def _save(fig, stem: Path) -> None:
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    for ext in ("png", "pdf"):
+        fig.savefig(stem.with_suffix(f".{ext}"), dpi=110)
+    plt.close(fig)
+
+
+def training_efficiency(points: pd.DataFrame, published: pd.DataFrame, stem: Path) -> dict:
+    """``points``: our runs (columns label, model, device_hours, success in %); ``published``:
+    the paper's points (label, size like "2B", device_hours, success)."""
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    for _, p in published.iterrows():
+        billions = float(str(p["size"]).rstrip("B")) if str(p["size"]).rstrip("B").replace(".", "").isdigit() else 1.0
+        ax.scatter(p.device_hours, p.success, s=40 * billions + 20, c="tab:gray", alpha=0.7)
+        ax.annotate(p.label, (p.device_hours, p.success), fontsize=7, xytext=(4, 4), textcoords="offset points")
+    for _, p in points.iterrows():
+        ax.scatter(p.device_hours, p.success, s=40 * MODEL_BILLIONS.get(p.model, 1.0) + 20, c="tab:red", alpha=0.8)
+        ax.annotate(p.label, (p.device_hours, p.success), fontsize=7, xytext=(4, -10), textcoords="offset points")
+    ax.set_xscale("log")
+    ax.set_xlabel("training device-hours (log)")
+    ax.set_ylabel("R2R val-unseen SR (%)")
+    ax.set_title("SR vs training cost (marker area: model size)", fontsize=9)
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    _save(fig, stem)
+    return {"points": points.to_dict("records"), "published": published.to_dict("records")}
+
+
+def vikeymem_rows(corpus: Path, scenes: str | Path, stem: Path, episodes: int = 3, backend: str = "embedded") -> dict:
+    """Rows of keyframes (ViKeyMem's history at each episode's last step) and a BEV map."""
+    index = pd.read_parquet(corpus / "index.parquet", columns=["episode_id", "scene_id", "step", "hist_vikeymem"])
+    last = index.sort_values("step").groupby("episode_id").tail(1).sort_values("episode_id").head(episodes)
+    rows = [(r.episode_id, r.scene_id, np.sort(np.asarray(r.hist_vikeymem, dtype=int)), int(r.step))  # oldest first
+            for r in last.itertuples()]
+    width = max(len(k) for _, _, k, _ in rows) + 1
+    fig, axes = plt.subplots(len(rows), width, figsize=(2.2 * width, 2.3 * len(rows)), squeeze=False)
+    facts = []
+    for axrow, (episode_id, scene_id, keys, step) in zip(axes, rows):
+        with np.load(corpus / "episodes" / f"{episode_id}.npz") as z:
+            positions, uv, visible = z["positions"], z["uv"], z["visible"]
+        colours = plt.cm.viridis(np.linspace(0, 1, len(positions)))
+        frames = load_frames(corpus / "episodes" / f"{episode_id}.npz", keys) if len(keys) else []
+        for ax, k, frame in zip(axrow, keys, frames):
+            ax.imshow(frame)
+            later = np.arange(k + 1, step + 1)
+            seen = later[visible[k, later]]
+            ax.scatter(uv[k, seen, 0], uv[k, seen, 1], s=6, c=colours[seen])
+            ax.set_title(f"t={k}", fontsize=7)
+        for ax in axrow:
+            ax.axis("off")
+        bev = axrow[-1]
+        top_down(bev, make_simulator(backend, scene_id, scenes), positions, None, positions[-1])
+        bev.scatter(positions[:, 0], positions[:, 2], s=5, c=colours, zorder=3)
+        bev.scatter(positions[keys, 0], positions[keys, 2], s=40, facecolors="none", edgecolors="red", zorder=4)
+        bev.set_title(f"{episode_id}: {step + 1} steps, {len(keys)} keyframes", fontsize=7)
+        facts.append({"episode_id": episode_id, "steps": step + 1, "keyframes": keys.tolist()})
+    fig.tight_layout()
+    _save(fig, stem)
+    return {"corpus": str(corpus), "episodes": facts}

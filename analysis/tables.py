@@ -1,0 +1,310 @@
+"""The paper's tables from run records: Table 1, Table 2, Table 3a, Table 3b and the horizon
+table (App. C), each as Markdown, LaTeX (booktabs; best bold, second underlined, as the
+paper marks them) and HTML, with the published numbers (``paper_numbers.csv``) above ours.
+
+Records are plain data (lm-evaluation-harness style): :func:`load` turns an experiment's
+manifest (written by the sweep) into one frame of episode records and one of row facts;
+:func:`build` computes every cell from them (means, 95% bootstrap intervals, a paired
+sign-flip test against the full model); the renderers only format cells.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from g2p.metrics import bootstrap_ci, paired_p_value
+
+PAPER_NUMBERS = Path(__file__).resolve().parent / "paper_numbers.csv"
+BENCHMARK = {"embedded_r2r": "r2r", "r2r_ce": "r2r", "embedded_rxr": "rxr", "rxr_ce": "rxr"}
+BLOCK = {"r2r": "R2R-CE Val-Unseen", "rxr": "RxR-CE Val-Unseen"}
+NAME = {"r2r": "R2R", "rxr": "RxR"}
+PERCENT = {"success", "spl", "oracle_success", "ndtw"}
+EPISODE_METRICS = ("success", "spl", "ne", "oracle_success", "ndtw", "calls", "calls_forward")
+SIGNIFICANT = 0.05
+
+
+@dataclass(frozen=True)
+class Column:
+    dataset: str  # r2r | rxr
+    metric: str  # an episode metric, or policy_s (per VLM call) / device_hours (training)
+    label: str
+    better: str = "max"  # max | min
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    name: str
+    title: str
+    source: str  # the paper's table it reproduces
+    experiment: str
+    rows: tuple[tuple[str, str], ...]  # (row, label) in the paper's order
+    columns: tuple[Column, ...]
+    reference: str | None = None  # the full model's row: significance is tested against it
+
+
+def _cols(dataset: str, spec: str) -> tuple[Column, ...]:
+    named = {"ne": ("NE", "min"), "oracle_success": ("OS", "max"), "success": ("SR", "max"), "spl": ("SPL", "max"),
+             "ndtw": ("nDTW", "max"), "calls": ("Calls", "min"), "calls_forward": ("# Calls", "min"),
+             "policy_s": ("Inf. T", "min"), "device_hours": ("Train T", "min")}
+    return tuple(Column(dataset, m, named[m][0], named[m][1]) for m in spec.split())
+
+
+SPECS = {s.name: s for s in (
+    TableSpec("table1", "Comparison with published methods", "Table 1 (tab:r2r_rxr)", "table1_main",
+              (("goal2pixel", "Goal2Pixel (ours)"),), _cols("r2r", "ne oracle_success success spl")
+              + _cols("rxr", "ne success spl ndtw")),
+    TableSpec("table2", "Output paradigms", "Table 2 (tab:ablation_output)", "table2_paradigm",
+              (("one_action", "One Action"), ("four_actions", "Four Actions"), ("action_pixel_par", "Action-Pixel (Par)"),
+               ("action_pixel_seq", "Action-Pixel (Seq)"), ("pixel", "Pixel")),
+              _cols("r2r", "success spl calls_forward policy_s") + _cols("rxr", "success spl calls_forward policy_s"),
+              reference="pixel"),
+    TableSpec("table3a", "History image representation", "Table 3a (tab:ablation_history)", "table3a_history",
+              (("none", "w/o History Images"), ("fixed_1", "Fixed-Interval (1-step)"), ("fixed_5", "Fixed-Interval (5-step)"),
+               ("uniform", "Uniform History"), ("multi_frequency", "Different Frequency"), ("vikeymem", "ViKeyMem"),
+               ("vikeymem_no_overlay", "w/o Trajectory Overlay")),
+              _cols("r2r", "success spl") + _cols("rxr", "success spl") + _cols("r2r", "policy_s device_hours"),
+              reference="vikeymem"),
+    TableSpec("table3b", "Losses and visual semantic embeddings", "Table 3b (tab:ablation_component)", "table3b_components",
+              (("full", "Full Model"), ("no_angular", "w/o Angular Loss"), ("no_numeric", "w/o Numeric Loss"),
+               ("no_directive", "w/o Directive Embedding"), ("no_trajectory", "w/o Trajectory Embedding")),
+              _cols("r2r", "success spl") + _cols("rxr", "success spl"), reference="full"),
+    TableSpec("horizon", "Max low-level execution steps t per VLM call", "Appendix table (tab:ablation_execution_steps)",
+              "horizon", (("t1", "t=1"), ("t2", "t=2"), ("t5", "t=5"), ("t10", "t=10"), ("unlimited", "Unlimited")),
+              _cols("r2r", "ne oracle_success success spl calls") + _cols("rxr", "ne success spl ndtw calls"),
+              reference="t5"),
+)}
+
+
+# --- records ---------------------------------------------------------------------------------------
+def paper_numbers(path: Path = PAPER_NUMBERS) -> pd.DataFrame:
+    return pd.read_csv(path, comment="#", keep_default_na=False, na_values=[""])
+
+
+def load(runs: Path, experiment: str, scale: str) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(episodes, rows) of one experiment at one scale from its manifest: every complete
+    evaluation's episode records, and per row its state, counts, timing and provenance."""
+    manifest = Path(runs) / "experiments" / f"{experiment}-{scale}.json"
+    if not manifest.exists():
+        return pd.DataFrame(), pd.DataFrame()
+    episodes, rows = [], []
+    for r in json.loads(manifest.read_text())["rows"]:
+        if r["row"] is None:
+            continue
+        out, facts = Path(r["eval_out"]), {"row": r["row"], "dataset": BENCHMARK.get(r["dataset"], r["dataset"]),
+                                           "model": r["model"], "eval_out": r["eval_out"], "train_out": r["train_out"]}
+        summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else None
+        recorded = summary["episodes"] if summary else len(list((out / "records").glob("*.parquet")))
+        facts.update(complete=bool(summary and summary["complete"]), episodes=recorded,
+                     expected=summary["expected"] if summary else None, commits=_commits(out, Path(r["train_out"])))
+        if facts["complete"]:
+            table = pd.read_parquet(out / "records.parquet", columns=["episode_id", *EPISODE_METRICS, "policy_s"])
+            episodes.append(table.assign(row=r["row"], dataset=facts["dataset"], model=r["model"]))
+            facts.update(policy_s=float(table.policy_s.sum() / max(table.calls.sum(), 1)),
+                         parse_failure_rate=summary["parse_failure_rate"])
+        train_record = Path(r["train_out"]) / "train_record.json"
+        if train_record.exists():
+            facts["device_hours"] = json.loads(train_record.read_text())["device_hours"]
+        rows.append(facts)
+    return (pd.concat(episodes, ignore_index=True) if episodes else pd.DataFrame()), pd.DataFrame(rows)
+
+
+def _commits(*outs: Path) -> list[str]:
+    found = set()
+    for out in outs:
+        for job in (out / "jobs").glob("*.json") if (out / "jobs").exists() else ():
+            found.add(json.loads(job.read_text()).get("commit", "unknown"))
+    return sorted(found)
+
+
+# --- cells -----------------------------------------------------------------------------------------
+@dataclass
+class Cell:
+    value: float | None = None
+    ci: tuple[float, float] | None = None
+    significant: bool = False  # differs from the reference row (paired test, p < 0.05)
+    note: str = ""  # shown instead of a value: "not run", "incomplete 3/8"
+    rank: int = 0  # 1 best, 2 second (within its block of rows)
+
+
+@dataclass
+class Line:
+    label: str
+    cells: list[Cell]
+
+
+@dataclass
+class Table:
+    spec: TableSpec
+    blocks: list[tuple[str, list[Line]]]  # (block title, lines)
+    provenance: list[dict] = field(default_factory=list)
+
+
+def build(spec: TableSpec, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd.DataFrame, scale: str,
+          resamples: int = 1000) -> Table:
+    pub = paper[paper.table == spec.name]
+    published = []
+    for row in dict.fromkeys(pub.row):  # the paper's rows, in its order
+        sel = pub[pub.row == row]
+        values = {(d, m): v for d, m, v in zip(sel.dataset, sel.metric, sel.value)}
+        size = sel["size"].iloc[0]
+        label = f"{sel.label.iloc[0]} ({size})" if isinstance(size, str) and size not in ("", "-") else sel.label.iloc[0]
+        published.append(Line(label, [Cell(values.get((c.dataset, c.metric))) for c in spec.columns]))
+    ours = []
+    models = list(dict.fromkeys(rows.model)) if len(rows) else []
+    for model in models:
+        for row, label in spec.rows:
+            cells = [_cell(spec, c, row, model, episodes, rows, resamples) for c in spec.columns]
+            ours.append(Line(f"{label} [{model}]", cells))
+    blocks = [("published in the paper", published)] if published else []
+    if ours:
+        blocks.append((f"ours (scale={scale})", ours))
+    for _, lines in blocks:
+        _rank(spec.columns, lines)
+    prov = rows.to_dict("records") if len(rows) else []
+    return Table(spec, blocks, prov)
+
+
+def _cell(spec: TableSpec, c: Column, row: str, model: str, episodes: pd.DataFrame, rows: pd.DataFrame,
+          resamples: int) -> Cell:
+    facts = rows[(rows.row == row) & (rows.model == model) & (rows.dataset == c.dataset)]
+    if not len(facts):
+        return Cell(note="not run")
+    f = facts.iloc[0]
+    if c.metric == "device_hours":
+        return Cell(float(f["device_hours"])) if pd.notna(f.get("device_hours")) else Cell(note="not trained")
+    if not f["complete"]:
+        return Cell(note=f"incomplete {f['episodes']}/{f['expected'] if pd.notna(f['expected']) else '?'}")
+    if c.metric == "policy_s":
+        return Cell(float(f["policy_s"]))
+    mine = episodes[(episodes.row == row) & (episodes.model == model) & (episodes.dataset == c.dataset)]
+    x = mine[c.metric].to_numpy(np.float64)
+    keep = np.isfinite(x)
+    if not keep.any():
+        return Cell(note="no finite value")
+    scale = 100.0 if c.metric in PERCENT else 1.0
+    lo, hi = bootstrap_ci(x[keep], resamples)
+    cell = Cell(scale * float(x[keep].mean()), (scale * lo, scale * hi))
+    if spec.reference and row != spec.reference and c.metric in ("success", "spl"):
+        ref = episodes[(episodes.row == spec.reference) & (episodes.model == model) & (episodes.dataset == c.dataset)]
+        both = mine[["episode_id", c.metric]].merge(ref[["episode_id", c.metric]], on="episode_id")
+        if len(both):
+            cell.significant = paired_p_value(both[f"{c.metric}_x"], both[f"{c.metric}_y"]) < SIGNIFICANT
+    return cell
+
+
+def _rank(columns: tuple[Column, ...], lines: list[Line]) -> None:
+    """Best (1) and second (2) of every column within a block; ties share the rank."""
+    for j, c in enumerate(columns):
+        values = sorted({round(line.cells[j].value, 6) for line in lines if line.cells[j].value is not None},
+                        reverse=c.better == "max")
+        if len(values) < 2:
+            continue
+        for line in lines:
+            v = line.cells[j].value
+            if v is not None and round(v, 6) in values[:2]:
+                line.cells[j].rank = values.index(round(v, 6)) + 1
+
+
+# --- rendering -------------------------------------------------------------------------------------
+def _digits(metric: str) -> int:
+    return 3 if metric == "policy_s" else 2 if metric in ("ne", "calls", "calls_forward", "device_hours") else 1
+
+
+def _text(cell: Cell, metric: str, ci: str = " ± ", dagger: str = "†") -> str:
+    if cell.value is None:
+        return cell.note or "-"
+    d = _digits(metric)
+    s = f"{cell.value:.{d}f}"
+    if cell.ci is not None:
+        s += f"{ci}{(cell.ci[1] - cell.ci[0]) / 2:.{d}f}"
+    return s + (dagger if cell.significant else "")
+
+
+def _header(spec: TableSpec) -> list[str]:
+    arrow = {"max": "↑", "min": "↓"}
+    return [f"{NAME[c.dataset]} {c.label}{arrow[c.better]}" for c in spec.columns]
+
+
+def _first_column(spec: TableSpec) -> str:
+    return "Method" if spec.name == "table1" else "Max Exec. Steps t" if spec.name == "horizon" else "Model Configuration"
+
+
+def _note(spec: TableSpec) -> str:
+    return (f"Ours: mean ± half-width of the 95% bootstrap interval over episodes; † differs from "
+            f"{dict(spec.rows).get(spec.reference, 'the full model')} (paired sign-flip test, p < {SIGNIFICANT}). "
+            f"SR/OS/SPL/nDTW in %, NE in m, Inf. T in s per VLM call (policy time), Train T in device-hours. "
+            f"Best bold, second underlined, within each block.")
+
+
+def markdown(t: Table) -> str:
+    spec = t.spec
+    head = [_first_column(spec), *_header(spec)]
+    out = [f"**{spec.title}** (reproduces {spec.source})", "", "| " + " | ".join(head) + " |",
+           "|" + "---|" * len(head)]
+    for title, lines in t.blocks:
+        out.append(f"| *{title}* |" + " |" * len(spec.columns))
+        for line in lines:
+            cells = []
+            for c, cell in zip(spec.columns, line.cells):
+                s = _text(cell, c.metric)
+                cells.append(f"**{s}**" if cell.rank == 1 else f"<u>{s}</u>" if cell.rank == 2 else s)
+            out.append(f"| {line.label} | " + " | ".join(cells) + " |")
+    return "\n".join(out + ["", _note(spec), ""])
+
+
+def latex(t: Table) -> str:
+    spec = t.spec
+    groups = []  # consecutive columns of one dataset share a \multicolumn header
+    for c in spec.columns:
+        if groups and groups[-1][0] == c.dataset:
+            groups[-1][1] += 1
+        else:
+            groups.append([c.dataset, 1])
+    arrow = {"max": r"$\uparrow$", "min": r"$\downarrow$"}
+    spans = " & ".join(rf"\multicolumn{{{n}}}{{c}}{{{BLOCK[d]}}}" for d, n in groups)
+    rules, start = [], 2
+    for _, n in groups:
+        rules.append(rf"\cmidrule(lr){{{start}-{start + n - 1}}}")
+        start += n
+    out = [r"\begin{tabular}{l" + "".join("|" + "c" * n for _, n in groups) + "}", r"\toprule",
+           rf"\multirow{{2}}{{*}}{{{_first_column(spec)}}} & {spans} \\", " ".join(rules),
+           " & " + " & ".join(f"{_tex(c.label)}{arrow[c.better]}" for c in spec.columns) + r" \\"]
+    for title, lines in t.blocks:
+        out += [r"\midrule", rf"\multicolumn{{{len(spec.columns) + 1}}}{{l}}{{\textit{{{_tex(title)}}}}} \\"]
+        for line in lines:
+            cells = []
+            for c, cell in zip(spec.columns, line.cells):
+                s = _tex(_text(cell, c.metric, ci=r"{\scriptsize$\pm$", dagger=""))
+                if cell.ci is not None:
+                    s += "}"
+                s += r"$^\dagger$" if cell.significant else ""
+                cells.append(rf"\textbf{{{s}}}" if cell.rank == 1 else rf"\underline{{{s}}}" if cell.rank == 2 else s)
+            out.append(f"{_tex(line.label)} & " + " & ".join(cells) + r" \\")
+    return "\n".join(out + [r"\bottomrule", r"\end{tabular}", ""])
+
+
+def _tex(s: str) -> str:
+    return s.replace("_", r"\_").replace("%", r"\%").replace("&", r"\&").replace("#", r"\#")
+
+
+def html(t: Table) -> str:
+    import html as h
+
+    spec = t.spec
+    head = "".join(f"<th>{h.escape(x)}</th>" for x in [_first_column(spec), *_header(spec)])
+    body = []
+    for title, lines in t.blocks:
+        body.append(f"<tr><td colspan='{len(spec.columns) + 1}'><i>{h.escape(title)}</i></td></tr>")
+        for line in lines:
+            cells = []
+            for c, cell in zip(spec.columns, line.cells):
+                s = h.escape(_text(cell, c.metric))
+                cells.append(f"<td><b>{s}</b></td>" if cell.rank == 1 else f"<td><u>{s}</u></td>" if cell.rank == 2
+                             else f"<td>{s}</td>")
+            body.append(f"<tr><td>{h.escape(line.label)}</td>{''.join(cells)}</tr>")
+    return (f"<table class='t'><caption>{h.escape(spec.title)} (reproduces {h.escape(spec.source)})</caption>"
+            f"<tr>{head}</tr>{''.join(body)}</table><p class='note'>{h.escape(_note(spec))}</p>")

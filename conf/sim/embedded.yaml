@@ -1,0 +1,2 @@
+# Procedural scenes, numba raycaster, grid navigation: CPU only (g2p/sim/embedded).
+name: embedded

@@ -1,0 +1,7 @@
+# Appendix figures: qualitative R2R / RxR episodes of the full model (frames with the
+# predicted pixel, top-down path).
+artefact: "Appendix figures: qualitative R2R / RxR episodes"
+report: qualitative
+rows:
+  goal2pixel: []
+eval: [policy=vlm, qualitative=3]

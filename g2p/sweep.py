@@ -1,0 +1,390 @@
+"""Sweeps: the paper's experiments as stages, launched as submitit jobs (Sec. 4, App. C).
+
+An experiment (``experiments/*.yaml``) is a grid of override lists, one per table row, on
+R2R-like and RxR-like data. :func:`plan` expands it into *stages*:
+
+* ``data``  -- one dataset at one scale: episodes, scenes and the train corpus;
+* ``train`` -- one :class:`~g2p.config.TrainConfig` (needs its corpus);
+* ``eval``  -- one :class:`~g2p.config.EvalConfig` (needs its checkpoint), split into
+  ``scale.eval_shards`` array tasks whose records merge by episode id.
+
+A stage is identified by :func:`~g2p.config.stage_key` (the hash of the fields that affect
+its result) and written to a folder named by its groups and that key, so the full model,
+which appears in four tables, trains once, and every horizon row evaluates one checkpoint.
+:func:`run` launches what is not complete yet, in dependency order, at most ``parallel``
+tasks at a time, through a submitit executor made from Hydra's ``hydra/launcher`` config
+(``submitit_local`` by default, ``submitit_slurm`` on a cluster): the same command line
+for both. Each task takes a lock on its stage, so a task left running by a killed sweep and
+its relaunch never write the same files at once; the stages themselves resume (training
+from its newest checkpoint, evaluation from its recorded episodes).
+"""
+from __future__ import annotations
+
+import fcntl
+import json
+import logging
+import os
+import socket
+import time
+import traceback
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Iterator
+
+import submitit
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from tqdm import tqdm
+
+from g2p.config import EvalConfig, TrainConfig, register_configs, stage_key
+from g2p.results import atomic_write, config_hash, git_commit
+
+log = logging.getLogger(__name__)
+CONF = Path(__file__).resolve().parent.parent / "conf"
+TRAIN_KEYS = {f.name for f in fields(TrainConfig)}
+EVAL_KEYS = {f.name for f in fields(EvalConfig)}
+DATASETS = ("embedded_r2r", "embedded_rxr")  # R2R-like and RxR-like: every artefact is made on both
+
+
+# --- what an experiment is -----------------------------------------------------------------------
+@dataclass(frozen=True)
+class Experiment:
+    """One paper artefact (``experiments/{name}.yaml``)."""
+
+    name: str
+    artefact: str
+    rows: dict[str, list[str]] = field(default_factory=dict)  # row -> overrides of the full model
+    eval: list[str] = field(default_factory=list)  # overrides every evaluation of this experiment takes
+    per_model: bool = False  # rows crossed with the scale's models (Table 1, training efficiency)
+    report: str = ""  # the analysis renderer (analysis/__main__.py) that turns its runs into the artefact
+
+
+@dataclass(frozen=True)
+class Stage:
+    kind: str  # data | train | eval
+    key: str
+    out: str
+    cfg: Any  # TrainConfig | EvalConfig | DataJob
+    needs: tuple[str, ...] = ()  # keys of the stages it reads
+    tasks: int = 1  # array tasks (evaluation shards)
+
+    @property
+    def label(self) -> str:
+        return f"{self.kind} {Path(self.out).parent.name}/{Path(self.out).name}"
+
+
+@dataclass(frozen=True)
+class DataJob:
+    """The data stage of one dataset: generate it (embedded) and build its train corpus."""
+
+    dataset: str
+    embedded: bool
+    scale: str
+    root: str
+    scenes: str
+    role: str | None
+    sim: str
+    corpus: str
+
+
+@dataclass
+class Plan:
+    stages: dict[str, Stage]  # by key, in dependency order
+    manifests: dict[str, dict]  # experiment -> its rows and the stages behind them
+
+
+# --- planning ------------------------------------------------------------------------------------
+def _compose(name: str, overrides: list[str]):
+    """A validated config (inside :func:`plan`'s Hydra context): typos fail here, with Hydra's message."""
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_object(compose(name, overrides=overrides))
+
+
+def _route(overrides: list[str], keys: set[str]) -> list[str]:
+    """The overrides a config with top-level ``keys`` takes (``horizon=t1`` is evaluation's only)."""
+    return [o for o in overrides if o.lstrip("+~").split("=", 1)[0].split(".", 1)[0].split("@", 1)[0] in keys]
+
+
+def _keyed(out: str, key: str) -> str:
+    return f"{out}-{key[:8]}"
+
+
+def plan(experiments: list[Experiment], scale: str, runs: str, common: list[str] = (),
+         datasets: tuple[str, ...] = DATASETS) -> Plan:
+    """Expand experiments on every dataset into stages (shared ones once) and each
+    experiment's row manifest. ``common`` overrides apply to every stage (e.g.
+    ``train.batch_size=2`` for a quick try)."""
+    register_configs()
+    base = [f"scale={scale}", f"runs={runs}", *common]
+    if GlobalHydra.instance().is_initialized():  # called from a Hydra app whose config dir is conf/
+        return _plan(experiments, base, scale, datasets)
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return _plan(experiments, base, scale, datasets)
+
+
+def _plan(experiments: list[Experiment], base: list[str], scale: str, datasets: tuple[str, ...]) -> Plan:
+    stages: dict[str, Stage] = {}
+    manifests: dict[str, dict] = {}
+    models = _compose("train", base).scale.models
+    for exp in experiments:
+        rows = []
+        for dataset in datasets:
+            data = _data_stage(dataset, base)
+            stages.setdefault(data.key, data)
+            if not exp.rows:
+                rows.append({"dataset": dataset, "row": None, "data": data.key, "data_out": data.out})
+                continue
+            for model in (models if exp.per_model else models[:1]):
+                for row, overrides in exp.rows.items():
+                    shared = [f"dataset={dataset}", f"model={model}", *overrides]
+                    tcfg = _compose("train", base + _route(shared, TRAIN_KEYS))
+                    tkey = stage_key(tcfg)
+                    tcfg = replace(tcfg, out=_keyed(tcfg.out, tkey))
+                    train = stages.setdefault(tkey, Stage("train", tkey, tcfg.out, tcfg, needs=(data.key,)))
+                    ecfg = _compose("evaluate", base + _route(shared + exp.eval, EVAL_KEYS)
+                                    + [f"policy.checkpoint={train.out}/model"])
+                    ekey = stage_key(ecfg)
+                    ecfg = replace(ecfg, out=_keyed(ecfg.out, ekey), shards=ecfg.scale.eval_shards)
+                    needs = (data.key, tkey) if ecfg.policy.name == "vlm" else (data.key,)
+                    if ekey in stages:  # shared: it owes the figures every experiment asks of it
+                        ecfg = replace(ecfg, qualitative=max(ecfg.qualitative, stages[ekey].cfg.qualitative))
+                    stages[ekey] = Stage("eval", ekey, ecfg.out, ecfg, needs, tasks=ecfg.shards)
+                    rows.append({"dataset": dataset, "row": row, "model": model, "train": tkey, "train_out": train.out,
+                                 "eval": ekey, "eval_out": ecfg.out})
+        manifests[exp.name] = {"experiment": exp.name, "artefact": exp.artefact, "report": exp.report,
+                               "scale": scale, "rows": rows}
+    order = {"data": 0, "train": 1, "eval": 2}
+    return Plan(dict(sorted(stages.items(), key=lambda kv: order[kv[1].kind])), manifests)
+
+
+def _data_stage(dataset: str, base: list[str]) -> Stage:
+    cfg = _compose("evaluate", base + [f"dataset={dataset}"])
+    corpus = _compose("train", base + [f"dataset={dataset}"]).corpus
+    d = cfg.dataset
+    job = DataJob(d.name, d.embedded, cfg.scale.name, d.root, d.scenes, d.role, cfg.sim.name, corpus)
+    key = config_hash({**asdict(job), "root": None, "scenes": None, "corpus": None} if d.embedded else asdict(job))
+    return Stage("data", key, str(Path(corpus).parent.parent), job)
+
+
+# --- completeness --------------------------------------------------------------------------------
+def complete(stage: Stage) -> bool:
+    """Whether a stage's results are on disk, whole, for this very configuration."""
+    out = Path(stage.out)
+    if stage.kind == "data":
+        return (Path(stage.cfg.corpus) / "index.parquet").exists() and (Path(stage.cfg.corpus) / "stats.json").exists()
+    if stage.kind == "train":
+        rec = out / "train_record.json"
+        return rec.exists() and json.loads(rec.read_text()).get("config_hash") == stage.key
+    claim, summary = out / "eval.json", out / "summary.json"
+    if not (claim.exists() and summary.exists() and json.loads(claim.read_text())["config_hash"] == stage.key):
+        return False
+    figures = len(list((out / "qualitative").glob("*.png"))) if stage.cfg.qualitative else 0
+    return json.loads(summary.read_text()).get("complete", False) and figures >= stage.cfg.qualitative
+
+
+# --- one task of a stage (what a submitit job runs) ------------------------------------------------
+@contextmanager
+def _lock(path: Path) -> Iterator[None]:
+    """An exclusive lock for the task's lifetime (released by the kernel if the process dies)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+class StageTask(submitit.helpers.Checkpointable):
+    """Run one task of a stage. Checkpointable: on preemption or timeout submitit requeues it
+    and it resumes (the stages resume by themselves)."""
+
+    def __call__(self, stage: Stage, task: int, threads: int) -> dict:
+        import torch
+
+        from transformers.utils import logging as hf_logging
+
+        torch.set_num_threads(max(threads, 1))
+        hf_logging.disable_progress_bar()  # the sweep's bar is the progress shown
+        os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
+        out = Path(stage.out)
+        t0 = time.time()
+        with _lock(out / f".task-{task}.lock"):
+            if stage.kind == "data":
+                result = _run_data(stage.cfg)
+            elif stage.kind == "train":
+                from g2p.train import train
+
+                result = {"steps": train(stage.cfg)["steps"]}
+            else:
+                from g2p.evaluate import evaluate
+
+                summary = evaluate(replace(stage.cfg, shard=task, progress=False))
+                result = {"episodes": summary["episodes"], "complete": summary["complete"]}
+        job = {**_job_identity(), "commit": git_commit()}
+        record = {"stage": stage.kind, "key": stage.key, "task": task, "tasks": stage.tasks, **job,
+                  "started": t0, "wall_s": time.time() - t0, "result": result}
+        atomic_write(out / "jobs" / f"{stage.kind}-{task}.json", lambda p: p.write_text(json.dumps(record, indent=1)))
+        return record
+
+
+def _job_identity() -> dict:
+    try:
+        env = submitit.JobEnvironment()
+        return {"job_id": env.job_id, "launcher": type(env).__name__.replace("JobEnvironment", "").lower() or "local",
+                "host": env.hostname}
+    except RuntimeError:  # run in-process (tests, debugging)
+        return {"job_id": None, "launcher": "inline", "host": socket.gethostname()}
+
+
+def _run_data(job: DataJob) -> dict:
+    from g2p.data.corpus import CorpusConfig, build_corpus
+    from g2p.data.episodes import find_split
+    from g2p.data.generate import build_dataset, spec_for
+
+    if job.embedded:
+        build_dataset(spec_for(job.dataset, job.scale), job.root, progress=False)
+    elif not Path(job.root).exists():
+        raise FileNotFoundError(f"dataset {job.dataset}: {job.root} does not exist; put the published episode files "
+                                f"there or set dataset.root=... (see conf/dataset/{job.dataset}.yaml)")
+    summary = build_corpus(find_split(Path(job.root), "train", job.role), job.scenes, job.corpus,
+                           CorpusConfig(backend=job.sim), progress=False)
+    return {"episodes": summary.episodes, "samples": summary.samples}
+
+
+# --- launching -----------------------------------------------------------------------------------
+def make_executor(launcher: dict, folder: str | Path) -> tuple[submitit.Executor, int]:
+    """A submitit executor from a ``hydra/launcher`` config (the hydra-submitit-launcher
+    plugin's fields) and the parallelism it allows: the cores for ``submitit_local``,
+    ``array_parallelism`` for ``submitit_slurm``."""
+    from hydra_plugins.hydra_submitit_launcher.config import BaseQueueConf
+
+    launcher = dict(launcher)
+    target = launcher.pop("_target_", "")
+    cluster = "slurm" if target.endswith("SlurmLauncher") else "local" if target.endswith("LocalLauncher") else None
+    if cluster is None:
+        raise ValueError(f"hydra/launcher {target!r} is not a submitit launcher; choose hydra/launcher=submitit_local "
+                         f"or hydra/launcher=submitit_slurm")
+    launcher.pop("submitit_folder", None)
+    init = {"slurm_max_num_timeout": launcher.pop("max_num_timeout")} if cluster == "slurm" else {}
+    executor = submitit.AutoExecutor(folder=str(folder), cluster=cluster, **init)
+    base = {f.name for f in fields(BaseQueueConf)}
+    executor.update_parameters(**{k if k in base else f"{cluster}_{k}": v for k, v in launcher.items() if v is not None})
+    parallel = launcher.get("array_parallelism", 0) if cluster == "slurm" else (os.cpu_count() or 1)
+    return executor, max(int(parallel), 1)
+
+
+@dataclass
+class Outcome:
+    skipped: list[str] = field(default_factory=list)  # complete before the sweep
+    ran: list[str] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)  # key -> reason
+    blocked: dict[str, str] = field(default_factory=dict)  # key -> the failed stage it needs
+    jobs: int = 0
+
+
+def run(p: Plan, executor: submitit.Executor | None, parallel: int, threads: int = 1, progress: bool = True,
+        poll_s: float = 0.5) -> Outcome:
+    """Launch every incomplete stage once its inputs are complete; ``executor=None`` runs the
+    tasks in this process (debugging). A failed stage is reported with its reason and its
+    dependents are not launched; everything else still runs."""
+    out = Outcome()
+    todo = {}
+    for key, s in p.stages.items():
+        (out.skipped.append(key) if complete(s) else todo.__setitem__(key, s))
+    total = sum(s.tasks for s in todo.values())
+    bar = tqdm(total=total, desc="sweep", unit="task", disable=not progress or not total)
+    running: dict[str, list] = {}  # key -> its jobs
+    shown = None
+    while todo or running:
+        for key, s in list(todo.items()):
+            if any(n in out.failed or n in out.blocked for n in s.needs):
+                out.blocked[key] = next(n for n in s.needs if n in out.failed or n in out.blocked)
+                del todo[key]
+                bar.update(s.tasks)
+            elif all(n not in todo and n not in running for n in s.needs) and \
+                    sum(len(j) for j in running.values()) < parallel:
+                del todo[key]
+                if executor is None:
+                    running[key] = [_Inline(StageTask(), s, t, threads) for t in range(s.tasks)]
+                else:
+                    executor.update_parameters(name=f"g2p-{s.kind}-{key[:8]}")  # what squeue shows
+                    running[key] = executor.map_array(StageTask(), [s] * s.tasks, list(range(s.tasks)),
+                                                      [threads] * s.tasks)
+                out.jobs += s.tasks
+        for key, jobs in list(running.items()):
+            if not all(j.done() for j in jobs):
+                continue
+            del running[key]
+            bar.update(len(jobs))
+            s = p.stages[key]
+            errors = [e for j in jobs if (e := _error(j))]
+            if not errors and s.kind == "eval" and not complete(s):
+                _finish_eval(s)  # every shard ran; make sure the merge did too
+            if errors or not complete(s):
+                out.failed[key] = errors[0] if errors else "its tasks ended without a complete result"
+                bar.write(f"FAILED  {s.label}: {out.failed[key]}")
+            else:
+                out.ran.append(key)
+                bar.write(f"done    {s.label}")
+        if (state := (len(running), len(out.failed))) != shown:
+            bar.set_postfix(running=state[0], failed=state[1])
+            shown = state
+        if running:
+            time.sleep(poll_s)
+    bar.close()
+    return out
+
+
+def _error(job) -> str | None:
+    try:
+        job.result()
+        return None
+    except Exception as e:  # noqa: BLE001 - a failed job's reason is reported, not raised
+        text = str(e).strip().splitlines()
+        last = [line for line in text if line.strip()][-1] if text else type(e).__name__
+        job_id = getattr(job, "job_id", None)
+        return f"{last[:300]} (job {job_id}; log {getattr(job, 'paths', None) and job.paths.stderr})"
+
+
+def _finish_eval(s: Stage) -> None:
+    from g2p.data.episodes import find_split, load_split
+    from g2p.evaluate import merge
+
+    ids = [e.episode_id for e in load_split(find_split(Path(s.cfg.dataset.root), s.cfg.split, s.cfg.dataset.role)).episodes]
+    merge(Path(s.out), ids)
+
+
+class _Inline:
+    """A task run in this process, shaped like a submitit job."""
+
+    job_id = None
+    paths = None
+
+    def __init__(self, fn, *args) -> None:
+        try:
+            self._result, self._error = fn(*args), None
+        except Exception as e:  # noqa: BLE001
+            self._result, self._error = None, e
+            log.error("%s", traceback.format_exc())
+
+    def done(self) -> bool:
+        return True
+
+    def result(self):
+        if self._error is not None:
+            raise self._error
+        return self._result
+
+
+def write_manifests(p: Plan, runs: str | Path) -> list[Path]:
+    """``{runs}/experiments/{name}-{scale}.json``: each experiment's rows and their stage folders
+    (what analysis reads)."""
+    paths = []
+    for name, m in p.manifests.items():
+        path = Path(runs) / "experiments" / f"{name}-{m['scale']}.json"
+        atomic_write(path, lambda f, m=m: f.write_text(json.dumps(m, indent=1)))
+        paths.append(path)
+    return paths

@@ -1,0 +1,105 @@
+"""The sweep: experiments -> shared stages -> submitit jobs; resumable, killable, validated."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from experiments import CATALOGUE, load
+from g2p import sweep
+
+ROOT = Path(__file__).resolve().parent.parent
+QUICK = '+overrides=["scale.train_max_steps=2","scale.eval_max_steps=10"]'
+
+
+def test_plan_builds_shared_stages_once(tmp_path):
+    p = sweep.plan(list(CATALOGUE), "smoke", str(tmp_path))
+    kinds = [s.kind for s in p.stages.values()]
+    # per dataset: 15 trained models (Table 2's 5, Table 3a's 6 more, Table 3b's 4 more; the full model is in all
+    # three and Table 1), 19 evaluations (those 15 plus 4 more horizons of the full model)
+    assert (kinds.count("data"), kinds.count("train"), kinds.count("eval")) == (2, 30, 38)
+    assert kinds == sorted(kinds, key=["data", "train", "eval"].index)  # dependency order
+    full = {m["experiment"]: {r["train"] for r in m["rows"] if r.get("row") in ("goal2pixel", "pixel", "vikeymem", "full")
+                              or m["experiment"] == "horizon"} for m in p.manifests.values() if m["rows"][0]["row"]}
+    assert all(len(keys) == 2 for keys in full.values()), full  # one full model per dataset, everywhere
+    assert len(set.union(*full.values())) == 2
+    horizon = [r for r in p.manifests["horizon"]["rows"] if r["dataset"] == "embedded_r2r"]
+    assert len({r["eval"] for r in horizon}) == 5 and len({r["train"] for r in horizon}) == 1
+    qual = next(r for r in p.manifests["qualitative"]["rows"] if r["dataset"] == "embedded_r2r")
+    assert p.stages[qual["eval"]].cfg.qualitative == 3
+    assert qual["eval"] == next(r["eval"] for r in horizon if r["row"] == "t5")  # figures from the shared evaluation
+    train = p.stages[horizon[0]["train"]]
+    assert train.out.endswith(f"tiny-pixel-vikeymem-full-both-{train.key[:8]}") and train.needs == (p.stages[
+        train.needs[0]].key,)
+    ev = p.stages[horizon[0]["eval"]]
+    assert ev.cfg.policy.checkpoint == f"{train.out}/model" and ev.needs == (train.needs[0], train.key)
+    # the key ignores where runs/ is
+    assert sweep.plan(list(CATALOGUE[:1]), "smoke", str(tmp_path / "elsewhere")).manifests["table1_main"]["rows"][0][
+        "train"] == p.manifests["table1_main"]["rows"][0]["train"]
+
+
+def test_bad_values_fail_at_composition_naming_them(tmp_path):
+    with pytest.raises(Exception, match="lr"):
+        sweep.plan(list(CATALOGUE[:1]), "smoke", str(tmp_path), ["train.lr=3"])
+    bad = subprocess.run([sys.executable, "-m", "experiments", "scale=smok", f"runs={tmp_path}"], cwd=ROOT,
+                         capture_output=True, text=True)
+    assert bad.returncode != 0 and "scale/smok" in bad.stderr
+    unknown = subprocess.run([sys.executable, "-m", "experiments", "experiments=[table9]", f"runs={tmp_path}"], cwd=ROOT,
+                             capture_output=True, text=True)
+    assert unknown.returncode != 0 and "unknown experiment(s) ['table9']" in unknown.stderr
+    (tmp_path / "x.yaml").write_text("artefact: a\nrow: {}\n")
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['row'\]"):
+        load(tmp_path / "x.yaml")
+
+
+def _sweep(runs: Path, reports: Path, **popen):
+    cmd = [sys.executable, "-m", "experiments", "experiments=[horizon]", f"runs={runs}", QUICK, "parallel=2",
+           "report=false", "progress=false"]
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, "OMP_NUM_THREADS": "1"}, **popen)
+
+
+@pytest.mark.slow
+def test_sweep_killed_midway_resumes_then_launches_nothing(tmp_path):
+    runs, reports = tmp_path / "runs", tmp_path / "reports"
+    first = _sweep(runs, reports, start_new_session=True)
+    deadline = time.time() + 300
+    while not list(runs.glob("eval/*/*/records/*.parquet")) and first.poll() is None and time.time() < deadline:
+        time.sleep(0.2)
+    os.killpg(first.pid, signal.SIGKILL)  # the sweep and whatever it started in its session
+    first.wait()
+    assert not list(runs.glob("eval/*/*/summary.json")) or len(list(runs.glob("eval/*/*/summary.json"))) < 10
+    second = _sweep(runs, reports)
+    log = second.communicate(timeout=600)[0]
+    assert second.returncode == 0, log[-3000:]
+    assert "0 failed" in log and log.strip().splitlines()[-1].startswith("ablations_wall_s: ")
+    evals = sorted(runs.glob("eval/*/*/summary.json"))
+    assert len(evals) == 10  # 5 horizons x 2 datasets, each complete, records unique, nothing partial
+    for summary in evals:
+        out = summary.parent
+        table = pd.read_parquet(out / "records.parquet")
+        assert json.loads(summary.read_text())["complete"] and len(table) == table.episode_id.nunique() == 8
+        assert len(list((out / "records").glob("*.parquet"))) == 8 and not list((out / "records").glob(".*"))
+        job = json.loads((out / "jobs" / "eval-0.json").read_text())
+        assert job["launcher"] == "local" and job["job_id"] and job["commit"]
+    assert len(list(runs.glob("train/*/*/train_record.json"))) == 2  # one checkpoint per dataset serves 5 horizons
+    third = _sweep(runs, reports)
+    log = third.communicate(timeout=300)[0]
+    assert third.returncode == 0 and "0 ran (0 tasks)" in log and "14 already complete" in log
+    # the report: the horizon table with the paper's rows and ours, in all three formats
+    subprocess.run([sys.executable, "-m", "analysis", "--runs", str(runs), "--out", str(reports)], cwd=ROOT, check=True,
+                   capture_output=True)
+    md = (reports / "horizon_smoke.md").read_text().splitlines()
+    assert md[2] == ("| Max Exec. Steps t | R2R NE↓ | R2R OS↑ | R2R SR↑ | R2R SPL↑ | R2R Calls↓ | RxR NE↓ | RxR SR↑ | "
+                     "RxR SPL↑ | RxR nDTW↑ | RxR Calls↓ |")
+    labels = [line.split(" | ")[0].lstrip("| ") for line in md[5:]]
+    assert labels[:12] == ["t=1", "t=2", "t=5", "t=10", "Unlimited", "*ours (scale=smoke)*", "t=1 [tiny]", "t=2 [tiny]",
+                           "t=5 [tiny]", "t=10 [tiny]", "Unlimited [tiny]", ""]
+    assert "not run" not in "\n".join(md) and (reports / "horizon_smoke.tex").exists()
+    index = (reports / "index.html").read_text()
+    assert "horizon_smoke.md" in index and "scale <b>smoke</b>" in index

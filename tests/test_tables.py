@@ -1,0 +1,113 @@
+"""Tables from hand-written records: cell values, marks, significance, the checked-in
+renderings, incomplete rows; the GT-pixel heatmap against the corpus' label histogram."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis import tables
+
+GOLDEN = Path(__file__).resolve().parent / "golden"
+ROWS = {  # row -> dataset -> per-episode (success, spl, ne, oracle_success, ndtw)
+    "full": {"embedded_r2r": [(1, 0.9, 1.0, 1, 0.8), (1, 0.7, 2.0, 1, 0.6), (0, 0.0, 5.0, 1, 0.4), (1, 0.8, 1.5, 1, 0.7)],
+             "embedded_rxr": [(1, 0.5, 2.0, 1, 0.5), (0, 0.0, 6.0, 0, 0.2), (0, 0.0, 7.0, 0, 0.1), (1, 0.6, 1.0, 1, 0.6)]},
+    "no_angular": {"embedded_r2r": [(0, 0.0, 4.0, 1, 0.5), (1, 0.6, 2.0, 1, 0.6), (0, 0.0, 6.0, 0, 0.3), (1, 0.4, 2.5, 1, 0.5)],
+                   "embedded_rxr": [(1, 0.4, 2.0, 1, 0.4), (0, 0.0, 6.5, 0, 0.2), (0, 0.0, 8.0, 0, 0.1), (0, 0.0, 4.0, 1, 0.3)]},
+}
+
+
+def write_eval(out: Path, episodes: list[tuple], complete: bool = True) -> None:
+    """An evaluation folder as g2p.evaluate leaves it, from (success, spl, ne, os, ndtw) tuples."""
+    table = pd.DataFrame([{"episode_id": f"ep{i}", "success": float(s), "spl": spl, "ne": ne, "oracle_success": float(o),
+                           "ndtw": nd, "calls": 10.0 + i, "calls_forward": 5.0 + i, "policy_s": 0.5}
+                          for i, (s, spl, ne, o, nd) in enumerate(episodes)])
+    (out / "records").mkdir(parents=True)
+    for _, r in table.iterrows():
+        pd.DataFrame([r]).to_parquet(out / "records" / f"{r.episode_id}.parquet", index=False)
+    if complete:
+        table.to_parquet(out / "records.parquet", index=False)
+    (out / "summary.json").write_text(json.dumps({"complete": complete, "episodes": len(episodes),
+                                                  "expected": len(episodes) + (0 if complete else 1),
+                                                  "parse_failure_rate": 0.0}))
+
+
+def write_runs(runs: Path, rows=ROWS, incomplete: tuple = ()) -> None:
+    manifest = []
+    for row, by_dataset in rows.items():
+        for dataset, episodes in by_dataset.items():
+            ev, tr = runs / "eval" / f"{dataset}-{row}", runs / "train" / f"{dataset}-{row}"
+            write_eval(ev, episodes if (row, dataset) not in incomplete else episodes[:-1],
+                       complete=(row, dataset) not in incomplete)
+            tr.mkdir(parents=True)
+            (tr / "train_record.json").write_text(json.dumps({"device_hours": 0.25}))
+            manifest.append({"dataset": dataset, "row": row, "model": "tiny", "train": "t", "train_out": str(tr),
+                             "eval": "e", "eval_out": str(ev)})
+    (runs / "experiments").mkdir(parents=True)
+    (runs / "experiments" / "table3b_components-smoke.json").write_text(json.dumps(
+        {"experiment": "table3b_components", "scale": "smoke", "report": "table3b", "rows": manifest}))
+
+
+def _table(runs: Path) -> tables.Table:
+    episodes, rows = tables.load(runs, "table3b_components", "smoke")
+    return tables.build(tables.SPECS["table3b"], episodes, rows, tables.paper_numbers(), "smoke")
+
+
+def test_cells_marks_and_significance(tmp_path):
+    write_runs(tmp_path)
+    t = _table(tmp_path)
+    (title, published), (ours_title, ours) = t.blocks
+    assert title == "published in the paper" and ours_title == "ours (scale=smoke)"
+    assert [line.label for line in published][:2] == ["Full Model (Ours)", "w/o Angular Loss"]
+    assert published[0].cells[0].value == 54.1 and published[0].cells[0].rank == 2  # the paper: 54.2 is best
+    full, no_angular = ours[0], ours[1]
+    assert [line.label for line in ours] == ["Full Model [tiny]", "w/o Angular Loss [tiny]", "w/o Numeric Loss [tiny]",
+                                             "w/o Directive Embedding [tiny]", "w/o Trajectory Embedding [tiny]"]
+    assert full.cells[0].value == pytest.approx(75.0) and full.cells[1].value == pytest.approx(60.0)  # SR, SPL R2R
+    assert no_angular.cells[0].value == pytest.approx(50.0) and no_angular.cells[3].value == pytest.approx(10.0)
+    assert full.cells[0].rank == 1 and no_angular.cells[0].rank == 2
+    lo, hi = full.cells[0].ci
+    assert 0 <= lo <= 75.0 <= hi <= 100
+    assert not full.cells[0].significant  # the reference row is never tested against itself
+    assert not no_angular.cells[0].significant  # 4 episodes: nothing is significant at p < 0.05
+    assert all(c.note == "not run" for c in ours[2].cells)  # rows the manifest lacks say so
+
+
+def test_paired_test_detects_a_consistent_difference():
+    from g2p.metrics import paired_p_value
+
+    a, b = np.ones(30), np.zeros(30)
+    assert paired_p_value(a, b) < 0.001 and paired_p_value(a, a) == 1.0
+    rng = np.random.default_rng(0)
+    x = rng.random(200)
+    assert paired_p_value(x, x[::-1]) > 0.05
+
+
+def test_renderings_equal_the_checked_in_tables(tmp_path):
+    write_runs(tmp_path)
+    t = _table(tmp_path)
+    assert tables.markdown(t) == (GOLDEN / "table3b.md").read_text()
+    assert tables.latex(t) == (GOLDEN / "table3b.tex").read_text()
+    assert "<b>75.0" in tables.html(t)
+
+
+def test_incomplete_row_is_shown_with_its_count_never_as_a_number(tmp_path):
+    write_runs(tmp_path, incomplete=(("no_angular", "embedded_rxr"),))
+    t = _table(tmp_path)
+    row = t.blocks[1][1][1]
+    assert row.cells[0].value == pytest.approx(50.0)  # R2R is complete
+    assert [c.note for c in row.cells[2:]] == ["incomplete 3/4"] * 2 and row.cells[2].value is None
+    assert "incomplete 3/4" in tables.markdown(t)
+
+
+def test_heatmap_counts_equal_the_label_histogram(corpus):
+    from analysis.heatmaps import clipped, gt_pixel_counts
+
+    index = pd.read_parquet(corpus.root / "index.parquet")
+    counts = gt_pixel_counts(index[["rgb_x", "rgb_y"]].to_numpy())
+    rgb = index[np.isfinite(index.rgb_x)]
+    hist, _, _ = np.histogram2d(rgb.rgb_y, rgb.rgb_x, bins=256, range=[[0, 256], [0, 256]])
+    assert counts.sum() == len(rgb) > 0 and np.array_equal(counts, hist.astype(np.int64))
+    for pct in (99.5, 98.0):
+        assert np.array_equal(clipped(counts, pct), np.minimum(counts, np.percentile(counts[counts > 0], pct)))
