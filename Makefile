@@ -9,7 +9,7 @@ ARGS ?=
 # per-core figures: one BLAS / OpenMP thread
 ONE_THREAD := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 NUMBA_NUM_THREADS=1
 
-.PHONY: venv test ablations bench report clean
+.PHONY: venv test ablations bench report clean slurm-up slurm-down
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -19,8 +19,17 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
+# the slurm-marked integration tests run against a real single-node cluster where one can be
+# brought up here (root with apt-get; G2P_SLURM=0 opts out) and skip with the reason otherwise
 test: venv
+	@scripts/slurm-up --if-possible
 	$(BIN)/python -m pytest
+
+slurm-up:
+	scripts/slurm-up
+
+slurm-down:
+	scripts/slurm-down
 
 # every experiment as one sweep of submitit jobs, then reports/; last line: ablations_wall_s: N
 ablations: venv

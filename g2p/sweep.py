@@ -339,14 +339,18 @@ def run(p: Plan, executor: submitit.Executor | None, parallel: int, threads: int
 
 
 def _error(job) -> str | None:
+    """Why a job failed, in one line: the exception its traceback ended with (submitit wraps
+    it with log paths), or SLURM's word for a job that never finished (CANCELLED, TIMEOUT...)."""
     try:
         job.result()
         return None
     except Exception as e:  # noqa: BLE001 - a failed job's reason is reported, not raised
-        text = str(e).strip().splitlines()
-        last = [line for line in text if line.strip()][-1] if text else type(e).__name__
-        job_id = getattr(job, "job_id", None)
-        return f"{last[:300]} (job {job_id}; log {getattr(job, 'paths', None) and job.paths.stderr})"
+        text = str(e)
+        parts = [p for p in text.split("----------------------") if "Traceback" in p]
+        lines = [line.strip() for line in (parts[-1] if parts else text).splitlines() if line.strip()]
+        reason = (lines[-1] if parts else lines[0]) if lines else type(e).__name__
+        log = getattr(job, "paths", None)
+        return f"{reason[:300]} (job {job.job_id}{f'; log {log.stderr}' if log else ''})"
 
 
 def _finish_eval(s: Stage) -> None:
