@@ -9,7 +9,7 @@ ARGS ?=
 # per-core figures: one BLAS / OpenMP thread
 ONE_THREAD := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 NUMBA_NUM_THREADS=1
 
-.PHONY: venv test ablations bench report clean slurm-up slurm-down
+.PHONY: venv test ablations bench report status resume clean slurm-up slurm-down
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -40,6 +40,13 @@ bench: venv
 
 report: venv
 	$(BIN)/python -m analysis
+
+# every experiment's stages from disk: complete, running, failed (why), incomplete, missing
+status: venv
+	$(BIN)/python -m g2p status
+
+resume: venv
+	$(BIN)/python -m g2p resume -- $(ARGS)
 
 clean:
 	rm -rf $(VENV) reports/*.json reports/*.html

@@ -13,6 +13,7 @@ import argparse
 import html
 import json
 import shutil
+import sys
 import time
 from datetime import datetime, timezone
 from pathlib import Path
@@ -37,10 +38,11 @@ def _provenance(rows: list[dict], scale: str, runs: Path) -> str:
             f"<code>{html.escape(', '.join(commits))}</code>; {len(outs)} run folder(s)</summary><ul>{listing}</ul></details>")
 
 
-def table_section(name: str, runs: Path, out: Path, scale: str, paper: pd.DataFrame) -> str:
+def table_section(name: str, runs: Path, out: Path, scale: str, paper: pd.DataFrame, mixed: bool,
+                  best_of_seeds: bool) -> str:
     spec = tables.SPECS[name]
     episodes, rows = tables.load(runs, spec.experiment, scale)
-    t = tables.build(spec, episodes, rows, paper, scale)
+    t = tables.build(spec, episodes, rows, paper, scale, allow_mixed=mixed, best_of_seeds=best_of_seeds)
     stem = out / f"{name}_{scale}"
     for ext, render in (("md", tables.markdown), ("tex", tables.latex), ("html", tables.html)):
         atomic_write(stem.with_suffix(f".{ext}"), lambda p, r=render: p.write_text(r(t)))
@@ -65,20 +67,35 @@ def training_efficiency_section(runs: Path, out: Path, scale: str, paper: pd.Dat
             + _provenance(rows.to_dict("records") if len(rows) else [], scale, runs))
 
 
-def heatmap_section(manifest: dict, runs: Path, out: Path, scale: str) -> str:
+def corpus_section(manifest: dict, runs: Path, scale: str, figure) -> str:
+    """One figure per dataset from its train corpus: ``figure(corpus, manifest_row) -> html``."""
     parts = []
     for r in manifest["rows"]:
         corpus = Path(r["data_out"]) / "corpus" / "train"
         if not (corpus / "index.parquet").exists():
             parts.append(f"<p>{html.escape(r['dataset'])}: corpus not built yet.</p>")
             continue
+        parts.append(f"<h4>{html.escape(r['dataset'])}</h4>" + figure(corpus, r))
+    return "".join(parts) + _provenance(manifest["rows"], scale, runs)
+
+
+def heatmap_figure(out: Path, scale: str):
+    def figure(corpus: Path, r: dict) -> str:
         stem = out / f"gt_pixel_heatmap_{r['dataset']}_{scale}"
         prov = write_heatmaps(corpus, stem, f"{r['dataset']} ({scale}) train corpus")
-        parts.append(f"<h4>{html.escape(r['dataset'])}</h4><img src='{stem.name}.png' width='900'>"
-                     f"<p>{prov['samples']:,} samples, {prov['forward_samples']:,} forward targets on "
-                     f"{prov['pixels_with_labels']:,} distinct pixels; corpus fingerprint {prov['fingerprint']}, "
-                     f"episodes file sha256 {prov['episodes_sha256'][:12]}.</p>")
-    return "".join(parts) + _provenance(manifest["rows"], scale, runs)
+        return (f"<img src='{stem.name}.png' width='900'><p>{prov['samples']:,} samples, {prov['forward_samples']:,} "
+                f"forward targets on {prov['pixels_with_labels']:,} distinct pixels; corpus fingerprint "
+                f"{prov['fingerprint']}, episodes file sha256 {prov['episodes_sha256'][:12]}.</p>")
+    return figure
+
+
+def vikeymem_figure(out: Path, scale: str):
+    def figure(corpus: Path, r: dict) -> str:
+        stem = out / f"vikeymem_{r['dataset']}_{scale}"
+        prov = figures.vikeymem_rows(corpus, Path(r["data_out"]) / "scenes", stem)
+        steps = ", ".join(f"{e['steps']} steps / {len(e['keyframes'])} keyframes" for e in prov["episodes"])
+        return f"<img src='{stem.name}.png' width='900'><p>{steps}.</p>"
+    return figure
 
 
 def qualitative_section(manifest: dict, runs: Path, out: Path, scale: str) -> str:
@@ -94,45 +111,36 @@ def qualitative_section(manifest: dict, runs: Path, out: Path, scale: str) -> st
     return "".join(parts) + _provenance(manifest["rows"], scale, runs)
 
 
-def vikeymem_section(manifest: dict, runs: Path, out: Path, scale: str) -> str:
-    parts = []
-    for r in manifest["rows"]:
-        corpus = Path(r["data_out"]) / "corpus" / "train"
-        if not (corpus / "index.parquet").exists():
-            parts.append(f"<p>{html.escape(r['dataset'])}: corpus not built yet.</p>")
-            continue
-        stem = out / f"vikeymem_{r['dataset']}_{scale}"
-        prov = figures.vikeymem_rows(corpus, Path(r["data_out"]) / "scenes", stem)
-        steps = ", ".join(f"{e['steps']} steps / {len(e['keyframes'])} keyframes" for e in prov["episodes"])
-        parts.append(f"<h4>{html.escape(r['dataset'])}</h4><img src='{stem.name}.png' width='900'><p>{steps}.</p>")
-    return "".join(parts) + _provenance(manifest["rows"], scale, runs)
-
-
-def artefacts(runs: Path, out: Path) -> list[str]:
-    """Every artefact the stored manifests support, as HTML sections (in the paper's order)."""
+def artefacts(runs: Path, out: Path, mixed: bool = False, best_of_seeds: bool = False) -> tuple[list[str], list[str]]:
+    """Every artefact the stored manifests support, as HTML sections (in the paper's order),
+    and the tables refused (rows evaluated differently: see ``--mixed``)."""
     from experiments import CATALOGUE
 
     paper = tables.paper_numbers()
-    sections = []
+    sections, refused = [], []
     for exp in CATALOGUE:
         for path in sorted((runs / "experiments").glob(f"{exp.name}-*.json")):
             manifest = json.loads(path.read_text())
             scale, report = manifest["scale"], manifest["report"]
             if report in tables.SPECS:
-                body = table_section(report, runs, out, scale, paper)
+                try:
+                    body = table_section(report, runs, out, scale, paper, mixed, best_of_seeds)
+                except tables.IncomparableRows as e:
+                    refused.append(str(e))
+                    body = f"<p><b>Not tabulated:</b> {html.escape(str(e))}</p>"
             elif report == "training_efficiency":
                 body = training_efficiency_section(runs, out, scale, paper)
             elif report == "gt_pixel_heatmaps":
-                body = heatmap_section(manifest, runs, out, scale)
+                body = corpus_section(manifest, runs, scale, heatmap_figure(out, scale))
             elif report == "qualitative":
                 body = qualitative_section(manifest, runs, out, scale)
             elif report == "vikeymem_visualisation":
-                body = vikeymem_section(manifest, runs, out, scale)
+                body = corpus_section(manifest, runs, scale, vikeymem_figure(out, scale))
             else:
                 raise ValueError(f"{path}: unknown report {report!r}")
             sections.append(f"<h2 id='{exp.name}-{scale}'>{html.escape(exp.artefact)} ({html.escape(scale)})</h2>{body}")
             print(f"wrote {exp.name} ({scale})")
-    return sections
+    return sections, refused
 
 
 def bench_section(out: Path) -> str:
@@ -149,11 +157,16 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=Path, default=ROOT / "runs")
     ap.add_argument("--out", type=Path, default=REPORTS)
+    ap.add_argument("--mixed", action="store_true", help="tabulate rows evaluated differently (marked ‡) instead of "
+                                                           "refusing the table")
+    ap.add_argument("--best-of-seeds", action="store_true", help="each row's best seed instead of the mean over "
+                                                                   "seeds (the rows say so)")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     runs, out = args.runs.resolve(), args.out
     out.mkdir(parents=True, exist_ok=True)
-    sections = artefacts(runs, out) or ["<p>No stored runs yet: run <code>make ablations</code>.</p>"]
+    sections, refused = artefacts(runs, out, args.mixed, args.best_of_seeds)
+    sections = sections or ["<p>No stored runs yet: run <code>make ablations</code>.</p>"]
     page = f"""<!doctype html><meta charset="utf-8"><title>g2p reports</title>
 <style>body{{font-family:sans-serif;max-width:72em;margin:2em auto}}td,th{{padding:2px 10px}}
 table.t{{border-collapse:collapse}}table.t td,table.t th{{border-bottom:1px solid #ddd}}.note{{font-size:80%}}</style>
@@ -166,7 +179,9 @@ table.t{{border-collapse:collapse}}table.t td,table.t th{{border-bottom:1px soli
 """
     atomic_write(out / "index.html", lambda p: p.write_text(page))
     print(f"wrote {out / 'index.html'} in {time.perf_counter() - t0:.1f} s")
-    return 0
+    for why in refused:
+        print(f"refused: {why}", file=sys.stderr)
+    return 1 if refused else 0
 
 
 if __name__ == "__main__":

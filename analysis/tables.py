@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from g2p.metrics import bootstrap_ci, paired_p_value
+from g2p.metrics import bootstrap_ci, bootstrap_ci_grouped, paired_p_value
+from g2p.provenance import comparability, describe_difference
 
 PAPER_NUMBERS = Path(__file__).resolve().parent / "paper_numbers.csv"
 BENCHMARK = {"embedded_r2r": "r2r", "r2r_ce": "r2r", "embedded_rxr": "rxr", "rxr_ce": "rxr"}
@@ -25,6 +26,7 @@ NAME = {"r2r": "R2R", "rxr": "RxR"}
 PERCENT = {"success", "spl", "oracle_success", "ndtw"}
 EPISODE_METRICS = ("success", "spl", "ne", "oracle_success", "ndtw", "calls", "calls_forward")
 SIGNIFICANT = 0.05
+CHECKS = "Parse failures / fallbacks / unreachable"
 
 
 @dataclass(frozen=True)
@@ -95,16 +97,20 @@ def load(runs: Path, experiment: str, scale: str) -> tuple[pd.DataFrame, pd.Data
         if r["row"] is None:
             continue
         out, facts = Path(r["eval_out"]), {"row": r["row"], "dataset": BENCHMARK.get(r["dataset"], r["dataset"]),
-                                           "model": r["model"], "eval_out": r["eval_out"], "train_out": r["train_out"]}
+                                           "model": r["model"], "seed": r.get("seed", 0), "eval_out": r["eval_out"],
+                                           "train_out": r["train_out"]}
         summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else None
         recorded = summary["episodes"] if summary else len(list((out / "records").glob("*.parquet")))
         facts.update(complete=bool(summary and summary["complete"]), episodes=recorded,
                      expected=summary["expected"] if summary else None, commits=_commits(out, Path(r["train_out"])))
+        prov = json.loads((out / "provenance.json").read_text()) if (out / "provenance.json").exists() else {}
+        facts["comparable"] = json.dumps(comparability(prov), sort_keys=True) if prov else None
         if facts["complete"]:
             table = pd.read_parquet(out / "records.parquet", columns=["episode_id", *EPISODE_METRICS, "policy_s"])
-            episodes.append(table.assign(row=r["row"], dataset=facts["dataset"], model=r["model"]))
+            episodes.append(table.assign(row=r["row"], dataset=facts["dataset"], model=r["model"], seed=facts["seed"]))
             facts.update(policy_s=float(table.policy_s.sum() / max(table.calls.sum(), 1)),
-                         parse_failure_rate=summary["parse_failure_rate"])
+                         parse_failure_rate=summary.get("parse_failure_rate", 0.0),
+                         fallbacks=sum(summary.get("fallbacks", {}).values()), unreachable=summary.get("unreachable", 0))
         train_record = Path(r["train_out"]) / "train_record.json"
         if train_record.exists():
             facts["device_hours"] = json.loads(train_record.read_text())["device_hours"]
@@ -134,6 +140,7 @@ class Cell:
 class Line:
     label: str
     cells: list[Cell]
+    checks: str = ""  # ours: parse-failure rate, fallbacks and unreachable goals per benchmark
 
 
 @dataclass
@@ -143,8 +150,38 @@ class Table:
     provenance: list[dict] = field(default_factory=list)
 
 
+class IncomparableRows(ValueError):
+    """Rows of one benchmark evaluated on different episodes or simulator settings."""
+
+
+def _mismatched(spec: TableSpec, rows: pd.DataFrame, allow_mixed: bool) -> dict[tuple[str, str], str]:
+    """(row, model) -> what differs, for rows whose provenance does not match the reference
+    row's on the same benchmark; raises unless ``allow_mixed``."""
+    out: dict[tuple[str, str], str] = {}
+    known = rows[rows.comparable.notna()] if len(rows) else rows
+    for dataset, group in known.groupby("dataset") if len(known) else ():
+        if group.comparable.nunique() < 2:
+            continue
+        ref = group[group.row == spec.reference]
+        base = (ref if len(ref) else group).comparable.mode().iloc[0]
+        for _, r in group[group.comparable != base].iterrows():
+            why = describe_difference(json.loads(base), json.loads(r.comparable))
+            if not allow_mixed:
+                raise IncomparableRows(f"{spec.name}: row {r.row!r} [{r.model}] on {NAME.get(dataset, dataset)} was "
+                                       f"evaluated differently from the others ({why}); rerun it alike, or tabulate "
+                                       f"the rows side by side, marked, with --mixed")
+            seen = out.get((r.row, r.model))
+            out[(r.row, r.model)] = (f"{seen}; " if seen else "") + f"{NAME.get(dataset, dataset)}: {why}"
+    return out
+
+
 def build(spec: TableSpec, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd.DataFrame, scale: str,
-          resamples: int = 1000) -> Table:
+          resamples: int = 1000, allow_mixed: bool = False, best_of_seeds: bool = False) -> Table:
+    """The table's cells. Rows of one benchmark must share their provenance's comparability
+    fields (dataset version, episode ids, split, simulator settings; :mod:`g2p.provenance`):
+    otherwise :class:`IncomparableRows`, or with ``allow_mixed`` the odd rows marked ``‡``.
+    Several seeds: mean ± 95% CI across seeds and episodes; ``best_of_seeds`` shows each row's
+    best seed instead and says so in its label."""
     pub = paper[paper.table == spec.name]
     published = []
     for row in dict.fromkeys(pub.row):  # the paper's rows, in its order
@@ -155,10 +192,14 @@ def build(spec: TableSpec, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
         published.append(Line(label, [Cell(values.get((c.dataset, c.metric))) for c in spec.columns]))
     ours = []
     models = list(dict.fromkeys(rows.model)) if len(rows) else []
+    odd = _mismatched(spec, rows, allow_mixed)
     for model in models:
         for row, label in spec.rows:
-            cells = [_cell(spec, c, row, model, episodes, rows, resamples) for c in spec.columns]
-            ours.append(Line(f"{label} [{model}]", cells))
+            cells = [_cell(spec, c, row, model, episodes, rows, resamples, best_of_seeds) for c in spec.columns]
+            mark = f" ‡ ({odd[(row, model)]})" if (row, model) in odd else ""
+            n = rows[(rows.row == row) & (rows.model == model)].seed.nunique()
+            seeds = "" if n < 2 else f", best of {n} seeds" if best_of_seeds else f", {n} seeds"
+            ours.append(Line(f"{label} [{model}{seeds}]{mark}", cells, _checks(rows, row, model)))
     blocks = [("published in the paper", published)] if published else []
     if ours:
         blocks.append((f"ours (scale={scale})", ours))
@@ -168,32 +209,61 @@ def build(spec: TableSpec, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
     return Table(spec, blocks, prov)
 
 
+def _select(frame: pd.DataFrame, row: str, model: str, dataset: str, seeds: list | None = None) -> pd.DataFrame:
+    sel = frame[(frame.row == row) & (frame.model == model) & (frame.dataset == dataset)] if len(frame) else frame
+    return sel[sel.seed.isin(seeds)] if seeds is not None and len(sel) else sel
+
+
+def best_seed(episodes: pd.DataFrame, row: str, model: str, dataset: str):
+    """The seed whose run has the highest SR (for a best-of-n row, which is then flagged)."""
+    mine = _select(episodes, row, model, dataset)
+    return mine.groupby("seed").success.mean().idxmax() if len(mine) else None
+
+
 def _cell(spec: TableSpec, c: Column, row: str, model: str, episodes: pd.DataFrame, rows: pd.DataFrame,
-          resamples: int) -> Cell:
-    facts = rows[(rows.row == row) & (rows.model == model) & (rows.dataset == c.dataset)]
+          resamples: int, best_of_seeds: bool = False) -> Cell:
+    """One of our cells: over every seed's episodes (mean; 95% interval resampling seeds, then
+    episodes within them), or, with ``best_of_seeds``, the best seed's only."""
+    facts = _select(rows, row, model, c.dataset)
     if not len(facts):
         return Cell(note="not run")
-    f = facts.iloc[0]
     if c.metric == "device_hours":
-        return Cell(float(f["device_hours"])) if pd.notna(f.get("device_hours")) else Cell(note="not trained")
-    if not f["complete"]:
-        return Cell(note=f"incomplete {f['episodes']}/{f['expected'] if pd.notna(f['expected']) else '?'}")
+        hours = facts["device_hours"].dropna() if "device_hours" in facts else []
+        return Cell(float(np.mean(hours))) if len(hours) else Cell(note="not trained")
+    if not facts.complete.all():
+        expected = facts.expected.sum() if facts.expected.notna().all() else "?"
+        return Cell(note=f"incomplete {int(facts.episodes.sum())}/{expected}")
+    seeds = [best_seed(episodes, row, model, c.dataset)] if best_of_seeds else None
     if c.metric == "policy_s":
-        return Cell(float(f["policy_s"]))
-    mine = episodes[(episodes.row == row) & (episodes.model == model) & (episodes.dataset == c.dataset)]
-    x = mine[c.metric].to_numpy(np.float64)
-    keep = np.isfinite(x)
-    if not keep.any():
+        return Cell(float(_select(facts, row, model, c.dataset, seeds).policy_s.mean()))
+    mine = _select(episodes, row, model, c.dataset, seeds)
+    groups = [g[c.metric].to_numpy(np.float64) for _, g in mine.groupby("seed")]
+    groups = [x[np.isfinite(x)] for x in groups]
+    if not any(len(x) for x in groups):
         return Cell(note="no finite value")
     scale = 100.0 if c.metric in PERCENT else 1.0
-    lo, hi = bootstrap_ci(x[keep], resamples)
-    cell = Cell(scale * float(x[keep].mean()), (scale * lo, scale * hi))
+    pooled = np.concatenate(groups)
+    lo, hi = bootstrap_ci(pooled, resamples) if len(groups) == 1 else bootstrap_ci_grouped(groups, resamples)
+    cell = Cell(scale * float(pooled.mean()), (scale * lo, scale * hi))
     if spec.reference and row != spec.reference and c.metric in ("success", "spl"):
-        ref = episodes[(episodes.row == spec.reference) & (episodes.model == model) & (episodes.dataset == c.dataset)]
-        both = mine[["episode_id", c.metric]].merge(ref[["episode_id", c.metric]], on="episode_id")
+        ref = _select(episodes, spec.reference, model, c.dataset,
+                      [best_seed(episodes, spec.reference, model, c.dataset)] if best_of_seeds else None)
+        on = ["episode_id"] if best_of_seeds else ["seed", "episode_id"]
+        both = mine[[*on, c.metric]].merge(ref[[*on, c.metric]], on=on)
         if len(both):
             cell.significant = paired_p_value(both[f"{c.metric}_x"], both[f"{c.metric}_y"]) < SIGNIFICANT
     return cell
+
+
+def _checks(rows: pd.DataFrame, row: str, model: str) -> str:
+    """What the numbers rest on besides the metrics: parse failures (the fallback each one got
+    is counted in the fallbacks), fallbacks, and unreachable goals (excluded from NE)."""
+    parts = []
+    for _, f in rows[(rows.row == row) & (rows.model == model)].iterrows():
+        if f.get("complete") and pd.notna(f.get("parse_failure_rate")):
+            parts.append(f"{NAME.get(f.dataset, f.dataset)}: parse {100 * f.parse_failure_rate:.1f}%, fallbacks "
+                         f"{int(f.fallbacks)}, unreachable {int(f.unreachable)}")
+    return "; ".join(parts)
 
 
 def _rank(columns: tuple[Column, ...], lines: list[Line]) -> None:
@@ -237,22 +307,24 @@ def _note(spec: TableSpec) -> str:
     return (f"Ours: mean ± half-width of the 95% bootstrap interval over episodes; † differs from "
             f"{dict(spec.rows).get(spec.reference, 'the full model')} (paired sign-flip test, p < {SIGNIFICANT}). "
             f"SR/OS/SPL/nDTW in %, NE in m, Inf. T in s per VLM call (policy time), Train T in device-hours. "
-            f"Best bold, second underlined, within each block.")
+            f"Best bold, second underlined, within each block. NE excludes unreachable goals (counted in the "
+            f"last column); every parse failure got a counted fallback; ‡ marks a row evaluated differently "
+            f"(tabulated with --mixed).")
 
 
 def markdown(t: Table) -> str:
     spec = t.spec
-    head = [_first_column(spec), *_header(spec)]
+    head = [_first_column(spec), *_header(spec), CHECKS]
     out = [f"**{spec.title}** (reproduces {spec.source})", "", "| " + " | ".join(head) + " |",
            "|" + "---|" * len(head)]
     for title, lines in t.blocks:
-        out.append(f"| *{title}* |" + " |" * len(spec.columns))
+        out.append(f"| *{title}* |" + " |" * (len(spec.columns) + 1))
         for line in lines:
             cells = []
             for c, cell in zip(spec.columns, line.cells):
                 s = _text(cell, c.metric)
                 cells.append(f"**{s}**" if cell.rank == 1 else f"<u>{s}</u>" if cell.rank == 2 else s)
-            out.append(f"| {line.label} | " + " | ".join(cells) + " |")
+            out.append(f"| {line.label} | " + " | ".join(cells) + f" | {line.checks or '-'} |")
     return "\n".join(out + ["", _note(spec), ""])
 
 
@@ -270,11 +342,11 @@ def latex(t: Table) -> str:
     for _, n in groups:
         rules.append(rf"\cmidrule(lr){{{start}-{start + n - 1}}}")
         start += n
-    out = [r"\begin{tabular}{l" + "".join("|" + "c" * n for _, n in groups) + "}", r"\toprule",
-           rf"\multirow{{2}}{{*}}{{{_first_column(spec)}}} & {spans} \\", " ".join(rules),
-           " & " + " & ".join(f"{_tex(c.label)}{arrow[c.better]}" for c in spec.columns) + r" \\"]
+    out = [r"\begin{tabular}{l" + "".join("|" + "c" * n for _, n in groups) + "|l}", r"\toprule",
+           rf"\multirow{{2}}{{*}}{{{_first_column(spec)}}} & {spans} & \multirow{{2}}{{*}}{{{_tex(CHECKS)}}} \\",
+           " ".join(rules), " & " + " & ".join(f"{_tex(c.label)}{arrow[c.better]}" for c in spec.columns) + r" & \\"]
     for title, lines in t.blocks:
-        out += [r"\midrule", rf"\multicolumn{{{len(spec.columns) + 1}}}{{l}}{{\textit{{{_tex(title)}}}}} \\"]
+        out += [r"\midrule", rf"\multicolumn{{{len(spec.columns) + 2}}}{{l}}{{\textit{{{_tex(title)}}}}} \\"]
         for line in lines:
             cells = []
             for c, cell in zip(spec.columns, line.cells):
@@ -283,28 +355,31 @@ def latex(t: Table) -> str:
                     s += "}"
                 s += r"$^\dagger$" if cell.significant else ""
                 cells.append(rf"\textbf{{{s}}}" if cell.rank == 1 else rf"\underline{{{s}}}" if cell.rank == 2 else s)
-            out.append(f"{_tex(line.label)} & " + " & ".join(cells) + r" \\")
+            out.append(f"{_tex(line.label)} & " + " & ".join(cells) + f" & {{\\scriptsize {_tex(line.checks or '-')}}}"
+                       + r" \\")
     return "\n".join(out + [r"\bottomrule", r"\end{tabular}", ""])
 
 
 def _tex(s: str) -> str:
-    return s.replace("_", r"\_").replace("%", r"\%").replace("&", r"\&").replace("#", r"\#")
+    return (s.replace("_", r"\_").replace("%", r"\%").replace("&", r"\&").replace("#", r"\#")
+            .replace("‡", r"$\ddagger$"))
 
 
 def html(t: Table) -> str:
     import html as h
 
     spec = t.spec
-    head = "".join(f"<th>{h.escape(x)}</th>" for x in [_first_column(spec), *_header(spec)])
+    head = "".join(f"<th>{h.escape(x)}</th>" for x in [_first_column(spec), *_header(spec), CHECKS])
     body = []
     for title, lines in t.blocks:
-        body.append(f"<tr><td colspan='{len(spec.columns) + 1}'><i>{h.escape(title)}</i></td></tr>")
+        body.append(f"<tr><td colspan='{len(spec.columns) + 2}'><i>{h.escape(title)}</i></td></tr>")
         for line in lines:
             cells = []
             for c, cell in zip(spec.columns, line.cells):
                 s = h.escape(_text(cell, c.metric))
                 cells.append(f"<td><b>{s}</b></td>" if cell.rank == 1 else f"<td><u>{s}</u></td>" if cell.rank == 2
                              else f"<td>{s}</td>")
-            body.append(f"<tr><td>{h.escape(line.label)}</td>{''.join(cells)}</tr>")
+            body.append(f"<tr><td>{h.escape(line.label)}</td>{''.join(cells)}<td class='note'>"
+                        f"{h.escape(line.checks or '-')}</td></tr>")
     return (f"<table class='t'><caption>{h.escape(spec.title)} (reproduces {h.escape(spec.source)})</caption>"
             f"<tr>{head}</tr>{''.join(body)}</table><p class='note'>{h.escape(_note(spec))}</p>")

@@ -39,7 +39,7 @@ def main(raw) -> int:
     t0 = time.perf_counter()
     cfg: SweepConfig = OmegaConf.to_object(raw)
     chosen = select(cfg.experiments)
-    p = sweep.plan(chosen, cfg.scale.name, cfg.runs, cfg.overrides, tuple(cfg.datasets))
+    p = sweep.plan(chosen, cfg.scale.name, cfg.runs, cfg.overrides, tuple(cfg.datasets), tuple(cfg.seeds))
     sweep.write_manifests(p, cfg.runs)
     launcher = OmegaConf.to_container(HydraConfig.get().launcher, resolve=True)
     executor, parallel = sweep.make_executor(launcher, Path(cfg.runs) / "submitit")

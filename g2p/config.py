@@ -11,9 +11,11 @@ from pathlib import Path
 
 from hydra.core.config_store import ConfigStore
 
+from g2p.geometry import Camera
 from g2p.model.losses import LossConfig
 from g2p.model.vlm import ModelConfig
 from g2p.results import config_hash
+from g2p.sim.protocol import SimConfig
 
 
 @dataclass
@@ -44,6 +46,7 @@ class DatasetConfig:
     root: str = "${runs}/data/${dataset.name}/${scale.name}"  # {split}/{split}.json.gz (+ _gt)
     scenes: str = "${dataset.root}/scenes"
     role: str | None = None  # RxR-CE role file (guide / follower); found by itself when there is one
+    episodes: dict[str, int] = field(default_factory=dict)  # published episodes per split: a smaller file is incomplete
 
     @classmethod
     def embedded_at(cls, root: str | Path, name: str = "embedded_r2r") -> "DatasetConfig":
@@ -61,6 +64,24 @@ class ScaleConfig:
     eval_max_steps: int = 500  # low-level actions per episode before it is cut off
     eval_shards: int = 1  # array tasks per evaluation in a sweep
     models: list[str] = field(default_factory=lambda: ["tiny"])  # Table 1's model rows at this scale
+
+
+@dataclass
+class SimSettings:
+    """``sim=embedded|habitat`` and the simulator settings of VLN-CE (App. C): 0.25 m steps,
+    15 deg turns, a 90 deg HFOV 256 x 256 RGB-D camera 1.25 m above the floor."""
+
+    name: str = "embedded"
+    forward_step: float = 0.25
+    turn_deg: float = 15.0
+    hfov_deg: float = 90.0
+    width: int = 256
+    height: int = 256
+    sensor_height: float = 1.25
+
+    def sim_config(self) -> SimConfig:
+        return SimConfig(forward_step=self.forward_step, turn_deg=self.turn_deg,
+                         camera=Camera(self.width, self.height, self.hfov_deg, self.sensor_height))
 
 
 @dataclass
@@ -132,7 +153,7 @@ class EvalConfig(Groups):
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     horizon: HorizonConfig = field(default_factory=HorizonConfig)
     split: str = "val_unseen"
-    sim: Choice = field(default_factory=lambda: Choice("embedded"))
+    sim: SimSettings = field(default_factory=SimSettings)
     max_steps: int = 500
     shard: int = 0
     shards: int = 1
@@ -178,6 +199,7 @@ class SweepConfig:
 
     experiments: list[str] = field(default_factory=lambda: ["all"])
     datasets: list[str] = field(default_factory=lambda: ["embedded_r2r", "embedded_rxr"])  # cluster: [r2r_ce, rxr_ce]
+    seeds: list[int] = field(default_factory=lambda: [0])  # every row trained (and evaluated) once per seed
     scale: ScaleConfig = field(default_factory=ScaleConfig)
     runs: str = "runs"
     overrides: list[str] = field(default_factory=list)  # applied to every stage, e.g. ["train.batch_size=2"]

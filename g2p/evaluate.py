@@ -37,7 +37,6 @@ from g2p.metrics import SUCCESS_DISTANCE_M, bootstrap_ci, episode_metrics
 from g2p.policies import VLMPolicy, make_policy
 from g2p.results import atomic_write, claim_folder, stale_temps
 from g2p.sim import make_simulator
-from g2p.sim.protocol import SimConfig
 
 log = logging.getLogger(__name__)
 METRICS = ("success", "spl", "ne", "oracle_success", "ndtw", "sdtw", "path_length", "steps", "calls", "calls_forward")
@@ -109,7 +108,7 @@ def _worker_init(cfg: EvalConfig, episodes: EpisodeSet) -> None:
 def _sim(scene_id: str):
     cfg = _STATE["cfg"]
     if scene_id not in _SIMS:
-        _SIMS[scene_id] = make_simulator(cfg.sim.name, scene_id, cfg.dataset.scenes, SimConfig())
+        _SIMS[scene_id] = make_simulator(cfg.sim.name, scene_id, cfg.dataset.scenes, cfg.sim.sim_config())
         if len(_SIMS) > 4:
             _SIMS.popitem(last=False)
     return _SIMS[scene_id]
@@ -133,7 +132,8 @@ def evaluate(cfg: EvalConfig) -> dict:
     """Evaluate this shard's missing episodes; return the summary (complete or not)."""
     if cfg.policy.name == "vlm":
         _checkpoint(cfg)  # fail before anything is written
-    episodes = load_split(find_split(Path(cfg.dataset.root), cfg.split, cfg.dataset.role))
+    split_file = find_split(Path(cfg.dataset.root), cfg.split, cfg.dataset.role)
+    episodes = load_split(split_file)
     out = Path(cfg.out)
     records = out / "records"
     records.mkdir(parents=True, exist_ok=True)
@@ -168,10 +168,23 @@ def evaluate(cfg: EvalConfig) -> dict:
         for i in by_scene:
             tick(_run_one(i))
     bar.close()
-    summary = merge(out, [e.episode_id for e in episodes.episodes])
-    if cfg.qualitative and summary["complete"]:
-        _qualitative(cfg, episodes, out)
+    summary = merge(out, [e.episode_id for e in episodes.episodes], cfg.dataset.episodes.get(cfg.split))
+    if summary["complete"]:
+        write_provenance(cfg, split_file, [e.episode_id for e in episodes.episodes])
+        if cfg.qualitative:
+            _qualitative(cfg, episodes, out)
     return summary
+
+
+def write_provenance(cfg: EvalConfig, split_file: Path, ids: list[str]) -> dict:
+    """``provenance.json`` of a complete evaluation: environment, config, exactly which episodes,
+    the simulator settings and the checkpoint (:mod:`g2p.provenance`)."""
+    from g2p import provenance
+
+    extra = {"checkpoint": provenance.checkpoint_identity(cfg.policy.checkpoint)} if cfg.policy.name == "vlm" else {}
+    return provenance.write(cfg.out, "eval", cfg, **provenance.dataset_identity(
+        cfg.dataset.name, cfg.dataset.root, split_file, cfg.dataset.role, ids),
+        sim={**asdict(cfg.sim), "success_distance": SUCCESS_DISTANCE_M}, **extra)
 
 
 def _qualitative(cfg: EvalConfig, episodes: EpisodeSet, out: Path) -> None:
@@ -185,23 +198,31 @@ def _qualitative(cfg: EvalConfig, episodes: EpisodeSet, out: Path) -> None:
         if png.exists():
             continue
         e = by_id[row.episode_id]
-        sim = make_simulator(cfg.sim.name, e.scene_id, cfg.dataset.scenes, SimConfig())
+        sim = make_simulator(cfg.sim.name, e.scene_id, cfg.dataset.scenes, cfg.sim.sim_config())
         reference = episodes.gt[e.episode_id].locations if e.episode_id in episodes.gt else e.reference_path
         png.parent.mkdir(parents=True, exist_ok=True)
         save_figure(episode_figure(row, sim, reference, e.goal, cfg.paradigm.name), png)
 
 
-def merge(out: Path, expected: list[str]) -> dict:
-    """Merge the per-episode records; write ``records.parquet`` and ``summary.json`` when complete."""
+def merge(out: Path, expected: list[str], required: int | None = None) -> dict:
+    """Merge the per-episode records; write ``records.parquet`` and ``summary.json`` when complete:
+    every episode of the split recorded, and the split itself whole (``required``: the
+    benchmark's published count, e.g. 1,839 R2R-CE val_unseen episodes; a subset file is not)."""
     files = sorted((out / "records").glob("*.parquet"))
     have = {f.stem for f in files}
     missing, extra = sorted(set(expected) - have), sorted(have - set(expected))
     if extra:
         raise ValueError(f"{out}/records holds {len(extra)} episodes not in the split (e.g. {extra[:3]}); it was "
                          f"written for another dataset: use a new out folder")
-    summary = {"episodes": len(have), "expected": len(expected), "complete": not missing, "missing": missing[:20]}
-    if missing:
-        log.info("%d of %d episodes recorded; rerun (any shard layout) to finish", len(have), len(expected))
+    total = max(len(expected), required or 0)
+    summary = {"episodes": len(have), "expected": total, "complete": not missing and len(have) >= total,
+               "missing": missing[:20]}
+    if len(expected) < total:
+        summary["reason"] = f"the split file holds {len(expected)} episodes, the benchmark {total}"
+    if not summary["complete"]:
+        log.info("%d of %d episodes recorded%s", len(have), total, f" ({summary['reason']})" if len(expected) < total
+                 else "; rerun (any shard layout) to finish")
+        atomic_write(out / "summary.json", lambda p: p.write_text(json.dumps(summary, indent=1)))
         return summary
     table = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True).sort_values("episode_id")
     atomic_write(out / "records.parquet", lambda p: table.to_parquet(p, index=False))

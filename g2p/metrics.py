@@ -138,6 +138,18 @@ def bootstrap_ci(x: np.ndarray, resamples: int = 1000, seed: int = 0) -> tuple[f
     return float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))
 
 
+def bootstrap_ci_grouped(groups: list[np.ndarray], resamples: int = 1000, seed: int = 0) -> tuple[float, float]:
+    """95% interval of the pooled mean over groups (seeds): resample the groups, then the
+    values within each chosen group (two-level bootstrap, across seeds and episodes)."""
+    rng = np.random.default_rng(seed)
+    groups = [np.asarray(g, np.float64) for g in groups if len(g)]
+    boots = np.empty(resamples)
+    for r in range(resamples):
+        picked = [groups[i] for i in rng.integers(0, len(groups), len(groups))]
+        boots[r] = np.concatenate([g[rng.integers(0, len(g), len(g))] for g in picked]).mean()
+    return float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))
+
+
 def paired_p_value(a: np.ndarray, b: np.ndarray, resamples: int = 2000, seed: int = 0) -> float:
     """Two-sided paired sign-flip permutation test of mean(a - b) = 0 (a, b: the same episodes).
     Signs are drawn as int8 and summed by one float32 product; sums within 1e-3 of the

@@ -24,9 +24,9 @@ import fcntl
 import json
 import logging
 import os
-import socket
 import time
 import traceback
+from itertools import product
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -38,6 +38,8 @@ from hydra.core.global_hydra import GlobalHydra
 from tqdm import tqdm
 
 from g2p.config import EvalConfig, TrainConfig, register_configs, stage_key
+from g2p.provenance import job_identity
+from g2p.provenance import write as write_provenance
 from g2p.results import atomic_write, config_hash, git_commit
 
 log = logging.getLogger(__name__)
@@ -112,19 +114,20 @@ def _keyed(out: str, key: str) -> str:
 
 
 def plan(experiments: list[Experiment], scale: str, runs: str, common: list[str] = (),
-         datasets: tuple[str, ...] = DATASETS) -> Plan:
+         datasets: tuple[str, ...] = DATASETS, seeds: tuple[int, ...] = (0,)) -> Plan:
     """Expand experiments on every dataset into stages (shared ones once) and each
     experiment's row manifest. ``common`` overrides apply to every stage (e.g.
-    ``train.batch_size=2`` for a quick try)."""
+    ``train.batch_size=2`` for a quick try); every row is trained once per seed."""
     register_configs()
     base = [f"scale={scale}", f"runs={runs}", *common]
     if GlobalHydra.instance().is_initialized():  # called from a Hydra app whose config dir is conf/
-        return _plan(experiments, base, scale, datasets)
+        return _plan(experiments, base, scale, list(common), datasets, seeds)
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        return _plan(experiments, base, scale, datasets)
+        return _plan(experiments, base, scale, list(common), datasets, seeds)
 
 
-def _plan(experiments: list[Experiment], base: list[str], scale: str, datasets: tuple[str, ...]) -> Plan:
+def _plan(experiments: list[Experiment], base: list[str], scale: str, common: list[str],
+          datasets: tuple[str, ...], seeds: tuple[int, ...]) -> Plan:
     stages: dict[str, Stage] = {}
     manifests: dict[str, dict] = {}
     models = _compose("train", base).scale.models
@@ -136,25 +139,26 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, datasets: 
             if not exp.rows:
                 rows.append({"dataset": dataset, "row": None, "data": data.key, "data_out": data.out})
                 continue
-            for model in (models if exp.per_model else models[:1]):
-                for row, overrides in exp.rows.items():
-                    shared = [f"dataset={dataset}", f"model={model}", *overrides]
-                    tcfg = _compose("train", base + _route(shared, TRAIN_KEYS))
-                    tkey = stage_key(tcfg)
-                    tcfg = replace(tcfg, out=_keyed(tcfg.out, tkey))
-                    train = stages.setdefault(tkey, Stage("train", tkey, tcfg.out, tcfg, needs=(data.key,)))
-                    ecfg = _compose("evaluate", base + _route(shared + exp.eval, EVAL_KEYS)
-                                    + [f"policy.checkpoint={train.out}/model"])
-                    ekey = stage_key(ecfg)
-                    ecfg = replace(ecfg, out=_keyed(ecfg.out, ekey), shards=ecfg.scale.eval_shards)
-                    needs = (data.key, tkey) if ecfg.policy.name == "vlm" else (data.key,)
-                    if ekey in stages:  # shared: it owes the figures every experiment asks of it
-                        ecfg = replace(ecfg, qualitative=max(ecfg.qualitative, stages[ekey].cfg.qualitative))
-                    stages[ekey] = Stage("eval", ekey, ecfg.out, ecfg, needs, tasks=ecfg.shards)
-                    rows.append({"dataset": dataset, "row": row, "model": model, "train": tkey, "train_out": train.out,
-                                 "eval": ekey, "eval_out": ecfg.out})
+            for model, seed, (row, overrides) in product(models if exp.per_model else models[:1], seeds,
+                                                         exp.rows.items()):
+                shared = [f"dataset={dataset}", f"model={model}", f"train.seed={seed}", *overrides]
+                tcfg = _compose("train", base + _route(shared, TRAIN_KEYS))
+                tkey = stage_key(tcfg)
+                tcfg = replace(tcfg, out=_keyed(tcfg.out, tkey))
+                train = stages.setdefault(tkey, Stage("train", tkey, tcfg.out, tcfg, needs=(data.key,)))
+                ecfg = _compose("evaluate", base + _route(shared + exp.eval, EVAL_KEYS)
+                                + [f"policy.checkpoint={train.out}/model"])
+                ekey = stage_key(ecfg)
+                ecfg = replace(ecfg, out=_keyed(ecfg.out, ekey), shards=ecfg.scale.eval_shards)
+                needs = (data.key, tkey) if ecfg.policy.name == "vlm" else (data.key,)
+                if ekey in stages:  # shared: it owes the figures every experiment asks of it
+                    ecfg = replace(ecfg, qualitative=max(ecfg.qualitative, stages[ekey].cfg.qualitative))
+                stages[ekey] = Stage("eval", ekey, ecfg.out, ecfg, needs, tasks=ecfg.shards)
+                rows.append({"dataset": dataset, "row": row, "model": model, "seed": seed, "train": tkey,
+                             "train_out": train.out, "eval": ekey, "eval_out": ecfg.out})
         manifests[exp.name] = {"experiment": exp.name, "artefact": exp.artefact, "report": exp.report,
-                               "scale": scale, "rows": rows}
+                               "scale": scale, "overrides": common, "datasets": list(datasets), "seeds": list(seeds),
+                               "rows": rows}
     order = {"data": 0, "train": 1, "eval": 2}
     return Plan(dict(sorted(stages.items(), key=lambda kv: order[kv[1].kind])), manifests)
 
@@ -173,15 +177,18 @@ def complete(stage: Stage) -> bool:
     """Whether a stage's results are on disk, whole, for this very configuration."""
     out = Path(stage.out)
     if stage.kind == "data":
-        return (Path(stage.cfg.corpus) / "index.parquet").exists() and (Path(stage.cfg.corpus) / "stats.json").exists()
+        return all((Path(stage.cfg.corpus) / f).exists() for f in ("index.parquet", "stats.json")) and \
+            (out / "provenance.json").exists()
     if stage.kind == "train":
         rec = out / "train_record.json"
-        return rec.exists() and json.loads(rec.read_text()).get("config_hash") == stage.key
+        return rec.exists() and json.loads(rec.read_text()).get("config_hash") == stage.key and \
+            (out / "provenance.json").exists()
     claim, summary = out / "eval.json", out / "summary.json"
     if not (claim.exists() and summary.exists() and json.loads(claim.read_text())["config_hash"] == stage.key):
         return False
     figures = len(list((out / "qualitative").glob("*.png"))) if stage.cfg.qualitative else 0
-    return json.loads(summary.read_text()).get("complete", False) and figures >= stage.cfg.qualitative
+    return json.loads(summary.read_text()).get("complete", False) and figures >= stage.cfg.qualitative and \
+        (out / "provenance.json").exists()
 
 
 # --- one task of a stage (what a submitit job runs) ------------------------------------------------
@@ -210,33 +217,46 @@ class StageTask(submitit.helpers.Checkpointable):
         hf_logging.disable_progress_bar()  # the sweep's bar is the progress shown
         os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
         out = Path(stage.out)
-        t0 = time.time()
-        with _lock(out / f".task-{task}.lock"):
-            if stage.kind == "data":
-                result = _run_data(stage.cfg)
-            elif stage.kind == "train":
-                from g2p.train import train
-
-                result = {"steps": train(stage.cfg)["steps"]}
-            else:
-                from g2p.evaluate import evaluate
-
-                summary = evaluate(replace(stage.cfg, shard=task, progress=False))
-                result = {"episodes": summary["episodes"], "complete": summary["complete"]}
-        job = {**_job_identity(), "commit": git_commit()}
+        t0, job = time.time(), {**job_identity(), "commit": git_commit()}
+        failed = out / "jobs" / f"{stage.kind}-{task}.failed.json"
+        try:
+            with _lock(out / f".task-{task}.lock"):
+                result = self._run(stage, task)
+        except Exception as e:  # recorded for `g2p status`, then raised for submitit and the sweep
+            body = {"stage": stage.kind, "key": stage.key, "task": task, **job, "started": t0,
+                    "reason": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()}
+            atomic_write(failed, lambda p: p.write_text(json.dumps(body, indent=1)))
+            raise
+        failed.unlink(missing_ok=True)
         record = {"stage": stage.kind, "key": stage.key, "task": task, "tasks": stage.tasks, **job,
                   "started": t0, "wall_s": time.time() - t0, "result": result}
         atomic_write(out / "jobs" / f"{stage.kind}-{task}.json", lambda p: p.write_text(json.dumps(record, indent=1)))
         return record
 
+    @staticmethod
+    def _run(stage: Stage, task: int) -> dict:
+        if stage.kind == "data":
+            return _run_data(stage.cfg)
+        if stage.kind == "train":
+            from g2p.train import train
 
-def _job_identity() -> dict:
-    try:
-        env = submitit.JobEnvironment()
-        return {"job_id": env.job_id, "launcher": type(env).__name__.replace("JobEnvironment", "").lower() or "local",
-                "host": env.hostname}
-    except RuntimeError:  # run in-process (tests, debugging)
-        return {"job_id": None, "launcher": "inline", "host": socket.gethostname()}
+            return {"steps": train(stage.cfg)["steps"]}
+        from g2p.evaluate import evaluate
+
+        summary = evaluate(replace(stage.cfg, shard=task, progress=False))
+        return {"episodes": summary["episodes"], "complete": summary["complete"]}
+
+
+def running(stage: Stage) -> bool:
+    """Whether a task of the stage holds its lock right now (a live job is working on it)."""
+    for lock in Path(stage.out).glob(".task-*.lock"):
+        with open(lock, "a") as f:
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                return True
+            fcntl.flock(f, fcntl.LOCK_UN)
+    return False
 
 
 def _run_data(job: DataJob) -> dict:
@@ -251,6 +271,8 @@ def _run_data(job: DataJob) -> dict:
                                 f"there or set dataset.root=... (see conf/dataset/{job.dataset}.yaml)")
     summary = build_corpus(find_split(Path(job.root), "train", job.role), job.scenes, job.corpus,
                            CorpusConfig(backend=job.sim), progress=False)
+    write_provenance(Path(job.corpus).parent.parent, "data", job,
+                     corpus=json.loads((Path(job.corpus) / "corpus.json").read_text()))
     return {"episodes": summary.episodes, "samples": summary.samples}
 
 
@@ -355,10 +377,12 @@ def _error(job) -> str | None:
 
 def _finish_eval(s: Stage) -> None:
     from g2p.data.episodes import find_split, load_split
-    from g2p.evaluate import merge
+    from g2p.evaluate import merge, write_provenance
 
-    ids = [e.episode_id for e in load_split(find_split(Path(s.cfg.dataset.root), s.cfg.split, s.cfg.dataset.role)).episodes]
-    merge(Path(s.out), ids)
+    split_file = find_split(Path(s.cfg.dataset.root), s.cfg.split, s.cfg.dataset.role)
+    ids = [e.episode_id for e in load_split(split_file).episodes]
+    if merge(Path(s.out), ids, s.cfg.dataset.episodes.get(s.cfg.split))["complete"]:
+        write_provenance(s.cfg, split_file, ids)
 
 
 class _Inline:

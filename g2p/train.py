@@ -126,6 +126,8 @@ def train(cfg: TrainConfig) -> dict:
     record_file = out / RECORD
     if record_file.exists() and (done := json.loads(record_file.read_text())).get("config_hash") == key:
         log.info("already trained: %s", record_file)
+        if not (out / "provenance.json").exists():
+            write_provenance(cfg, done)
         return done
     s = cfg.train
     _, overlay = history_option(cfg.history.name)
@@ -175,7 +177,17 @@ def train(cfg: TrainConfig) -> dict:
         "image_tokens_seen": t.image_tokens, "images_per_sample": t.images / max(t.samples, 1),
     }
     atomic_write(record_file, lambda p: p.write_text(json.dumps(record, indent=1, default=str)))
+    write_provenance(cfg, record)
     return record
+
+
+def write_provenance(cfg: TrainConfig, record: dict) -> dict:
+    """``provenance.json`` of a finished training run: environment, config, corpus, seed, the
+    final checkpoint's hash (:mod:`g2p.provenance`)."""
+    from g2p import provenance
+
+    return provenance.write(cfg.out, "train", cfg, corpus=record["corpus"], seed=cfg.train.seed,
+                            checkpoint=provenance.checkpoint_identity(record["checkpoint"]))
 
 
 def _corpus_identity(corpus: Path) -> dict:

@@ -204,11 +204,14 @@ def test_shards_merge_and_reruns_skip(unseen, episodes, tmp_path):
     assert sorted(sum((shard_ids(ids, 3, i) for i in range(3)), [])) == sorted(ids)
     first = evaluate(_eval(unseen, tmp_path, shards=2, shard=0))
     assert not first["complete"] and first["episodes"] == 10
+    half = {f.name: f.stat().st_mtime_ns for f in (tmp_path / "records").iterdir()}
     full = evaluate(_eval(unseen, tmp_path, shards=3, shard=1))  # another layout: only the missing ones run
     assert not full["complete"]
     for i in (0, 2):
         full = evaluate(_eval(unseen, tmp_path, shards=3, shard=i))
     assert full["complete"] and full["episodes"] == 20
+    assert {f.name: f.stat().st_mtime_ns for f in (tmp_path / "records").iterdir() if f.name in half} == half
+    assert len(pd.read_parquet(tmp_path / "records.parquet").episode_id.unique()) == 20  # each episode once
     stamp = {f.name: f.stat().st_mtime_ns for f in (tmp_path / "records").iterdir()}
     again = evaluate(_eval(unseen, tmp_path))
     assert again["success"] == full["success"]
@@ -250,3 +253,21 @@ def test_vlm_policy_drives_episodes_end_to_end(unseen, tmp_path):
     cfg.out = str(tmp_path / "eval2")
     with pytest.raises(FileNotFoundError, match="train it first"):
         evaluate(cfg)
+
+
+def test_rescoring_stored_trajectories_reproduces_the_stored_metrics(unseen, tmp_path):
+    from g2p.rescore import rescore
+
+    summary = evaluate(_eval(unseen, tmp_path, policy="noisy_oracle"))
+    before = pd.read_parquet(tmp_path / "records.parquet")
+    record = rescore(tmp_path)
+    assert record["episodes"] == 20 and set(record["changed"].values()) == {0} and record["commit"]
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "records.parquet"), before)
+    victim = tmp_path / "records" / f"{before.episode_id.iloc[3]}.parquet"
+    broken = pd.read_parquet(victim).assign(spl=0.123, ne=99.0)  # as if scored by a buggy metric
+    broken.to_parquet(victim, index=False)
+    record = rescore(tmp_path)
+    assert record["changed"]["spl"] == record["changed"]["ne"] == 1 and record["changed"]["success"] == 0
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "records.parquet"), before)
+    assert json.loads((tmp_path / "summary.json").read_text())["spl"] == summary["spl"]
+    assert json.loads((tmp_path / "rescored.json").read_text())["changed"]["spl"] == 1

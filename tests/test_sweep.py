@@ -38,6 +38,11 @@ def test_plan_builds_shared_stages_once(tmp_path):
         train.needs[0]].key,)
     ev = p.stages[horizon[0]["eval"]]
     assert ev.cfg.policy.checkpoint == f"{train.out}/model" and ev.needs == (train.needs[0], train.key)
+    # seeds replicate every stage after the data; seed 0 is the default run itself
+    seeded = sweep.plan([next(e for e in CATALOGUE if e.name == "horizon")], "smoke", str(tmp_path), seeds=(0, 1))
+    kinds = [s.kind for s in seeded.stages.values()]
+    assert (kinds.count("data"), kinds.count("train"), kinds.count("eval")) == (2, 4, 20)
+    assert train.key in seeded.stages and {r["seed"] for r in seeded.manifests["horizon"]["rows"]} == {0, 1}
     # the key ignores where runs/ is
     assert sweep.plan(list(CATALOGUE[:1]), "smoke", str(tmp_path / "elsewhere")).manifests["table1_main"]["rows"][0][
         "train"] == p.manifests["table1_main"]["rows"][0]["train"]
@@ -96,10 +101,37 @@ def test_sweep_killed_midway_resumes_then_launches_nothing(tmp_path):
                    capture_output=True)
     md = (reports / "horizon_smoke.md").read_text().splitlines()
     assert md[2] == ("| Max Exec. Steps t | R2R NE↓ | R2R OS↑ | R2R SR↑ | R2R SPL↑ | R2R Calls↓ | RxR NE↓ | RxR SR↑ | "
-                     "RxR SPL↑ | RxR nDTW↑ | RxR Calls↓ |")
+                     "RxR SPL↑ | RxR nDTW↑ | RxR Calls↓ | Parse failures / fallbacks / unreachable |")
     labels = [line.split(" | ")[0].lstrip("| ") for line in md[5:]]
     assert labels[:12] == ["t=1", "t=2", "t=5", "t=10", "Unlimited", "*ours (scale=smoke)*", "t=1 [tiny]", "t=2 [tiny]",
                            "t=5 [tiny]", "t=10 [tiny]", "Unlimited [tiny]", ""]
     assert "not run" not in "\n".join(md) and (reports / "horizon_smoke.tex").exists()
     index = (reports / "index.html").read_text()
     assert "horizon_smoke.md" in index and "scale <b>smoke</b>" in index
+
+
+def test_status_rebuilt_from_disk_and_resume_relaunches_only_the_failed(tmp_path):
+    from g2p.__main__ import main as g2p_main
+    from g2p.status import status, to_resume
+
+    runs = tmp_path / "runs"
+    horizon = next(e for e in CATALOGUE if e.name == "horizon")
+    quick = ["scale.train_max_steps=2", "scale.eval_max_steps=6"]
+    p = sweep.plan([horizon], "smoke", str(runs), quick, ("embedded_r2r",))
+    train = next(s for s in p.stages.values() if s.kind == "train")
+    blocker = Path(train.out) / "train.json"  # another configuration's claim: this training fails
+    blocker.parent.mkdir(parents=True)
+    blocker.write_text(json.dumps({"config_hash": "0" * 16, "config": {}}))
+    sweep.write_manifests(p, runs)
+    out = sweep.run(p, None, parallel=1, progress=False)
+    assert list(out.failed) == [train.key] and len(out.blocked) == 5 and len(out.ran) == 1
+    states = {s.label: s for s in status(runs)}
+    assert [s.state for s in states.values()].count("complete") == 1  # the data stage
+    assert states[train.label].state == "failed" and "another configuration" in states[train.label].detail
+    assert sum(s.state == "missing" for s in states.values()) == 5
+    assert to_resume(runs) == [["experiments=[horizon]", "scale=smoke", f"runs={runs}", "datasets=[embedded_r2r]",
+                                "seeds=[0]", 'overrides=["scale.train_max_steps=2","scale.eval_max_steps=6"]']]
+    blocker.unlink()
+    assert g2p_main(["resume", "--runs", str(runs), "--", "inline=true", "progress=false", "report=false"]) == 0
+    assert {s.state for s in status(runs)} == {"complete"} and to_resume(runs) == []
+    assert not list(Path(train.out).glob("jobs/*.failed.json"))  # the success cleared the failure record

@@ -18,8 +18,9 @@ ROWS = {  # row -> dataset -> per-episode (success, spl, ne, oracle_success, ndt
 }
 
 
-def write_eval(out: Path, episodes: list[tuple], complete: bool = True) -> None:
-    """An evaluation folder as g2p.evaluate leaves it, from (success, spl, ne, os, ndtw) tuples."""
+def write_eval(out: Path, episodes: list[tuple], complete: bool = True, provenance: dict | None = None) -> None:
+    """An evaluation folder as g2p.evaluate leaves it, from (success, spl, ne, os, ndtw) tuples
+    (NE = inf: an unreachable goal); 1 parse failure per 10 calls answered by the parse fallback."""
     table = pd.DataFrame([{"episode_id": f"ep{i}", "success": float(s), "spl": spl, "ne": ne, "oracle_success": float(o),
                            "ndtw": nd, "calls": 10.0 + i, "calls_forward": 5.0 + i, "policy_s": 0.5}
                           for i, (s, spl, ne, o, nd) in enumerate(episodes)])
@@ -28,30 +29,37 @@ def write_eval(out: Path, episodes: list[tuple], complete: bool = True) -> None:
         pd.DataFrame([r]).to_parquet(out / "records" / f"{r.episode_id}.parquet", index=False)
     if complete:
         table.to_parquet(out / "records.parquet", index=False)
+    failures = int(table.calls.sum() // 10)
     (out / "summary.json").write_text(json.dumps({"complete": complete, "episodes": len(episodes),
                                                   "expected": len(episodes) + (0 if complete else 1),
-                                                  "parse_failure_rate": 0.0}))
+                                                  "parse_failure_rate": failures / table.calls.sum(),
+                                                  "fallbacks": {"parse": failures},
+                                                  "unreachable": int((~np.isfinite(table["ne"].to_numpy(float))).sum())}))
+    if provenance is not None:
+        (out / "provenance.json").write_text(json.dumps(provenance))
 
 
-def write_runs(runs: Path, rows=ROWS, incomplete: tuple = ()) -> None:
+def write_runs(runs: Path, rows=ROWS, incomplete: tuple = (), experiment="table3b_components", report="table3b",
+               provenance=lambda row, dataset: None) -> None:
     manifest = []
     for row, by_dataset in rows.items():
         for dataset, episodes in by_dataset.items():
             ev, tr = runs / "eval" / f"{dataset}-{row}", runs / "train" / f"{dataset}-{row}"
             write_eval(ev, episodes if (row, dataset) not in incomplete else episodes[:-1],
-                       complete=(row, dataset) not in incomplete)
+                       complete=(row, dataset) not in incomplete, provenance=provenance(row, dataset))
             tr.mkdir(parents=True)
             (tr / "train_record.json").write_text(json.dumps({"device_hours": 0.25}))
             manifest.append({"dataset": dataset, "row": row, "model": "tiny", "train": "t", "train_out": str(tr),
                              "eval": "e", "eval_out": str(ev)})
     (runs / "experiments").mkdir(parents=True)
-    (runs / "experiments" / "table3b_components-smoke.json").write_text(json.dumps(
-        {"experiment": "table3b_components", "scale": "smoke", "report": "table3b", "rows": manifest}))
+    (runs / "experiments" / f"{experiment}-smoke.json").write_text(json.dumps(
+        {"experiment": experiment, "scale": "smoke", "report": report, "rows": manifest}))
 
 
-def _table(runs: Path) -> tables.Table:
-    episodes, rows = tables.load(runs, "table3b_components", "smoke")
-    return tables.build(tables.SPECS["table3b"], episodes, rows, tables.paper_numbers(), "smoke")
+def _table(runs: Path, name: str = "table3b", **kw) -> tables.Table:
+    spec = tables.SPECS[name]
+    episodes, rows = tables.load(runs, spec.experiment, "smoke")
+    return tables.build(spec, episodes, rows, tables.paper_numbers(), "smoke", **kw)
 
 
 def test_cells_marks_and_significance(tmp_path):
@@ -111,3 +119,52 @@ def test_heatmap_counts_equal_the_label_histogram(corpus):
     assert counts.sum() == len(rgb) > 0 and np.array_equal(counts, hist.astype(np.int64))
     for pct in (99.5, 98.0):
         assert np.array_equal(clipped(counts, pct), np.minimum(counts, np.percentile(counts[counts > 0], pct)))
+
+
+def _provenance(turn_deg: float) -> dict:
+    return {"dataset": "embedded_r2r", "dataset_version": "abc", "split": "val_unseen", "role": None,
+            "episode_ids_sha256": "f00", "episodes": 4, "sim": {"name": "embedded", "forward_step": 0.25,
+                                                                "turn_deg": turn_deg, "success_distance": 3.0}}
+
+
+def test_rows_differing_in_turn_angle_are_refused_unless_asked_and_then_marked(tmp_path):
+    write_runs(tmp_path, provenance=lambda row, dataset: _provenance(30.0 if row == "no_angular" else 15.0))
+    with pytest.raises(tables.IncomparableRows, match=r"'no_angular'.*\(sim\.turn_deg: 15\.0 vs 30\.0\).*--mixed"):
+        _table(tmp_path)
+    t = _table(tmp_path, allow_mixed=True)
+    labels = [line.label for line in t.blocks[1][1]]
+    assert labels[0] == "Full Model [tiny]"
+    assert labels[1] == "w/o Angular Loss [tiny] ‡ (R2R: sim.turn_deg: 15.0 vs 30.0; RxR: sim.turn_deg: 15.0 vs 30.0)"
+    assert "‡" in tables.markdown(t) and r"$\ddagger$" in tables.latex(t)
+
+
+def test_unreachable_goal_gives_finite_values_and_a_visible_count(tmp_path):
+    rows = {"t5": {"embedded_r2r": [(1, 0.9, 1.0, 1, 0.8), (0, 0.0, float("inf"), 0, 0.0), (1, 0.5, 2.0, 1, 0.6)]}}
+    write_runs(tmp_path, rows, experiment="horizon", report="horizon")
+    t = _table(tmp_path, "horizon")
+    ours = t.blocks[1][1][2]  # t=5
+    assert ours.label == "t=5 [tiny]"
+    ne = ours.cells[0]
+    assert ne.value == pytest.approx(1.5) and np.isfinite(ne.ci).all()  # NE over the reachable episodes
+    assert ours.cells[2].value == pytest.approx(200 / 3)  # SR over all three: the unreachable one failed
+    assert "unreachable 1" in ours.checks and "parse 9.1%" in ours.checks  # 3 of 33 calls
+    assert "unreachable 1" in tables.markdown(t)
+
+
+def test_seeds_pool_into_mean_and_ci_and_a_best_of_n_row_says_so(tmp_path):
+    sr = {0: [1, 0, 0, 0], 1: [1, 1, 0, 0], 2: [1, 1, 1, 0]}  # SR 25, 50, 75 %: pooled 50 %
+    manifest = []
+    for seed, successes in sr.items():
+        ev = tmp_path / "eval" / f"s{seed}"
+        write_eval(ev, [(s, 0.5 * s, 1.0, s, 0.5) for s in successes])
+        manifest.append({"dataset": "embedded_r2r", "row": "full", "model": "tiny", "seed": seed,
+                         "train_out": str(tmp_path / "train"), "eval_out": str(ev)})
+    (tmp_path / "experiments").mkdir()
+    (tmp_path / "experiments" / "table3b_components-smoke.json").write_text(json.dumps(
+        {"experiment": "table3b_components", "scale": "smoke", "report": "table3b", "rows": manifest}))
+    mean = _table(tmp_path).blocks[1][1][0]
+    assert mean.label == "Full Model [tiny, 3 seeds]" and mean.cells[0].value == pytest.approx(50.0)
+    lo, hi = mean.cells[0].ci
+    assert lo < 50.0 < hi and hi - lo > 20  # seeds disagree: the interval says so
+    best = _table(tmp_path, best_of_seeds=True).blocks[1][1][0]
+    assert best.label == "Full Model [tiny, best of 3 seeds]" and best.cells[0].value == pytest.approx(75.0)

@@ -4,3 +4,4 @@ embedded: false
 root: data/datasets/RxR_VLNCE_v0
 scenes: data/scene_datasets
 role: guide
+episodes: {val_unseen: 3669}

@@ -23,7 +23,6 @@ a killed build reruns only the missing episodes and never duplicates samples.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 import zlib
@@ -43,6 +42,7 @@ from g2p.history import build_history
 from g2p.history.vikeymem import ViKeyMem
 from g2p.labels import LabelConfig, action_targets, pixel_targets
 from g2p.paradigms import target_strings
+from g2p.provenance import sha256_file
 from g2p.results import atomic_write, config_hash, stale_temps
 from g2p.sim import make_simulator
 from g2p.sim.protocol import SimConfig
@@ -88,7 +88,7 @@ def build_corpus(episodes_file: str | Path, scenes_dir: str | Path, out: str | P
     """Build (or resume) the corpus of every episode in ``episodes_file``."""
     out = Path(out)
     episodes = load_split(episodes_file).episodes
-    manifest = {"episodes_file": str(episodes_file), "episodes_sha256": _sha256(Path(episodes_file)),
+    manifest = {"episodes_file": str(episodes_file), "episodes_sha256": sha256_file(episodes_file),
                 "episodes": len(episodes), "config": asdict(config), "fingerprint": config.fingerprint()}
     _claim(out, manifest)
     (out / "episodes").mkdir(parents=True, exist_ok=True)
@@ -208,10 +208,6 @@ def _parquet(out: Path, episode_id: str) -> Path:
 
 def _done(out: Path, episode_id: str) -> bool:
     return _parquet(out, episode_id).exists() and (out / "episodes" / f"{episode_id}.npz").exists()
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def _claim(out: Path, manifest: dict) -> None:

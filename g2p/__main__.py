@@ -1,0 +1,70 @@
+"""``python -m g2p {status,resume,rescore}``: the state of the stored runs, relaunching what is
+missing or failed, recomputing metrics from stored trajectories.
+
+    python -m g2p status [--runs runs]
+    python -m g2p resume [--runs runs] [-- hydra/launcher=submitit_slurm ...]
+    python -m g2p rescore [--runs runs | EVAL_FOLDER ...]
+"""
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m g2p", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True)
+    for name, text in (("status", "every experiment's stages: complete, running, failed (why), incomplete, missing"),
+                       ("resume", "relaunch only what is missing or failed (extra args go to python -m experiments)"),
+                       ("rescore", "recompute metrics and summaries from stored trajectories")):
+        p = sub.add_parser(name, help=text)
+        p.add_argument("--runs", type=Path, default=Path("runs"))
+        if name == "rescore":
+            p.add_argument("folders", nargs="*", type=Path, help="evaluation folders (default: every one under runs/eval)")
+        if name == "resume":
+            p.add_argument("extra", nargs=argparse.REMAINDER, help="e.g. -- hydra/launcher=submitit_slurm")
+    args = ap.parse_args(argv)
+    if args.command == "status":
+        from g2p.status import status
+
+        states = status(args.runs)
+        if not states:
+            print(f"no experiments under {args.runs}/experiments: run python -m experiments")
+            return 0
+        for (exp, scale), n in Counter((s.experiment, s.scale) for s in states).items():
+            counts = Counter(s.state for s in states if (s.experiment, s.scale) == (exp, scale))
+            print(f"{exp} ({scale}): {n} stages: " + ", ".join(f"{counts[k]} {k}" for k in sorted(counts)))
+        for s in states:
+            if s.state != "complete":
+                print(f"  {s.state:10s} {s.label}" + (f": {s.detail}" if s.detail else ""))
+        return 0
+    if args.command == "resume":
+        from g2p.status import to_resume
+
+        extra = [a for a in args.extra if a != "--"]
+        runs = to_resume(args.runs)
+        if not runs:
+            print("nothing to resume: every stage is complete")
+        rc = 0
+        for argl in runs:
+            print("python -m experiments " + " ".join(argl + extra), flush=True)
+            rc = max(rc, subprocess.run([sys.executable, "-m", "experiments", *argl, *extra]).returncode)
+        return rc
+    from g2p.rescore import rescore
+
+    folders = args.folders or sorted(p.parent for p in args.runs.glob("eval/*/*/records.parquet"))
+    for folder in folders:
+        r = rescore(folder)
+        moved = {k: v for k, v in r["changed"].items() if v}
+        print(f"rescored {folder}: {r['episodes']} episodes, " + (f"changed {moved}" if moved else "no value changed"))
+    if folders:
+        print("tables: make report (python -m analysis)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

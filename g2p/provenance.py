@@ -1,0 +1,111 @@
+"""Provenance of a stage's results (``provenance.json`` next to them): what produced them and
+on what, so numbers are only compared with numbers made the same way.
+
+A record holds the checkout (commit, dirty flag), package versions, the resolved config,
+the device, the job (launcher, job id), and per stage: for evaluation the dataset identity
+(name, version, split, role / language filter, file hashes, episode-id list hash and count),
+the simulator settings (step, turn angle, HFOV, resolution, sensor height, success distance)
+and the checkpoint hash; for training the corpus identity, seed and final checkpoint hash.
+:func:`comparability` is the part two table rows must share to stand side by side.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+import socket
+import sys
+from dataclasses import asdict, is_dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from g2p.results import atomic_write, git_commit
+
+PACKAGES = ("g2p", "torch", "transformers", "numpy", "hydra-core", "omegaconf", "submitit", "pandas", "numba",
+            "scikit-fmm", "habitat-sim", "habitat-lab")
+COMPARABLE = ("dataset", "dataset_version", "split", "role", "episode_ids_sha256", "episodes", "sim")
+
+
+def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def job_identity() -> dict:
+    """The submitit job running this process (launcher, job id, host), or ``inline``."""
+    import submitit
+
+    try:
+        env = submitit.JobEnvironment()
+        return {"job_id": env.job_id, "launcher": type(env).__name__.replace("JobEnvironment", "").lower() or "local",
+                "host": env.hostname}
+    except RuntimeError:  # not inside a submitit job (a command line run, a test)
+        return {"job_id": None, "launcher": "inline", "host": socket.gethostname()}
+
+
+def environment() -> dict:
+    import torch
+
+    versions = {}
+    for name in PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    commit = git_commit()
+    gpu = torch.cuda.is_available()
+    return {"commit": commit.removesuffix("-dirty"), "dirty": commit.endswith("-dirty"), "python": sys.version.split()[0],
+            "platform": platform.platform(), "packages": versions,
+            "device": {"kind": torch.cuda.get_device_name(0) if gpu else "cpu",
+                       "count": torch.cuda.device_count() if gpu else 1}, "job": job_identity()}
+
+
+def dataset_identity(name: str, root: str | Path, split_file: str | Path, role: str | None, ids: list[str]) -> dict:
+    """Which episodes exactly: files and their hashes, the episode-id list's hash and count."""
+    split_file = Path(split_file)
+    gt = split_file.with_name(split_file.name.replace(".json.gz", "_gt.json.gz"))
+    stamp = Path(root) / "dataset.json"  # embedded datasets: the generator's fingerprint is the version
+    version = json.loads(stamp.read_text())["fingerprint"] if stamp.exists() else sha256_file(split_file)[:16]
+    return {"dataset": name, "dataset_version": version, "split": split_file.parent.name, "role": role,
+            "episodes_file": str(split_file), "episodes_sha256": sha256_file(split_file),
+            "gt_sha256": sha256_file(gt) if gt.exists() else None,
+            "episode_ids_sha256": hashlib.sha256("\n".join(sorted(ids)).encode()).hexdigest(), "episodes": len(ids)}
+
+
+def checkpoint_identity(folder: str | Path) -> dict:
+    folder = Path(folder)
+    files = sorted(folder.glob("*.safetensors")) + [folder / "config.json"]
+    h = hashlib.sha256()
+    for f in files:
+        if f.exists():
+            h.update(sha256_file(f).encode())
+    return {"path": str(folder), "sha256": h.hexdigest()}
+
+
+def write(out: str | Path, stage: str, config: Any, **identity) -> dict:
+    """``{out}/provenance.json`` of one stage: the environment, the config and ``identity``."""
+    record = {"stage": stage, **environment(), "config": asdict(config) if is_dataclass(config) else config, **identity}
+    atomic_write(Path(out) / "provenance.json", lambda p: p.write_text(json.dumps(record, indent=1, default=str)))
+    return record
+
+
+def comparability(record: dict) -> dict:
+    """The fields two evaluation rows must share to be tabulated together."""
+    return {k: record.get(k) for k in COMPARABLE}
+
+
+def describe_difference(a: dict, b: dict) -> str:
+    """``"sim.turn_deg: 15.0 vs 30.0, split: ..."``: the comparability fields that differ."""
+    def flat(d: dict, prefix: str = "") -> dict:
+        out = {}
+        for k, v in d.items():
+            out.update(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+        return out
+
+    fa, fb = flat({k: a.get(k) for k in COMPARABLE}), flat({k: b.get(k) for k in COMPARABLE})
+    return ", ".join(f"{k}: {fa.get(k)!r} vs {fb.get(k)!r}" for k in sorted(set(fa) | set(fb)) if fa.get(k) != fb.get(k))
+
