@@ -315,15 +315,18 @@ def run(p: Plan, executor: submitit.Executor | None, parallel: int, threads: int
     out = Outcome()
     todo = {}
     for key, s in p.stages.items():
-        (out.skipped.append(key) if complete(s) else todo.__setitem__(key, s))
+        if complete(s):
+            out.skipped.append(key)
+        else:
+            todo[key] = s
     total = sum(s.tasks for s in todo.values())
     bar = tqdm(total=total, desc="sweep", unit="task", disable=not progress or not total)
     running: dict[str, list] = {}  # key -> its jobs
     shown = None
     while todo or running:
         for key, s in list(todo.items()):
-            if any(n in out.failed or n in out.blocked for n in s.needs):
-                out.blocked[key] = next(n for n in s.needs if n in out.failed or n in out.blocked)
+            if failed_input := next((n for n in s.needs if n in out.failed or n in out.blocked), None):
+                out.blocked[key] = failed_input
                 del todo[key]
                 bar.update(s.tasks)
             elif all(n not in todo and n not in running for n in s.needs) and \
