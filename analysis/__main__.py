@@ -23,6 +23,7 @@ import pandas as pd
 from analysis import figures, tables
 from analysis.heatmaps import write_heatmaps
 from g2p.results import atomic_write, git_commit
+from g2p.sweep import read_manifest
 
 ROOT = Path(__file__).resolve().parent.parent
 REPORTS = ROOT / "reports"
@@ -104,8 +105,10 @@ def qualitative_section(manifest: dict, runs: Path, out: Path, scale: str) -> st
         found = sorted((Path(r["eval_out"]) / "qualitative").glob("*.png"))
         for png in found:
             dest = out / f"qualitative_{r['dataset']}_{scale}_{png.stem}.png"
-            shutil.copyfile(png, dest)
-            parts.append(f"<img src='{dest.name}' width='900'>")
+            for twin in (png, png.with_suffix(".pdf")):
+                if twin.exists():
+                    shutil.copyfile(twin, dest.with_suffix(twin.suffix))
+            parts.append(f"<img src='{dest.name}' width='900'><p><a href='{dest.stem}.pdf'>pdf</a></p>")
         if not found:
             parts.append(f"<p>{html.escape(r['dataset'])}: no qualitative figures yet (evaluation incomplete).</p>")
     return "".join(parts) + _provenance(manifest["rows"], scale, runs)
@@ -120,7 +123,7 @@ def artefacts(runs: Path, out: Path, mixed: bool = False, best_of_seeds: bool = 
     sections, refused = [], []
     for exp in CATALOGUE:
         for path in sorted((runs / "experiments").glob(f"{exp.name}-*.json")):
-            manifest = json.loads(path.read_text())
+            manifest = read_manifest(path)
             scale, report = manifest["scale"], manifest["report"]
             if report in tables.SPECS:
                 try:

@@ -18,6 +18,7 @@ import pandas as pd
 
 from g2p.metrics import bootstrap_ci, bootstrap_ci_grouped, paired_p_value
 from g2p.provenance import comparability, describe_difference
+from g2p.sweep import read_manifest
 
 PAPER_NUMBERS = Path(__file__).resolve().parent / "paper_numbers.csv"
 BENCHMARK = {"embedded_r2r": "r2r", "r2r_ce": "r2r", "embedded_rxr": "rxr", "rxr_ce": "rxr"}
@@ -93,7 +94,7 @@ def load(runs: Path, experiment: str, scale: str) -> tuple[pd.DataFrame, pd.Data
     if not manifest.exists():
         return pd.DataFrame(), pd.DataFrame()
     episodes, rows = [], []
-    for r in json.loads(manifest.read_text())["rows"]:
+    for r in read_manifest(manifest)["rows"]:
         if r["row"] is None:
             continue
         out, facts = Path(r["eval_out"]), {"row": r["row"], "dataset": BENCHMARK.get(r["dataset"], r["dataset"]),

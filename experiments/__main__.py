@@ -38,6 +38,7 @@ def select(names: list[str]) -> list:
 def main(raw) -> int:
     t0 = time.perf_counter()
     cfg: SweepConfig = OmegaConf.to_object(raw)
+    cfg.runs = str(Path(cfg.runs).resolve())  # stage configs name absolute folders: any later cwd reads them
     chosen = select(cfg.experiments)
     p = sweep.plan(chosen, cfg.scale.name, cfg.runs, cfg.overrides, tuple(cfg.datasets), tuple(cfg.seeds))
     sweep.write_manifests(p, cfg.runs)

@@ -67,6 +67,8 @@ def top_down(ax, sim, path: np.ndarray, reference: np.ndarray | None, goal: np.n
 
 
 def save_figure(fig, out: Path) -> None:
-    """Write ``out`` (PNG) atomically and close the figure."""
+    """Write ``out`` (PNG) and its PDF twin atomically, the PNG last (it marks the figure
+    done), and close the figure."""
+    atomic_write(out.with_suffix(".pdf"), lambda p: fig.savefig(p))
     atomic_write(out, lambda p: fig.savefig(p, dpi=110))
     plt.close(fig)

@@ -47,7 +47,7 @@ def stage_state(stage: sweep.Stage) -> tuple[str, str]:
 
 
 def manifests(runs: str | Path) -> list[dict]:
-    return [json.loads(p.read_text()) for p in sorted(Path(runs).glob("experiments/*.json"))]
+    return [json.loads(p.read_text()) for p in sorted(Path(runs).glob("experiments/*.json"))]  # settings only
 
 
 def status(runs: str | Path) -> list[StageState]:
@@ -60,7 +60,7 @@ def status(runs: str | Path) -> list[StageState]:
         if m["experiment"] not in known:
             states.append(StageState(m["experiment"], m["scale"], "-", "unknown", "no experiments/*.yaml of that name"))
             continue
-        p = sweep.plan([known[m["experiment"]]], m["scale"], str(runs), m.get("overrides", []),
+        p = sweep.plan([known[m["experiment"]]], m["scale"], str(Path(runs).resolve()), m.get("overrides", []),
                        tuple(m.get("datasets", sweep.DATASETS)), tuple(m.get("seeds", (0,))))
         states += [StageState(m["experiment"], m["scale"], s.label, *stage_state(s)) for s in p.stages.values()]
     return states

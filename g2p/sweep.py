@@ -410,12 +410,26 @@ class _Inline:
         return self._result
 
 
+OUTS = ("data_out", "train_out", "eval_out")
+
+
 def write_manifests(p: Plan, runs: str | Path) -> list[Path]:
     """``{runs}/experiments/{name}-{scale}.json``: each experiment's rows and their stage folders
-    (what analysis reads)."""
+    (what analysis reads), the folders relative to ``runs`` so the manifest moves with it."""
     paths = []
     for name, m in p.manifests.items():
+        rows = [{k: os.path.relpath(v, runs) if k in OUTS else v for k, v in r.items()} for r in m["rows"]]
         path = Path(runs) / "experiments" / f"{name}-{m['scale']}.json"
-        atomic_write(path, lambda f, m=m: f.write_text(json.dumps(m, indent=1)))
+        atomic_write(path, lambda f, m={**m, "rows": rows}: f.write_text(json.dumps(m, indent=1)))
         paths.append(path)
     return paths
+
+
+def read_manifest(path: str | Path) -> dict:
+    """A manifest with its stage folders made absolute (relative ones are under its ``runs``)."""
+    path = Path(path)
+    runs = path.resolve().parent.parent
+    m = json.loads(path.read_text())
+    m["rows"] = [{k: str(runs / v) if k in OUTS and not Path(v).is_absolute() else v for k, v in r.items()}
+                 for r in m["rows"]]
+    return m

@@ -185,6 +185,7 @@ def test_record_metrics_equal_the_recomputed_ones(unseen, episodes, tmp_path):
     summary = evaluate(_eval(unseen, tmp_path, qualitative=1))
     figures = list((tmp_path / "qualitative").glob("*.png"))
     assert len(figures) == 1 and figures[0].stat().st_size > 10_000  # frames with the red dot + top-down map
+    assert figures[0].with_suffix(".pdf").stat().st_size > 0
     table = pd.read_parquet(tmp_path / "records.parquet")
     assert len(table) == summary["episodes"] == len(episodes)
     for _, row in table.iterrows():

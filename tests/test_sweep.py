@@ -134,4 +134,8 @@ def test_status_rebuilt_from_disk_and_resume_relaunches_only_the_failed(tmp_path
     blocker.unlink()
     assert g2p_main(["resume", "--runs", str(runs), "--", "inline=true", "progress=false", "report=false"]) == 0
     assert {s.state for s in status(runs)} == {"complete"} and to_resume(runs) == []
+    stored = json.loads((runs / "experiments" / "horizon-smoke.json").read_text())["rows"][0]
+    assert not Path(stored["eval_out"]).is_absolute()  # the manifest moves with runs/
+    read = sweep.read_manifest(runs / "experiments" / "horizon-smoke.json")["rows"][0]
+    assert Path(read["eval_out"], "summary.json").exists() and read["eval"] == stored["eval"]
     assert not list(Path(train.out).glob("jobs/*.failed.json"))  # the success cleared the failure record
