@@ -36,6 +36,12 @@ def cluster():
         pytest.skip(f"no SLURM cluster ({e}); bring one up with scripts/slurm-up")
     if up.returncode or "up" not in up.stdout or acct.returncode:
         pytest.skip(f"no SLURM cluster with accounting ({up.stderr.strip() or acct.stderr.strip()}); scripts/slurm-up")
+    try:  # a cluster that cannot run a job would leave every test below waiting for its timeout
+        ran = subprocess.run(["srun", "-t", "1", "-n", "1", "true"], capture_output=True, text=True, timeout=60)
+    except subprocess.TimeoutExpired:
+        pytest.skip("the SLURM cluster did not run a 1-task job within 60 s (sinfo -N shows the node state)")
+    if ran.returncode:
+        pytest.skip(f"the SLURM cluster cannot run a job: {ran.stderr.strip()[:200]}")
 
 
 def _sweep(runs: Path, *args: str, overrides=QUICK, **popen) -> subprocess.Popen:
