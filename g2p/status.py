@@ -41,8 +41,9 @@ def stage_state(stage: sweep.Stage) -> tuple[str, str]:
         return "failed", f"{f['reason'][:200]} (job {f.get('job_id')})"
     if stage.kind == "eval" and (out / "records").exists():
         return "incomplete", f"{len(list((out / 'records').glob('*.parquet')))} episodes recorded"
-    if stage.kind == "train" and list(out.glob("checkpoint-*")):
-        return "incomplete", f"newest checkpoint {max(out.glob('checkpoint-*'), key=lambda p: int(p.name.split('-')[1])).name}"
+    checkpoints = sorted(out.glob("checkpoint-*"), key=lambda p: int(p.name.split("-")[1])) if stage.kind == "train" else []
+    if checkpoints:
+        return "incomplete", f"newest checkpoint {checkpoints[-1].name}"
     return ("incomplete", "started") if out.exists() else ("missing", "")
 
 

@@ -131,10 +131,10 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, common: li
     stages: dict[str, Stage] = {}
     manifests: dict[str, dict] = {}
     models = _compose("train", base).scale.models
+    data_stages = {dataset: _data_stage(dataset, base) for dataset in datasets}  # every experiment shares them
     for exp in experiments:
         rows = []
-        for dataset in datasets:
-            data = _data_stage(dataset, base)
+        for dataset, data in data_stages.items():
             stages.setdefault(data.key, data)
             if not exp.rows:
                 rows.append({"dataset": dataset, "row": None, "data": data.key, "data_out": data.out})
