@@ -111,7 +111,8 @@ def load(runs: Path, experiment: str, scale: str) -> tuple[pd.DataFrame, pd.Data
             episodes.append(table.assign(row=r["row"], dataset=facts["dataset"], model=r["model"], seed=facts["seed"]))
             facts.update(policy_s=float(table.policy_s.sum() / max(table.calls.sum(), 1)),
                          parse_failure_rate=summary.get("parse_failure_rate", 0.0),
-                         fallbacks=sum(summary.get("fallbacks", {}).values()), unreachable=summary.get("unreachable", 0))
+                         fallbacks=sum(summary.get("fallbacks", {}).values()), unreachable=summary.get("unreachable", 0),
+                         dtw=",".join(summary.get("dtw", ["exact"])), languages=",".join(prov.get("languages") or []))
         train_record = Path(r["train_out"]) / "train_record.json"
         if train_record.exists():
             facts["device_hours"] = json.loads(train_record.read_text())["device_hours"]
@@ -262,8 +263,11 @@ def _checks(rows: pd.DataFrame, row: str, model: str) -> str:
     parts = []
     for _, f in rows[(rows.row == row) & (rows.model == model)].iterrows():
         if f.get("complete") and pd.notna(f.get("parse_failure_rate")):
-            parts.append(f"{NAME.get(f.dataset, f.dataset)}: parse {100 * f.parse_failure_rate:.1f}%, fallbacks "
-                         f"{int(f.fallbacks)}, unreachable {int(f.unreachable)}")
+            scored = [f"nDTW {f.dtw}"] if f.get("dtw") not in (None, "exact") else []  # exact DTW is the default
+            subset = [f"{f.languages} subset"] if f.get("languages") else []
+            parts.append(", ".join([f"{NAME.get(f.dataset, f.dataset)}: parse {100 * f.parse_failure_rate:.1f}%",
+                                    f"fallbacks {int(f.fallbacks)}", f"unreachable {int(f.unreachable)}",
+                                    *subset, *scored]))
     return "; ".join(parts)
 
 

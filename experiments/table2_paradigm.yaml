@@ -8,3 +8,4 @@ rows:
   action_pixel_seq: [paradigm=action_pixel_seq]
   pixel: []
 eval: [policy=vlm]
+languages: [en-US]  # RxR-CE columns: the US-English subset, as the paper's table

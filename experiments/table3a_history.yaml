@@ -10,3 +10,4 @@ rows:
   vikeymem: []
   vikeymem_no_overlay: [history=vikeymem_no_overlay]
 eval: [policy=vlm]
+languages: [en-US]  # RxR-CE columns: the US-English subset, as the paper's table

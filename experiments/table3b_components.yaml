@@ -8,3 +8,4 @@ rows:
   no_directive: [embedding=no_directive]
   no_trajectory: [embedding=no_trajectory]
 eval: [policy=vlm]
+languages: [en-US]  # RxR-CE columns: the US-English subset, as the paper's table

@@ -98,8 +98,23 @@ class Canvas:
         return np.array([self.width, self.height], dtype=np.float64)
 
     def rgb_to_normalized(self, xy: np.ndarray) -> np.ndarray:
-        """Continuous RGB-image pixels (geometry's ``(u, v)``) to canvas coordinates 000-999."""
-        return self.canvas_to_normalized(np.asarray(xy, dtype=np.float64) + np.array([self.side_pad, 0.0]))
+        """Continuous RGB-image pixels (geometry's ``(u, v)``) to canvas coordinates 000-999,
+        always in the RGB region: a point in the last fraction of the image's edge pixel (a
+        waypoint 1.25 m ahead projects to v = 255.98) would otherwise take a cell whose centre
+        lies in the pad, and "forward" would decode as STOP; it takes the last RGB cell instead."""
+        uv = self.canvas_to_normalized(np.asarray(xy, dtype=np.float64) + np.array([self.side_pad, 0.0]))
+        lo, hi = self._rgb_cells
+        return np.clip(uv, lo, hi)
+
+    @property
+    def _rgb_cells(self) -> tuple[np.ndarray, np.ndarray]:
+        """The first and last coordinates (X, Y) whose cell centres lie in the RGB image."""
+        codes = np.arange(COORD_MAX + 1)
+        cx = np.floor((codes + 0.5) * self.width / 1000)
+        cy = np.floor((codes + 0.5) * self.height / 1000)
+        in_x = codes[(cx >= self.side_pad) & (cx < self.side_pad + self.rgb_width)]
+        in_y = codes[cy < self.rgb_height]
+        return np.array([in_x[0], in_y[0]]), np.array([in_x[-1], in_y[-1]])
 
     def normalized_to_rgb(self, uv: np.ndarray) -> np.ndarray:
         """Canvas coordinates to continuous RGB-image pixels (outside the image for pads)."""
@@ -160,11 +175,12 @@ def format_coordinate(uv) -> str:
     return f"{u:03d}, {v:03d}"
 
 
-_COORD_RE = re.compile(r"^\s*\(?\s*(\d{1,3})\s*,\s*(\d{1,3})\s*\)?\s*$")
+_COORD_RE = re.compile(r"^\s*\(?\s*([0-9]{1,3})\s*,\s*([0-9]{1,3})\s*\)?\s*$")  # ASCII digits only
 
 
 def parse_coordinate(text: str) -> tuple[int, int]:
-    """Parse ``"XXX, YYY"`` (optionally in parentheses, 1-3 digits each) to ``(u, v)``.
+    """Parse ``"XXX, YYY"`` (optionally in parentheses, 1-3 ASCII digits 0-9 each) to ``(u, v)``;
+    ``"５００, ５００"`` and other scripts' digits are not the format.
 
     Raises ``ValueError`` naming the text and the expected form for anything else.
     """

@@ -46,7 +46,11 @@ class DatasetConfig:
     root: str = "${runs}/data/${dataset.name}/${scale.name}"  # {split}/{split}.json.gz (+ _gt)
     scenes: str = "${dataset.root}/scenes"
     role: str | None = None  # RxR-CE role file (guide / follower); found by itself when there is one
-    episodes: dict[str, int] = field(default_factory=dict)  # published episodes per split: a smaller file is incomplete
+    # published episodes per split (a smaller file is incomplete); a language subset may add its
+    # own count as "{split}/{lang,...}" (else the subset of a whole file is its own count)
+    episodes: dict[str, int] = field(default_factory=dict)
+    multilingual: bool = False  # RxR: episodes name a language; experiments' language subsets apply
+    allow_sliding: bool = True  # the benchmark's simulator rule (VLN-CE: R2R-CE slides, RxR-CE does not)
 
     @classmethod
     def embedded_at(cls, root: str | Path, name: str = "embedded_r2r") -> "DatasetConfig":
@@ -78,10 +82,22 @@ class SimSettings:
     width: int = 256
     height: int = 256
     sensor_height: float = 1.25
+    allow_sliding: bool | None = None  # None: the dataset's rule (DatasetConfig.allow_sliding)
+    follower: str = "native"  # native (the backend's own) | vlnce_compat (VLN-CE's, g2p/sim/follower.py)
 
-    def sim_config(self) -> SimConfig:
+    def sim_config(self, dataset: "DatasetConfig | None" = None) -> SimConfig:
         return SimConfig(forward_step=self.forward_step, turn_deg=self.turn_deg,
-                         camera=Camera(self.width, self.height, self.hfov_deg, self.sensor_height))
+                         camera=Camera(self.width, self.height, self.hfov_deg, self.sensor_height),
+                         allow_sliding=self.sliding(dataset), follower=self.follower)
+
+    def sliding(self, dataset: "DatasetConfig | None" = None) -> bool:
+        if self.allow_sliding is not None:
+            return self.allow_sliding
+        return True if dataset is None else dataset.allow_sliding
+
+    def settings(self, dataset: "DatasetConfig | None" = None) -> dict:
+        """The effective settings a row was made with (provenance, comparability)."""
+        return {**asdict(self), "allow_sliding": self.sliding(dataset)}
 
 
 @dataclass
@@ -153,6 +169,8 @@ class EvalConfig(Groups):
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     horizon: HorizonConfig = field(default_factory=HorizonConfig)
     split: str = "val_unseen"
+    languages: list[str] | None = None  # RxR-CE language subset, e.g. [en-US] (Tables 2, 3); None: all
+    dtw: str = "exact"  # nDTW: exact (InternNav) | fastdtw (VLN-CE's default harness)
     sim: SimSettings = field(default_factory=SimSettings)
     max_steps: int = 500
     shard: int = 0

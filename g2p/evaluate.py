@@ -18,10 +18,10 @@ from __future__ import annotations
 import json
 import logging
 import time
-from collections import OrderedDict
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, replace
 from multiprocessing import get_context
+from multiprocessing.util import Finalize
 from pathlib import Path
 
 import hydra
@@ -36,7 +36,7 @@ from g2p.data.episodes import Episode, EpisodeSet, find_split, load_split
 from g2p.metrics import SUCCESS_DISTANCE_M, bootstrap_ci, episode_metrics
 from g2p.policies import VLMPolicy, make_policy
 from g2p.results import atomic_write, claim_folder, stale_temps
-from g2p.sim import make_simulator
+from g2p.sim import SceneSimulators, make_simulator
 
 log = logging.getLogger(__name__)
 METRICS = ("success", "spl", "ne", "oracle_success", "ndtw", "sdtw", "path_length", "steps", "calls", "calls_forward")
@@ -80,10 +80,40 @@ def _checkpoint(cfg: EvalConfig) -> Path:
     return ckpt
 
 
+# --- the split and how many episodes make it whole -----------------------------------------------
+def open_split(root: str | Path, split: str, role: str | None = None,
+               languages: list[str] | None = None) -> tuple[Path, EpisodeSet]:
+    """The split's episode file and its episodes (in ``languages`` only, when given). An
+    evaluation scores nDTW against the ``_gt`` file, so a split without one is refused."""
+    split_file = find_split(Path(root), split, role)
+    episodes = load_split(split_file, languages=None if languages is None else tuple(languages))
+    if episodes.gt_source is None:
+        raise FileNotFoundError(f"{split_file}: no _gt file next to it ({split_file.name.replace('.json.gz', '_gt.json.gz')}); "
+                                f"nDTW is scored against its locations, so evaluation needs it")
+    return split_file, episodes
+
+
+def required_episodes(published: dict[str, int], split: str, episodes: EpisodeSet) -> tuple[int, str | None]:
+    """How many episodes a whole row has, and why the file falls short of the benchmark (None
+    when it does not). ``published`` is ``dataset.episodes``: the split's count, and optionally
+    a language subset's own (``"val_unseen/en-US"``); without one, the subset of a whole file
+    is its own count."""
+    full, n = published.get(split), len(episodes)
+    short = (f"the split file holds {episodes.file_episodes} episodes, the benchmark {full}"
+             if full and episodes.file_episodes < full else None)
+    if episodes.languages is None:
+        return max(n, full or 0), short
+    subset = published.get(f"{split}/{','.join(sorted(episodes.languages))}")
+    if subset and n < subset:
+        return subset, f"the {','.join(episodes.languages)} subset holds {n} episodes, the benchmark {subset}"
+    return max(n, subset or 0), short
+
+
 # --- one episode -> one record -----------------------------------------------------------------
-def episode_record(res: EpisodeResult, e: Episode, reference: np.ndarray, sim) -> dict:
+def episode_record(res: EpisodeResult, e: Episode, reference: np.ndarray, sim, dtw: str = "exact") -> dict:
     """The stored record of one episode (metrics recomputable from its ``trajectory``)."""
-    m = episode_metrics(res.positions, reference, res.called_stop, lambda q: sim.geodesic_distance(q, e.goal))
+    m = episode_metrics(res.positions, reference, res.called_stop, lambda q: sim.geodesic_distance(q, e.goal),
+                        dtw_method=dtw)
     calls = {f"calls_{k}": int(res.calls.get(k, 0)) for k in CALL_KINDS}
     return {
         "episode_id": e.episode_id, "scene_id": e.scene_id, **asdict(m), "called_stop": res.called_stop,
@@ -92,36 +122,27 @@ def episode_record(res: EpisodeResult, e: Episode, reference: np.ndarray, sim) -
         "fallbacks": json.dumps(dict(res.fallbacks)), "policy_s": res.policy_s, "sim_s": res.sim_s,
         "wall_s": res.wall_s, "harness_s": max(res.wall_s - res.policy_s - res.sim_s, 0.0),
         "trajectory": res.positions.astype(np.float64).ravel().tolist(), "headings": list(res.headings),
-        "actions": list(res.actions), "answers": json.dumps(res.answers),
+        "actions": list(res.actions), "answers": json.dumps(res.answers), "dtw": dtw,
     }
 
 
-_SIMS: OrderedDict = OrderedDict()
 _STATE: dict = {}
 
 
 def _worker_init(cfg: EvalConfig, episodes: EpisodeSet) -> None:
-    _STATE.update(cfg=cfg, episodes={e.episode_id: e for e in episodes.episodes}, gt=episodes.gt,
-                  policy=build_policy(cfg))
-
-
-def _sim(scene_id: str):
-    cfg = _STATE["cfg"]
-    if scene_id not in _SIMS:
-        _SIMS[scene_id] = make_simulator(cfg.sim.name, scene_id, cfg.dataset.scenes, cfg.sim.sim_config())
-        if len(_SIMS) > 4:
-            _SIMS.popitem(last=False)
-    return _SIMS[scene_id]
+    sims = SceneSimulators(cfg.sim.name, cfg.dataset.scenes, cfg.sim.sim_config(cfg.dataset))
+    Finalize(sims, sims.close, exitpriority=10)  # a pool worker closes its simulator when it exits
+    _STATE.update(cfg=cfg, episodes=episodes, by_id={e.episode_id: e for e in episodes.episodes},
+                  policy=build_policy(cfg), sims=sims)
 
 
 def _run_one(episode_id: str) -> dict:
     cfg, episodes = _STATE["cfg"], _STATE["episodes"]
-    e = episodes[episode_id]
-    sim = _sim(e.scene_id)
+    e = _STATE["by_id"][episode_id]
+    sim = _STATE["sims"].get(e.scene_id)
     agent = AgentConfig(paradigm=cfg.paradigm.name, horizon=cfg.horizon.steps, max_steps=cfg.max_steps)
-    gt = _STATE["gt"]
-    reference = gt[episode_id].locations if episode_id in gt else e.reference_path
-    rec = episode_record(run_episode(sim, e, _STATE["policy"], agent), e, reference, sim)
+    rec = episode_record(run_episode(sim, e, _STATE["policy"], agent), e, episodes.reference(episode_id), sim,
+                         cfg.dtw)
     path = Path(cfg.out) / "records" / f"{episode_id}.parquet"
     atomic_write(path, lambda p: pd.DataFrame([rec]).to_parquet(p, index=False))
     return rec
@@ -132,8 +153,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     """Evaluate this shard's missing episodes; return the summary (complete or not)."""
     if cfg.policy.name == "vlm":
         _checkpoint(cfg)  # fail before anything is written
-    split_file = find_split(Path(cfg.dataset.root), cfg.split, cfg.dataset.role)
-    episodes = load_split(split_file)
+    split_file, episodes = open_split(cfg.dataset.root, cfg.split, cfg.dataset.role, cfg.languages)
     out = Path(cfg.out)
     records = out / "records"
     records.mkdir(parents=True, exist_ok=True)
@@ -165,26 +185,32 @@ def evaluate(cfg: EvalConfig) -> dict:
                 tick(rec)
     elif by_scene:
         _worker_init(cfg, episodes)
-        for i in by_scene:
-            tick(_run_one(i))
+        try:
+            for i in by_scene:
+                tick(_run_one(i))
+        finally:
+            _STATE["sims"].close()
     bar.close()
-    summary = merge(out, [e.episode_id for e in episodes.episodes], cfg.dataset.episodes.get(cfg.split))
+    summary = merge(out, [e.episode_id for e in episodes.episodes],
+                    *required_episodes(cfg.dataset.episodes, cfg.split, episodes))
     if summary["complete"]:
-        write_provenance(cfg, split_file, [e.episode_id for e in episodes.episodes])
+        write_provenance(cfg, split_file, episodes)
         if cfg.qualitative:
             _qualitative(cfg, episodes, out)
     return summary
 
 
-def write_provenance(cfg: EvalConfig, split_file: Path, ids: list[str]) -> dict:
-    """``provenance.json`` of a complete evaluation: environment, config, exactly which episodes,
-    the simulator settings and the checkpoint (:mod:`g2p.provenance`)."""
+def write_provenance(cfg: EvalConfig, split_file: Path, episodes: EpisodeSet) -> dict:
+    """``provenance.json`` of a complete evaluation: environment, config, exactly which episodes
+    (and the language subset), the simulator settings, the DTW method and the checkpoint
+    (:mod:`g2p.provenance`)."""
     from g2p import provenance
 
     extra = {"checkpoint": provenance.checkpoint_identity(cfg.policy.checkpoint)} if cfg.policy.name == "vlm" else {}
     return provenance.write(cfg.out, "eval", cfg, **provenance.dataset_identity(
-        cfg.dataset.name, cfg.dataset.root, split_file, cfg.dataset.role, ids),
-        sim={**asdict(cfg.sim), "success_distance": SUCCESS_DISTANCE_M}, **extra)
+        cfg.dataset.name, cfg.dataset.root, split_file, cfg.dataset.role, [e.episode_id for e in episodes.episodes],
+        episodes.languages), sim={**cfg.sim.settings(cfg.dataset), "success_distance": SUCCESS_DISTANCE_M},
+        dtw=cfg.dtw, **extra)
 
 
 def _qualitative(cfg: EvalConfig, episodes: EpisodeSet, out: Path) -> None:
@@ -198,16 +224,17 @@ def _qualitative(cfg: EvalConfig, episodes: EpisodeSet, out: Path) -> None:
         if png.exists():
             continue
         e = by_id[row.episode_id]
-        sim = make_simulator(cfg.sim.name, e.scene_id, cfg.dataset.scenes, cfg.sim.sim_config())
-        reference = episodes.gt[e.episode_id].locations if e.episode_id in episodes.gt else e.reference_path
+        sim = make_simulator(cfg.sim.name, e.scene_id, cfg.dataset.scenes, cfg.sim.sim_config(cfg.dataset))
+        reference = episodes.reference(e.episode_id)
         png.parent.mkdir(parents=True, exist_ok=True)
         save_figure(episode_figure(row, sim, reference, e.goal, cfg.paradigm.name), png)
 
 
-def merge(out: Path, expected: list[str], required: int | None = None) -> dict:
+def merge(out: Path, expected: list[str], required: int | None = None, short: str | None = None) -> dict:
     """Merge the per-episode records; write ``records.parquet`` and ``summary.json`` when complete:
     every episode of the split recorded, and the split itself whole (``required``: the
-    benchmark's published count, e.g. 1,839 R2R-CE val_unseen episodes; a subset file is not)."""
+    benchmark's published count, e.g. 1,839 R2R-CE val_unseen episodes; a subset file is not;
+    ``short``: why the file falls short, from :func:`required_episodes`)."""
     files = sorted((out / "records").glob("*.parquet"))
     have = {f.stem for f in files}
     missing, extra = sorted(set(expected) - have), sorted(have - set(expected))
@@ -215,12 +242,14 @@ def merge(out: Path, expected: list[str], required: int | None = None) -> dict:
         raise ValueError(f"{out}/records holds {len(extra)} episodes not in the split (e.g. {extra[:3]}); it was "
                          f"written for another dataset: use a new out folder")
     total = max(len(expected), required or 0)
-    summary = {"episodes": len(have), "expected": total, "complete": not missing and len(have) >= total,
-               "missing": missing[:20]}
-    if len(expected) < total:
-        summary["reason"] = f"the split file holds {len(expected)} episodes, the benchmark {total}"
+    summary = {"episodes": len(have), "expected": total,
+               "complete": not missing and len(have) >= total and short is None, "missing": missing[:20]}
+    if len(expected) < total and short is None:
+        short = f"the split file holds {len(expected)} episodes, the benchmark {total}"
+    if short:
+        summary["reason"] = short
     if not summary["complete"]:
-        log.info("%d of %d episodes recorded%s", len(have), total, f" ({summary['reason']})" if len(expected) < total
+        log.info("%d of %d episodes recorded%s", len(have), total, f" ({short})" if short
                  else "; rerun (any shard layout) to finish")
         atomic_write(out / "summary.json", lambda p: p.write_text(json.dumps(summary, indent=1)))
         return summary
@@ -251,6 +280,7 @@ def summarise(table: pd.DataFrame, resamples: int = 1000, seed: int = 0) -> dict
     out["policy_s_per_episode"] = float(table["policy_s"].mean())
     out["harness_ms_per_decision"] = float(1000 * table["harness_s"].sum() / max(table["decisions"].sum(), 1))
     out["success_distance_m"] = SUCCESS_DISTANCE_M
+    out["dtw"] = sorted(set(table["dtw"])) if "dtw" in table else ["exact"]
     return out
 
 

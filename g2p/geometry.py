@@ -263,3 +263,19 @@ def egocentric_angles(points: np.ndarray, positions: np.ndarray, headings: np.nd
     right = c * rel[..., 0] - s * rel[..., 2]
     fwd = -s * rel[..., 0] - c * rel[..., 2]
     return np.arctan2(0.0 - right, fwd)  # 0.0 - x: no -0.0, so straight behind is +pi
+
+
+# --- rotation (habitat quaternions) ------------------------------------------------------------
+def heading_to_quaternion(heading: float) -> list[float]:
+    """Habitat ``[x, y, z, w]`` of a rotation by ``heading`` about +y (0 faces -z, left positive)."""
+    return [0.0, float(np.sin(heading / 2)), 0.0, float(np.cos(heading / 2))]
+
+
+def quaternion_to_heading(q) -> float:
+    """Heading about +y of a habitat ``[x, y, z, w]`` quaternion (its yaw; pitch/roll ignored).
+    ``q`` and ``-q`` are the same rotation and give the same heading."""
+    x, y, z, w = (float(v) for v in q)
+    # yaw of the rotated forward vector (0, 0, -1)
+    fx = -2.0 * (x * z + w * y)
+    fz = -(1.0 - 2.0 * (x * x + y * y))
+    return float(np.arctan2(-fx, -fz))

@@ -11,6 +11,10 @@ Definitions follow VLN-CE (Krantz et al. 2020) and its habitat measures:
   distance between the executed positions ``P`` (consecutive duplicates dropped, as
   VLN-CE's measure appends a location only when the agent moved) and the reference
   locations ``R`` (the ``locations`` of ``{split}_gt.json.gz``). SDTW = SR * nDTW.
+  ``dtw="exact"`` (default, as InternNav) is exact DTW; ``dtw="fastdtw"`` is VLN-CE's default
+  (its ``FDTW`` setting: the ``fastdtw`` package, radius 1), an approximation whose distance
+  is never below the exact one, so its nDTW is never above: rows scored differently are not
+  comparable, and every record says which it used.
 
 Geodesic distances come in as a function, so metrics depend on no simulator. A non-finite
 geodesic distance (goal unreachable from the start or from the final position) is kept as
@@ -26,6 +30,7 @@ import numba
 import numpy as np
 
 SUCCESS_DISTANCE_M = 3.0
+DTW_METHODS = ("exact", "fastdtw")
 
 GeodesicToGoal = Callable[[np.ndarray], np.ndarray]
 """Maps points ``(N, 3)`` to their geodesic distances to the episode goal ``(N,)``."""
@@ -68,10 +73,22 @@ def dtw(a: np.ndarray, b: np.ndarray) -> float:
     return float(_dtw(np.ascontiguousarray(cost)))
 
 
-def ndtw(path: np.ndarray, reference: np.ndarray, success_distance: float = SUCCESS_DISTANCE_M) -> float:
+def fast_dtw(a: np.ndarray, b: np.ndarray) -> float:
+    """VLN-CE's approximate DTW: ``fastdtw.fastdtw(a, b, dist=euclidean)`` (radius 1)."""
+    from fastdtw import fastdtw
+
+    pa, pb = _path(a, "a"), _path(b, "b")
+    return float(fastdtw(pa, pb, dist=lambda u, v: float(np.linalg.norm(u - v)))[0])
+
+
+def ndtw(path: np.ndarray, reference: np.ndarray, success_distance: float = SUCCESS_DISTANCE_M,
+         method: str = "exact") -> float:
     """Normalised DTW of the executed ``path`` against the ``reference`` locations."""
+    if method not in DTW_METHODS:
+        raise ValueError(f"unknown DTW method {method!r}; choose one of {list(DTW_METHODS)}")
     p, r = _path(path, "path"), _path(reference, "reference")
-    return float(np.exp(-dtw(_dedup(p), r) / (r.shape[0] * success_distance)))
+    distance = (dtw if method == "exact" else fast_dtw)(_dedup(p), r)
+    return float(np.exp(-distance / (r.shape[0] * success_distance)))
 
 
 def episode_metrics(
@@ -80,6 +97,7 @@ def episode_metrics(
     called_stop: bool,
     geodesic_to_goal: GeodesicToGoal,
     success_distance: float = SUCCESS_DISTANCE_M,
+    dtw_method: str = "exact",
 ) -> EpisodeMetrics:
     """All VLN-CE metrics of one episode from its executed positions ``path (T, 3)``."""
     p, r = _path(path, "path"), _path(reference, "reference")
@@ -102,7 +120,7 @@ def episode_metrics(
         spl = success
     else:
         spl = success * start / max(length, start)
-    nd = ndtw(p, r, success_distance)
+    nd = ndtw(p, r, success_distance, dtw_method)
     return EpisodeMetrics(
         ne=ne,
         success=success,

@@ -4,7 +4,8 @@ on what, so numbers are only compared with numbers made the same way.
 A record holds the checkout (commit, dirty flag), package versions, the resolved config,
 the device, the job (launcher, job id), and per stage: for evaluation the dataset identity
 (name, version, split, role / language filter, file hashes, episode-id list hash and count),
-the simulator settings (step, turn angle, HFOV, resolution, sensor height, success distance)
+the simulator settings (step, turn angle, HFOV, resolution, sensor height, sliding, follower,
+success distance), the nDTW method
 and the checkpoint hash; for training the corpus identity, seed and final checkpoint hash.
 :func:`comparability` is the part two table rows must share to stand side by side.
 """
@@ -24,7 +25,7 @@ from g2p.results import atomic_write, git_commit
 
 PACKAGES = ("g2p", "torch", "transformers", "numpy", "hydra-core", "omegaconf", "submitit", "pandas", "numba",
             "scikit-fmm", "habitat-sim", "habitat-lab")
-COMPARABLE = ("dataset", "dataset_version", "split", "role", "episode_ids_sha256", "episodes", "sim")
+COMPARABLE = ("dataset", "dataset_version", "split", "role", "languages", "episode_ids_sha256", "episodes", "sim", "dtw")
 
 
 def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
@@ -64,13 +65,16 @@ def environment() -> dict:
                        "count": torch.cuda.device_count() if gpu else 1}, "job": job_identity()}
 
 
-def dataset_identity(name: str, root: str | Path, split_file: str | Path, role: str | None, ids: list[str]) -> dict:
-    """Which episodes exactly: files and their hashes, the episode-id list's hash and count."""
+def dataset_identity(name: str, root: str | Path, split_file: str | Path, role: str | None, ids: list[str],
+                     languages: tuple[str, ...] | None = None) -> dict:
+    """Which episodes exactly: files and their hashes, the language subset, the episode-id
+    list's hash and count."""
     split_file = Path(split_file)
     gt = split_file.with_name(split_file.name.replace(".json.gz", "_gt.json.gz"))
     stamp = Path(root) / "dataset.json"  # embedded datasets: the generator's fingerprint is the version
     version = json.loads(stamp.read_text())["fingerprint"] if stamp.exists() else sha256_file(split_file)[:16]
     return {"dataset": name, "dataset_version": version, "split": split_file.parent.name, "role": role,
+            "languages": None if languages is None else sorted(languages),
             "episodes_file": str(split_file), "episodes_sha256": sha256_file(split_file),
             "gt_sha256": sha256_file(gt) if gt.exists() else None,
             "episode_ids_sha256": hashlib.sha256("\n".join(sorted(ids)).encode()).hexdigest(), "episodes": len(ids)}

@@ -15,10 +15,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from g2p.data.episodes import find_split, load_split
+from g2p.config import DatasetConfig, SimSettings
 from g2p.metrics import EpisodeMetrics, episode_metrics
 from g2p.results import atomic_write, git_commit
-from g2p.config import SimSettings
 from g2p.sim import make_simulator
 
 METRIC_FIELDS = tuple(f.name for f in fields(EpisodeMetrics))
@@ -26,16 +25,16 @@ METRIC_FIELDS = tuple(f.name for f in fields(EpisodeMetrics))
 
 def rescore(out: str | Path) -> dict:
     """Rescore the complete evaluation in ``out``; return what ``rescored.json`` records."""
-    from g2p.evaluate import merge
+    from g2p.evaluate import merge, open_split, required_episodes
 
     out = Path(out)
     if not (out / "records.parquet").exists() or not (out / "eval.json").exists():
         raise FileNotFoundError(f"{out} holds no complete evaluation (records.parquet and eval.json); finish it first")
     cfg = json.loads((out / "eval.json").read_text())["config"]
     ds, sim_cfg = cfg["dataset"], cfg["sim"]
-    split = load_split(find_split(Path(ds["root"]), cfg["split"], ds.get("role")))
+    _, split = open_split(ds["root"], cfg["split"], ds.get("role"), cfg.get("languages"))
     by_id = {e.episode_id: e for e in split.episodes}
-    settings = SimSettings(**sim_cfg).sim_config()
+    settings = SimSettings(**sim_cfg).sim_config(DatasetConfig(**ds))
     sims: dict[str, object] = {}
     changed = dict.fromkeys(METRIC_FIELDS, 0)
     for f in sorted((out / "records").glob("*.parquet")):
@@ -45,16 +44,16 @@ def rescore(out: str | Path) -> dict:
         if e.scene_id not in sims:
             sims = {e.scene_id: make_simulator(sim_cfg["name"], e.scene_id, ds["scenes"], settings)}  # one at a time
         sim = sims[e.scene_id]
-        reference = split.gt[e.episode_id].locations if e.episode_id in split.gt else e.reference_path
         path = np.asarray(rec.trajectory, dtype=np.float64).reshape(-1, 3)
-        m = asdict(episode_metrics(path, reference, bool(rec.called_stop), lambda q: sim.geodesic_distance(q, e.goal)))
+        m = asdict(episode_metrics(path, split.reference(e.episode_id), bool(rec.called_stop),
+                                   lambda q: sim.geodesic_distance(q, e.goal), dtw_method=cfg.get("dtw", "exact")))
         diff = [k for k in METRIC_FIELDS if not _same(rec[k], m[k])]
         for k in diff:
             changed[k] += 1
             row.loc[row.index[0], k] = m[k]
         if diff:
             atomic_write(f, lambda p: row.to_parquet(p, index=False))
-    summary = merge(out, list(by_id), ds.get("episodes", {}).get(cfg["split"]))
+    summary = merge(out, list(by_id), *required_episodes(ds.get("episodes", {}), cfg["split"], split))
     record = {"rescored_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "commit": git_commit(),
               "episodes": summary["episodes"], "changed": changed}
     atomic_write(out / "rescored.json", lambda p: p.write_text(json.dumps(record, indent=1)))

@@ -58,6 +58,7 @@ class Experiment:
     artefact: str
     rows: dict[str, list[str]] = field(default_factory=dict)  # row -> overrides of the full model
     eval: list[str] = field(default_factory=list)  # overrides every evaluation of this experiment takes
+    languages: list[str] | None = None  # evaluated on this language subset of multilingual (RxR) data
     per_model: bool = False  # rows crossed with the scale's models (Table 1, training efficiency)
     report: str = ""  # the analysis renderer (analysis/__main__.py) that turns its runs into the artefact
 
@@ -88,6 +89,7 @@ class DataJob:
     role: str | None
     sim: str
     corpus: str
+    multilingual: bool = False
 
 
 @dataclass
@@ -146,8 +148,9 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, common: li
                 tkey = stage_key(tcfg)
                 tcfg = replace(tcfg, out=_keyed(tcfg.out, tkey))
                 train = stages.setdefault(tkey, Stage("train", tkey, tcfg.out, tcfg, needs=(data.key,)))
+                subset = [f"languages=[{','.join(exp.languages)}]"] if exp.languages and data.cfg.multilingual else []
                 ecfg = _compose("evaluate", base + _route(shared + exp.eval, EVAL_KEYS)
-                                + [f"policy.checkpoint={train.out}/model"])
+                                + subset + [f"policy.checkpoint={train.out}/model"])
                 ekey = stage_key(ecfg)
                 ecfg = replace(ecfg, out=_keyed(ecfg.out, ekey), shards=ecfg.scale.eval_shards)
                 needs = (data.key, tkey) if ecfg.policy.name == "vlm" else (data.key,)
@@ -167,8 +170,9 @@ def _data_stage(dataset: str, base: list[str]) -> Stage:
     cfg = _compose("evaluate", base + [f"dataset={dataset}"])
     corpus = _compose("train", base + [f"dataset={dataset}"]).corpus
     d = cfg.dataset
-    job = DataJob(d.name, d.embedded, cfg.scale.name, d.root, d.scenes, d.role, cfg.sim.name, corpus)
-    key = config_hash({**asdict(job), "root": None, "scenes": None, "corpus": None} if d.embedded else asdict(job))
+    job = DataJob(d.name, d.embedded, cfg.scale.name, d.root, d.scenes, d.role, cfg.sim.name, corpus, d.multilingual)
+    ident = {k: v for k, v in asdict(job).items() if k != "multilingual"}  # a label, not an input
+    key = config_hash({**ident, "root": None, "scenes": None, "corpus": None} if d.embedded else ident)
     return Stage("data", key, str(Path(corpus).parent.parent), job)
 
 
@@ -379,13 +383,13 @@ def _error(job) -> str | None:
 
 
 def _finish_eval(s: Stage) -> None:
-    from g2p.data.episodes import find_split, load_split
-    from g2p.evaluate import merge, write_provenance
+    from g2p.evaluate import merge, open_split, required_episodes, write_provenance
 
-    split_file = find_split(Path(s.cfg.dataset.root), s.cfg.split, s.cfg.dataset.role)
-    ids = [e.episode_id for e in load_split(split_file).episodes]
-    if merge(Path(s.out), ids, s.cfg.dataset.episodes.get(s.cfg.split))["complete"]:
-        write_provenance(s.cfg, split_file, ids)
+    c = s.cfg
+    split_file, episodes = open_split(c.dataset.root, c.split, c.dataset.role, c.languages)
+    if merge(Path(s.out), [e.episode_id for e in episodes.episodes],
+             *required_episodes(c.dataset.episodes, c.split, episodes))["complete"]:
+        write_provenance(c, split_file, episodes)
 
 
 class _Inline:

@@ -103,3 +103,21 @@ def test_canvas_rejects_pads_that_break_the_prompt_coordinates():
     with pytest.raises(ValueError, match="side_pad"):
         Canvas(side_pad=0)
     assert Canvas(bottom_pad=7).region(np.array(FORWARD_FALLBACK)) == Region.RGB
+
+
+def test_every_rgb_point_decodes_to_the_rgb_region():
+    # a waypoint 1.25 m ahead on the floor projects to v = 255.98: its cell centre must stay in the image
+    c = Canvas()
+    edge = np.array([[0.0, 255.98], [255.999, 255.999], [0.0, 0.0], [255.99, 0.0], [128.0, 255.9999]])
+    grid = np.stack(np.meshgrid(np.linspace(0, 255.9999, 301), np.linspace(0, 255.9999, 301)), -1).reshape(-1, 2)
+    for xy in (edge, grid):
+        uv = c.rgb_to_normalized(xy)
+        assert (c.region(uv) == Region.RGB).all()
+    assert tuple(c.rgb_to_normalized(np.array([128.0, 255.98]))) == (500, 976)  # hand-checked: 1000 * 255.98 / 262 = 977 would be the STOP pad
+    assert int(np.floor((976 + 0.5) * c.height / 1000)) == 255 and int(np.floor((977 + 0.5) * c.height / 1000)) == 256
+
+
+@pytest.mark.parametrize("text", ["５００, ５００", "५००, ५००", "٥٠٠, ٥٠٠", "500, ５00"])
+def test_parser_accepts_only_ascii_digits(text):
+    with pytest.raises(ValueError, match="XXX, YYY"):
+        parse_coordinate(text)

@@ -12,8 +12,8 @@ import pytest
 
 from g2p.canvas import Region, parse_coordinate
 from g2p.data.corpus import CorpusConfig, build_corpus, load_frames
-from g2p.data.episodes import (EpisodeFormatError, heading_to_quaternion, load_split, quaternion_to_heading,
-                               split_path, write_split)
+from g2p.data.episodes import EpisodeFormatError, load_split, split_path, write_split
+from g2p.geometry import heading_to_quaternion, quaternion_to_heading
 from g2p.data.generate import DatasetSpec, build_dataset, scenes_dir
 from tests.conftest import SMALL
 from g2p.data.rollout import oracle_rollout
@@ -57,9 +57,13 @@ def test_every_episode_is_reachable_and_its_gt_is_the_follower_rollout(r2r):
             assert gt.actions[-1] == Action.STOP and np.sum(gt.actions == Action.STOP) == 1
             assert np.linalg.norm(gt.locations[-1] - e.goal) < 3.0
             again = oracle_rollout(sim, e)
-            np.testing.assert_allclose(again.locations, gt.locations, atol=1e-6)
+            np.testing.assert_allclose(again.gt.locations, gt.locations, atol=1e-6)
             np.testing.assert_array_equal(again.actions, gt.actions)
             np.testing.assert_allclose(gt.locations[0], e.start_position)
+            # VLN-CE's layout: the start, then one point per forward step (no repeats at turns)
+            assert len(gt.locations) == gt.forward_steps + 1 < len(gt.actions)
+            forward = np.nonzero(again.actions == Action.MOVE_FORWARD)[0]
+            np.testing.assert_allclose(gt.locations[1:], again.locations[forward + 1], atol=1e-6)
 
 
 def test_written_files_load_back_equal(r2r, tmp_path):
@@ -78,51 +82,28 @@ def test_rxr_files_roles_and_languages(tmp_path):
     e = es.episodes[0]
     assert e.instruction.language == "en-US" and e.instruction.tokens == ()
     assert len(e.instruction.text.split()) > 40  # RxR-like: long
-    assert len(load_split(split_path(root, "train", "guide"), languages=("hi-IN",))) == 0
+    assert e.geodesic_distance is None and e.info == {"role": "guide"}  # as RxR-CE's guide files
+    assert len(load_split(split_path(root, "train", "guide"), languages=("en-US",))) == 2
+    with pytest.raises(EpisodeFormatError, match=r"languages=\['hi-IN'\] matches none of its 2 episodes.*en-US"):
+        load_split(split_path(root, "train", "guide"), languages=("hi-IN",))
 
 
-R2R_CE_EPISODE = {  # the real R2R-CE v1-3 schema, an mp3d scene
-    "episode_id": 1, "trajectory_id": 4, "scene_id": "mp3d/7y3sRwLe3Va/7y3sRwLe3Va.glb",
-    "start_position": [-16.267, 0.152, 0.710], "start_rotation": [0, 0.9996, 0, 0.0283],
-    "info": {"geodesic_distance": 6.425},
-    "goals": [{"position": [-12.337, 0.152, 4.686], "radius": 3.0}],
-    "reference_path": [[-16.267, 0.152, 0.710], [-14.049, 0.152, 1.711], [-12.337, 0.152, 4.686]],
-    "instruction": {"instruction_text": "Walk past the sofa and stop at the door. ",
-                    "instruction_tokens": [2384, 1581, 2202, 2052, 0, 0]},
-}
-
-
-def _write(path: Path, payload) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with gzip.open(path, "wt") as f:
-        json.dump(payload, f)
-    return path
-
-
-def test_hand_written_r2r_ce_file_loads(tmp_path):
-    vocab = {"word_list": ["walk"], "itos": ["<PAD>", "<UNK>", "walk"], "stoi": {}, "num_vocab": 3}
-    f = _write(tmp_path / "val_unseen" / "val_unseen.json.gz", {"episodes": [R2R_CE_EPISODE], "instruction_vocab": vocab})
-    _write(tmp_path / "val_unseen" / "val_unseen_gt.json.gz",
-           {"1": {"actions": [1, 2, 0], "forward_steps": 1, "locations": [[0, 0, 0], [0, 0, -0.25], [0, 0, -0.25]]}})
-    es = load_split(f)
-    e = es["1"]
-    assert e.scene_id == "mp3d/7y3sRwLe3Va/7y3sRwLe3Va.glb" and e.goal_radius == 3.0
-    assert e.start_heading == pytest.approx(2 * np.arctan2(0.9996, 0.0283))
-    assert es.gt["1"].forward_steps == 1 and es.vocab[2] == "walk"
+from tests.vlnce_files import R2R_CE_EPISODE, write_gz as _write  # noqa: E402 (hand-written VLN-CE files)
 
 
 @pytest.mark.parametrize("field, value, says", [
     ("goals", [], "goals"),
     ("start_rotation", [0, 0, 0], "start_rotation"),
     ("reference_path", [[0, 0]], "reference_path"),
-    ("info", {}, "info.geodesic_distance"),
+    ("info", {"geodesic_distance": "far"}, "info.geodesic_distance"),
     ("instruction", {"instruction_tokens": []}, "instruction.instruction_text"),
     ("start_position", None, "start_position"),
     ("instruction", {"instruction_text": "go", "instruction_tokens": 5}, "instruction.instruction_tokens"),
     ("instruction", {"instruction_text": "go", "instruction_tokens": [1, "a"]}, "instruction.instruction_tokens"),
 ])
 def test_malformed_episode_names_file_episode_and_field(tmp_path, field, value, says):
-    f = _write(tmp_path / "x" / "x.json.gz", {"episodes": [{**R2R_CE_EPISODE, field: value}]})
+    f = _write(tmp_path / "x" / "x.json.gz", {"episodes": [{**R2R_CE_EPISODE, field: value}],
+                                             "instruction_vocab": {"word_list": ["<pad>", "<unk>"]}})
     with pytest.raises(EpisodeFormatError) as err:
         load_split(f)
     assert str(f) in str(err.value) and "episode 1" in str(err.value) and says in str(err.value)
@@ -131,7 +112,7 @@ def test_malformed_episode_names_file_episode_and_field(tmp_path, field, value, 
 def test_missing_field_and_broken_file(tmp_path):
     rec = dict(R2R_CE_EPISODE)
     del rec["scene_id"]
-    f = _write(tmp_path / "a" / "a.json.gz", {"episodes": [rec]})
+    f = _write(tmp_path / "a" / "a.json.gz", {"episodes": [rec], "instruction_vocab": {"word_list": ["<pad>"]}})
     with pytest.raises(EpisodeFormatError, match="'scene_id' is missing"):
         load_split(f)
     broken = tmp_path / "b.json.gz"

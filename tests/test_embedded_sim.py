@@ -141,3 +141,33 @@ def test_reset_rejects_non_navigable(sim):
     with pytest.raises(ValueError, match="is not navigable"):
         sim.reset(np.array([-1.0, 0.0, -1.0]), 0.0)
     assert (sim.scene.labels == FLOOR).any()
+
+
+def test_followers_and_sliding_are_settings(r2r):
+    from g2p.data.episodes import load_split, split_path
+    from g2p.data.generate import scenes_dir
+    from g2p.data.rollout import oracle_rollout
+    from g2p.sim import make_simulator
+    from g2p.sim.protocol import SimConfig
+
+    lengths = {}
+    for e in load_split(split_path(r2r, "train")).episodes:
+        for follower in ("native", "vlnce_compat"):
+            sim = make_simulator("embedded", e.scene_id, scenes_dir(r2r), SimConfig(follower=follower))
+            roll = oracle_rollout(sim, e)  # both walk every reference path to the goal
+            assert np.linalg.norm(roll.locations[-1] - e.goal) <= 0.25 + 1e-9
+            lengths.setdefault(e.episode_id, []).append(len(roll.actions))
+    assert any(a != b for a, b in lengths.values())  # different followers, different rollouts
+    sim = make_simulator("embedded", e.scene_id, scenes_dir(r2r))
+    p = sim.nav.snap_point(e.start_position)
+    wall = next(d for d in (np.array([1.0, 0, 0.3]), np.array([-1.0, 0, 0.3]), np.array([0.3, 0, 1.0]),
+                            np.array([0.3, 0, -1.0])) if not sim.nav.is_navigable(p + 20 * d))
+    q = p.copy()
+    while sim.nav.is_navigable(q + 0.25 * wall):
+        q = q + 0.25 * wall  # walk up to the wall
+    slid, hit = sim.nav.move(q, 0.25 * wall, slide=True)
+    stuck, hit2 = sim.nav.move(q, 0.25 * wall, slide=False)
+    assert hit and hit2 and np.dot(slid - q, wall) >= np.dot(stuck - q, wall)
+    assert np.allclose(np.cross(stuck - q, wall), 0, atol=1e-9)  # no sliding: only along the straight move
+    with pytest.raises(ValueError, match="unknown follower 'greedy'"):
+        SimConfig(follower="greedy")

@@ -79,3 +79,13 @@ def test_bad_label_inputs(camera, l_track):
         action_targets(np.array([7]), 1)
     with pytest.raises(ValueError, match="stop_radius"):
         LabelConfig(stop_radius=-1)
+
+
+def test_every_forward_label_decodes_to_the_rgb_region(camera, l_track):
+    # the target string of a forward label must mean "forward" when parsed back (never the STOP pad)
+    t = pixel_targets(l_track, C, l_track.positions[-1])
+    forward = t.region == Region.RGB
+    assert forward.sum() > 10
+    assert (C.region(t.coord[forward]) == Region.RGB).all()
+    edge = C.rgb_to_normalized(np.array([[128.0, 255.98]]))  # a waypoint ~1.25 m ahead on the floor
+    assert C.region(edge)[0] == Region.RGB

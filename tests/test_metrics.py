@@ -83,3 +83,28 @@ def test_zero_length_episode_at_goal():
 def test_bad_metric_inputs(path, geo, message):
     with pytest.raises(ValueError, match=message):
         episode_metrics(path, REF, True, geo or euclid_to(GOAL))
+
+
+def test_fastdtw_is_vlnce_s_approximation_never_above_exact():
+    from g2p.metrics import dtw, fast_dtw, ndtw
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        a = np.cumsum(rng.normal(size=(int(rng.integers(5, 40)), 3)) * [1, 0, 1], axis=0)
+        b = np.cumsum(rng.normal(size=(int(rng.integers(5, 40)), 3)) * [1, 0, 1], axis=0)
+        assert fast_dtw(a, b) >= dtw(a, b) - 1e-9  # an approximation of the minimum: never below it
+        assert ndtw(a, b, method="fastdtw") <= ndtw(a, b) + 1e-12
+    line = np.stack([np.arange(4.0), np.zeros(4), np.zeros(4)], 1)
+    assert fast_dtw(line, line) == 0.0 and ndtw(line, line, method="fastdtw") == 1.0
+    with pytest.raises(ValueError, match="unknown DTW method 'fast'"):
+        ndtw(line, line, method="fast")
+
+
+def test_rows_scored_differently_are_not_comparable():
+    from g2p.provenance import comparability, describe_difference
+
+    a = {"dataset": "rxr_ce", "split": "val_unseen", "languages": ["en-US"], "dtw": "exact", "sim": {"follower": "native"}}
+    b = {**a, "dtw": "fastdtw", "languages": None, "sim": {"follower": "vlnce_compat"}}
+    assert comparability(a) != comparability(b)
+    assert describe_difference(a, b) == ("dtw: 'exact' vs 'fastdtw', languages: ['en-US'] vs None, "
+                                         "sim.follower: 'native' vs 'vlnce_compat'")

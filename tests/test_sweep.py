@@ -21,8 +21,16 @@ def test_plan_builds_shared_stages_once(tmp_path):
     p = sweep.plan(list(CATALOGUE), "smoke", str(tmp_path))
     kinds = [s.kind for s in p.stages.values()]
     # per dataset: 15 trained models (Table 2's 5, Table 3a's 6 more, Table 3b's 4 more; the full model is in all
-    # three and Table 1), 19 evaluations (those 15 plus 4 more horizons of the full model)
-    assert (kinds.count("data"), kinds.count("train"), kinds.count("eval")) == (2, 30, 38)
+    # three and Table 1), 19 evaluations (those 15 plus 4 more horizons of the full model); on the RxR-like data
+    # Tables 2 and 3 evaluate the en-US subset, so the full model there has one more evaluation
+    assert (kinds.count("data"), kinds.count("train"), kinds.count("eval")) == (2, 30, 39)
+    def subsets(experiment):
+        langs = {(r["dataset"], tuple(p.stages[r["eval"]].cfg.languages or ())) for r in p.manifests[experiment]["rows"]}
+        return sorted(langs)
+
+    for table in ("table2_paradigm", "table3a_history", "table3b_components"):
+        assert subsets(table) == [("embedded_r2r", ()), ("embedded_rxr", ("en-US",))]  # RxR: the US subset
+    assert subsets("table1_main") == subsets("horizon")[:2] == [("embedded_r2r", ()), ("embedded_rxr", ())]
     assert kinds == sorted(kinds, key=["data", "train", "eval"].index)  # dependency order
     full = {m["experiment"]: {r["train"] for r in m["rows"] if r.get("row") in ("goal2pixel", "pixel", "vikeymem", "full")
                               or m["experiment"] == "horizon"} for m in p.manifests.values() if m["rows"][0]["row"]}

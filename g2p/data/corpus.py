@@ -44,7 +44,7 @@ from g2p.labels import LabelConfig, action_targets, pixel_targets
 from g2p.paradigms import target_strings
 from g2p.provenance import sha256_file
 from g2p.results import atomic_write, config_hash, stale_temps
-from g2p.sim import make_simulator
+from g2p.sim import SceneSimulators
 from g2p.sim.protocol import SimConfig
 from g2p.track import Track
 
@@ -150,14 +150,17 @@ def format_stats(stats: dict) -> str:
 
 
 # --- one episode ------------------------------------------------------------------------------
-_SIMS: dict[str, object] = {}  # per-process simulator cache, by scene
+_SIMS: dict[tuple, SceneSimulators] = {}  # one live simulator per process, moved from scene to scene
 
 
 def _build_episode(e: Episode, scenes_dir: str | Path, out: Path, config: CorpusConfig) -> int:
-    if e.scene_id not in _SIMS:
-        _SIMS.clear()  # one scene at a time per process keeps memory flat
-        _SIMS[e.scene_id] = make_simulator(config.backend, e.scene_id, scenes_dir, config.sim)
-    roll = oracle_rollout(_SIMS[e.scene_id], e, config.rollout, observe=True)
+    key = (config.backend, str(scenes_dir), config.sim)
+    if key not in _SIMS:
+        for old in _SIMS.values():
+            old.close()
+        _SIMS.clear()
+        _SIMS[key] = SceneSimulators(config.backend, scenes_dir, config.sim)
+    roll = oracle_rollout(_SIMS[key].get(e.scene_id), e, config.rollout, observe=True)
     track = Track(config.sim.camera, roll.locations, roll.headings, roll.depth)
     px = pixel_targets(track, config.canvas, e.goal, config.label)
     nxt = action_targets(roll.actions, 4)

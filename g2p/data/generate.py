@@ -36,8 +36,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from g2p.data.episodes import (SUCCESS_RADIUS, Episode, GroundTruth, Instruction, build_vocab, encode,
-                               heading_to_quaternion, write_split)
+from g2p.data.episodes import SUCCESS_RADIUS, Episode, GroundTruth, Instruction, build_vocab, encode, write_split
+from g2p.geometry import heading_to_quaternion
 from g2p.data.instructions import describe_path, r2r_instruction, resample, rxr_instruction
 from g2p.results import atomic_write, config_hash
 from g2p.data.rollout import RolloutConfig, RolloutError, oracle_rollout
@@ -47,6 +47,9 @@ from g2p.sim.embedded.simulator import EmbeddedSimulator
 from g2p.sim.protocol import SimConfig
 
 SPLITS = ("train", "val_seen", "val_unseen")
+# 2: VLN-CE's published layouts (gt locations = start + one per forward step, word_list with
+# <pad>/<unk>, RxR info {"role"} without geodesic_distance); a dataset of another version is rebuilt
+FORMAT_VERSION = 2
 REFERENCE_SPACING = 2.0  # metres between reference-path points (R2R viewpoints are ~2 m apart)
 
 
@@ -95,7 +98,7 @@ class DatasetSpec:
         return [base + i for i in range(self.train_scenes)]
 
     def fingerprint(self) -> str:
-        return config_hash(self)
+        return config_hash({"format": FORMAT_VERSION, "spec": self})
 
 
 SCALES = {
@@ -210,15 +213,15 @@ def _sample_episodes(scene: Scene, spec: DatasetSpec, style: StyleSpec, rng: np.
         episode_id = str(int(hashlib.sha256(eid.encode()).hexdigest()[:8], 16)) if spec.style == "r2r" else eid
         events = describe_path(scene, path)
         text = r2r_instruction(events, rng) if spec.style == "r2r" else rxr_instruction(events, rng)
-        extra = {} if spec.style == "r2r" else {"instruction_id": episode_id, "language": "en-US",
-                                                "annotator_id": "template", "edit_distance": 0.0,
-                                                "timed_instruction": []}
+        r2r = spec.style == "r2r"  # RxR-CE: no geodesic in info, only the annotation role
+        extra = {} if r2r else {"instruction_id": episode_id, "language": "en-US", "annotator_id": "template",
+                                "edit_distance": 0.0, "timed_instruction": []}
         episode = Episode(
             episode_id=episode_id, trajectory_id=attempt, scene_id=f"embedded/{scene.scene_id}.npz",
             start_position=start, start_rotation=tuple(heading_to_quaternion(float(rng.uniform(-np.pi, np.pi)))), goal=goal,
             goal_radius=SUCCESS_RADIUS, reference_path=resample(path, REFERENCE_SPACING),
             instruction=Instruction(text, (), extra),
-            geodesic_distance=geodesic,
+            geodesic_distance=geodesic if r2r else None, info={} if r2r else {"role": "guide"}, int_id=r2r,
         )
         try:
             out.append((episode, oracle_rollout(sim, episode, spec.rollout).gt))

@@ -1,6 +1,8 @@
 """Oracle rollouts: the shortest-path follower along an episode's reference path (Sec. 3.2).
 
-This is how VLN-CE's ``{split}_gt.json.gz`` files were made and how the training corpus
+This is how VLN-CE's ``{split}_gt.json.gz`` files were made (VLN-CE ran habitat-lab v0.1.4's
+``ShortestPathFollower``, kept as ``ShortestPathFollowerCompat``; the embedded backend uses its
+own grid follower, the habitat one :mod:`g2p.sim.follower`'s compat port by default) and how the training corpus
 gets its trajectories: from the start pose, the follower walks to each reference waypoint
 in turn (within ``waypoint_radius``) and then to the goal (within ``goal_radius``), and
 stops. ``locations[i]`` and ``headings[i]`` are the pose before ``actions[i]``; the last
@@ -34,7 +36,8 @@ class Rollout:
 
     @property
     def gt(self) -> GroundTruth:
-        return GroundTruth(self.actions.copy(), self.locations.copy())
+        """The ``_gt`` record: the actions and the start plus the position after each forward step."""
+        return GroundTruth.from_poses(self.actions, self.locations)
 
 
 class RolloutError(RuntimeError):
@@ -61,9 +64,9 @@ def oracle_rollout(sim: Simulator, episode: Episode, config: RolloutConfig = Rol
     for target, radius in targets:
         while True:
             step = sim.next_action(target, radius)
-            if step.reason == "unreachable":
+            if step.reason in ("unreachable", "stuck"):
                 raise RolloutError(f"episode {episode.episode_id}: waypoint {np.round(target, 2).tolist()} "
-                                   f"is unreachable from {np.round(obs.position, 2).tolist()}")
+                                   f"is {step.reason} from {np.round(obs.position, 2).tolist()}")
             if step.action == Action.STOP:
                 break
             if len(actions) >= config.max_steps - 1:

@@ -54,6 +54,47 @@ class ModelConfig:
         return InputConfig(image_size=self.image_size, patch_size=self.patch_size, **kw)
 
 
+# The published InternVL3 architectures (model cards: InternViT-300M-448px-V2.5 + Qwen2.5-1.5B /
+# -7B; 448 px, patch 14, pixel shuffle 0.5 -> 256 tokens per image, LayerNorm-MLP projector).
+# transformers' InternVLVisionConfig defaults are InternViT-300M-448px-V2.5.
+PUBLISHED = {
+    "internvl3_2b": dict(hidden_size=1536, intermediate_size=8960, num_hidden_layers=28, num_attention_heads=12,
+                         num_key_value_heads=2),
+    "internvl3_8b": dict(hidden_size=3584, intermediate_size=18944, num_hidden_layers=28, num_attention_heads=28,
+                         num_key_value_heads=4),
+}
+VISION = dict(hidden_size=1024, intermediate_size=4096, num_hidden_layers=24, num_attention_heads=16)
+
+
+def published_config(name: str, text_layers: int | None = None, vision_layers: int | None = None,
+                     tie_word_embeddings: bool = False) -> InternVLConfig:
+    """The architecture of a cluster preset, optionally with fewer layers (random weights, for
+    checking on CPU that the presets line up without downloading anything)."""
+    text = {**PUBLISHED[name], "model_type": "qwen2", "vocab_size": VOCAB_SIZE, "max_position_embeddings": 32768,
+            "rope_parameters": {"rope_theta": 1_000_000.0, "rope_type": "default"},
+            "tie_word_embeddings": tie_word_embeddings}
+    if text_layers is not None:
+        text["num_hidden_layers"] = text_layers
+    vision = {**VISION, "image_size": 448, "patch_size": 14}
+    if vision_layers is not None:
+        vision["num_hidden_layers"] = vision_layers
+    return InternVLConfig(vision_config=vision, text_config=text, image_token_id=IMAGE_TOKEN_ID, image_seq_length=256,
+                          downsample_ratio=0.5, tie_word_embeddings=tie_word_embeddings)
+
+
+def check_architecture(name: str, config: InternVLConfig) -> None:
+    """A checkpoint given to a cluster preset must have that preset's widths (an 8B checkpoint
+    under ``model=internvl3_2b`` would train and be reported as the 2B)."""
+    if name not in PUBLISHED:
+        return
+    want = {**{f"text_config.{k}": v for k, v in PUBLISHED[name].items() if k != "num_hidden_layers"},
+            **{f"vision_config.{k}": v for k, v in VISION.items() if k != "num_hidden_layers"}}
+    have = {k: getattr(getattr(config, k.split(".")[0]), k.split(".")[1]) for k in want}
+    if diff := {k: (have[k], v) for k, v in want.items() if have[k] != v}:
+        raise ValueError(f"model={name}: the checkpoint's architecture is not {name}'s: "
+                         + ", ".join(f"{k} {a} (expected {b})" for k, (a, b) in diff.items()))
+
+
 def tiny_config(image_size: int = 112, patch_size: int = 14) -> InternVLConfig:
     """The InternVL3 architecture at toy width (see the module table)."""
     vision = dict(hidden_size=64, num_hidden_layers=2, num_attention_heads=2, intermediate_size=256,
@@ -135,6 +176,7 @@ def load_model(cfg: ModelConfig, seed: int = 0) -> Goal2PixelVLM:
     if src.is_absolute() and not (src / "config.json").exists():
         raise FileNotFoundError(f"model.path={cfg.path} has no config.json; point it at an InternVL3 -hf checkpoint "
                                 f"folder (or a hub id such as OpenGVLab/InternVL3-2B-hf where the hub is reachable)")
+    check_architecture(cfg.name, InternVLConfig.from_pretrained(cfg.path))  # before reading gigabytes of weights
     model = Goal2PixelVLM.from_pretrained(cfg.path, dtype=dtype)
     if model.config.vision_config.image_size[0] != cfg.image_size:
         raise ValueError(f"checkpoint {cfg.path} uses {model.config.vision_config.image_size[0]} px images but the "

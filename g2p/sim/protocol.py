@@ -14,14 +14,21 @@ from g2p.labels import Action
 from g2p.sim.planar import FORWARD_STEP_M, TURN_ANGLE_DEG
 
 
+FOLLOWERS = ("native", "vlnce_compat")  # the backend's own follower | VLN-CE's (g2p/sim/follower.py)
+
+
 @dataclass(frozen=True)
 class SimConfig:
     forward_step: float = FORWARD_STEP_M
     turn_deg: float = TURN_ANGLE_DEG
     agent_radius: float = 0.1
     camera: Camera = field(default_factory=Camera)
+    allow_sliding: bool = True  # slide along walls on a blocked forward step (VLN-CE: R2R-CE on, RxR-CE off)
+    follower: str = "native"  # native (the backend's own) | vlnce_compat (g2p.sim.follower)
 
     def __post_init__(self) -> None:
+        if self.follower not in FOLLOWERS:
+            raise ValueError(f"unknown follower {self.follower!r}; choose one of {list(FOLLOWERS)}")
         if not self.forward_step > 0 or not 0 < self.turn_deg < 180 or not self.agent_radius >= 0:
             raise ValueError(
                 f"SimConfig needs forward_step > 0, turn_deg in (0, 180), agent_radius >= 0; got "
@@ -40,10 +47,11 @@ class Obs:
 
 @dataclass(frozen=True)
 class FollowerStep:
-    """The shortest-path follower's answer: STOP both when reached and when unreachable."""
+    """The shortest-path follower's answer: STOP when reached, when unreachable, and when the
+    follower gives up short of the goal (``stuck``: never reported as reached)."""
 
     action: Action
-    reason: str  # "moving", "reached" or "unreachable"
+    reason: str  # "moving", "reached", "unreachable" or "stuck"
 
 
 class Simulator(Protocol):
@@ -64,3 +72,7 @@ class Simulator(Protocol):
     def is_navigable(self, points: np.ndarray) -> np.ndarray: ...
 
     def next_action(self, goal: np.ndarray, radius: float) -> FollowerStep: ...
+
+    def reconfigure(self, scene_path: str) -> None: ...  # move to another scene (one simulator per worker)
+
+    def close(self) -> None: ...

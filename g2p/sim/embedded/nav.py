@@ -108,12 +108,17 @@ class NavGrid:
         return np.vstack([pts, g[None]]) if np.linalg.norm(pts[-1] - g) > 1e-9 else pts
 
     # --- motion -----------------------------------------------------------------------------
-    def move(self, position: np.ndarray, delta: np.ndarray, substeps: int = 5) -> tuple[np.ndarray, bool]:
-        """Try ``position + delta``; slide along walls when blocked. Returns (new position, collided)."""
+    def move(self, position: np.ndarray, delta: np.ndarray, substeps: int = 5,
+             slide: bool = True) -> tuple[np.ndarray, bool]:
+        """Try ``position + delta``; when blocked, slide along the wall (``slide``, habitat's
+        ``try_step``) or stop where the straight move is blocked (``try_step_no_sliding``).
+        Returns (new position, collided)."""
         p = np.asarray(position, dtype=np.float64)
         full = self._advance(p, delta, substeps)
         if np.allclose(full, p + delta):
             return full, False
+        if not slide:
+            return full, True
         options = [full, self._advance(p, delta * np.array([1.0, 0, 0]), substeps),
                    self._advance(p, delta * np.array([0, 0, 1.0]), substeps)]
         best = max(options, key=lambda q: float(np.dot(q - p, delta)))

@@ -8,6 +8,7 @@ from g2p.labels import Action
 from g2p.sim.embedded.nav import NavGrid
 from g2p.sim.embedded.render import Renderer
 from g2p.sim.embedded.scene import Scene
+from g2p.sim.follower import vlnce_compat_step
 from g2p.sim.protocol import FollowerStep, Obs, SimConfig
 
 
@@ -16,11 +17,22 @@ class EmbeddedSimulator:
     need poses, such as writing the ``_gt`` files."""
 
     def __init__(self, scene: Scene, config: SimConfig = SimConfig(), render: bool = True) -> None:
-        self.scene, self.config, self.render = scene, config, render
-        self.nav = NavGrid(scene, config.agent_radius)
-        self.renderer = Renderer(scene, config.camera)
+        self.config, self.render = config, render
+        self._load(scene)
+
+    def _load(self, scene: Scene) -> None:
+        self.scene = scene
+        self.nav = NavGrid(scene, self.config.agent_radius)
+        self.renderer = Renderer(scene, self.config.camera)
         self._position: np.ndarray | None = None
         self._heading = 0.0
+
+    def reconfigure(self, scene_path) -> None:
+        """Move to the scene saved at ``scene_path``."""
+        self._load(Scene.load(scene_path))
+
+    def close(self) -> None:
+        """Nothing to free: the scene is plain arrays."""
 
     def reset(self, position: np.ndarray, heading: float) -> Obs:
         p = np.asarray(position, dtype=np.float64)
@@ -39,7 +51,7 @@ class EmbeddedSimulator:
         if act == Action.MOVE_FORWARD:
             h = self._heading
             delta = self.config.forward_step * np.array([-np.sin(h), 0.0, -np.cos(h)])
-            self._position, collided = self.nav.move(self._position, delta)
+            self._position, collided = self.nav.move(self._position, delta, slide=self.config.allow_sliding)
         elif act == Action.TURN_LEFT:
             self._heading += np.radians(self.config.turn_deg)
         elif act == Action.TURN_RIGHT:
@@ -68,5 +80,7 @@ class EmbeddedSimulator:
         return self.nav.is_navigable(points)
 
     def next_action(self, goal: np.ndarray, radius: float) -> FollowerStep:
+        if self.config.follower == "vlnce_compat":
+            return vlnce_compat_step(self, goal, radius)
         p, h = self.agent_state()
         return self.nav.next_action(p, h, goal, radius, self.config.forward_step, self.config.turn_deg)
