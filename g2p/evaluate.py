@@ -32,7 +32,7 @@ from tqdm import tqdm
 
 from g2p.agent import AgentConfig, EpisodeResult, run_episode
 from g2p.config import EvalConfig, register_configs, stage_key
-from g2p.data.episodes import Episode, EpisodeSet, find_split, load_split
+from g2p.data.episodes import Episode, EpisodeSet, find_split, gt_path_of, load_split
 from g2p.metrics import SUCCESS_DISTANCE_M, bootstrap_ci, episode_metrics
 from g2p.policies import VLMPolicy, make_policy
 from g2p.results import atomic_write, claim_folder, stale_temps
@@ -88,7 +88,7 @@ def open_split(root: str | Path, split: str, role: str | None = None,
     split_file = find_split(Path(root), split, role)
     episodes = load_split(split_file, languages=None if languages is None else tuple(languages))
     if episodes.gt_source is None:
-        raise FileNotFoundError(f"{split_file}: no _gt file next to it ({split_file.name.replace('.json.gz', '_gt.json.gz')}); "
+        raise FileNotFoundError(f"{split_file}: no _gt file next to it ({gt_path_of(split_file).name}); "
                                 f"nDTW is scored against its locations, so evaluation needs it")
     return split_file, episodes
 
@@ -132,13 +132,12 @@ _STATE: dict = {}
 def _worker_init(cfg: EvalConfig, episodes: EpisodeSet) -> None:
     sims = SceneSimulators(cfg.sim.name, cfg.dataset.scenes, cfg.sim.sim_config(cfg.dataset))
     Finalize(sims, sims.close, exitpriority=10)  # a pool worker closes its simulator when it exits
-    _STATE.update(cfg=cfg, episodes=episodes, by_id={e.episode_id: e for e in episodes.episodes},
-                  policy=build_policy(cfg), sims=sims)
+    _STATE.update(cfg=cfg, episodes=episodes, policy=build_policy(cfg), sims=sims)
 
 
 def _run_one(episode_id: str) -> dict:
     cfg, episodes = _STATE["cfg"], _STATE["episodes"]
-    e = _STATE["by_id"][episode_id]
+    e = episodes[episode_id]
     sim = _STATE["sims"].get(e.scene_id)
     agent = AgentConfig(paradigm=cfg.paradigm.name, horizon=cfg.horizon.steps, max_steps=cfg.max_steps)
     rec = episode_record(run_episode(sim, e, _STATE["policy"], agent), e, episodes.reference(episode_id), sim,
@@ -191,8 +190,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         finally:
             _STATE["sims"].close()
     bar.close()
-    summary = merge(out, [e.episode_id for e in episodes.episodes],
-                    *required_episodes(cfg.dataset.episodes, cfg.split, episodes))
+    summary = merge(out, episodes, cfg.dataset.episodes, cfg.split)
     if summary["complete"]:
         write_provenance(cfg, split_file, episodes)
         if cfg.qualitative:
@@ -208,8 +206,7 @@ def write_provenance(cfg: EvalConfig, split_file: Path, episodes: EpisodeSet) ->
 
     extra = {"checkpoint": provenance.checkpoint_identity(cfg.policy.checkpoint)} if cfg.policy.name == "vlm" else {}
     return provenance.write(cfg.out, "eval", cfg, **provenance.dataset_identity(
-        cfg.dataset.name, cfg.dataset.root, split_file, cfg.dataset.role, [e.episode_id for e in episodes.episodes],
-        episodes.languages), sim={**cfg.sim.settings(cfg.dataset), "success_distance": SUCCESS_DISTANCE_M},
+        cfg.dataset.name, cfg.dataset.root, split_file, cfg.dataset.role, episodes.ids, episodes.languages), sim={**cfg.sim.settings(cfg.dataset), "success_distance": SUCCESS_DISTANCE_M},
         dtw=cfg.dtw, **extra)
 
 
@@ -218,30 +215,31 @@ def _qualitative(cfg: EvalConfig, episodes: EpisodeSet, out: Path) -> None:
     from g2p.qualitative import episode_figure, save_figure
 
     table = pd.read_parquet(out / "records.parquet")
-    by_id = {e.episode_id: e for e in episodes.episodes}
     for _, row in table.head(cfg.qualitative).iterrows():
         png = out / "qualitative" / f"{row.episode_id}.png"
         if png.exists():
             continue
-        e = by_id[row.episode_id]
+        e = episodes[row.episode_id]
         sim = make_simulator(cfg.sim.name, e.scene_id, cfg.dataset.scenes, cfg.sim.sim_config(cfg.dataset))
         reference = episodes.reference(e.episode_id)
         png.parent.mkdir(parents=True, exist_ok=True)
         save_figure(episode_figure(row, sim, reference, e.goal, cfg.paradigm.name), png)
 
 
-def merge(out: Path, expected: list[str], required: int | None = None, short: str | None = None) -> dict:
+def merge(out: Path, episodes: EpisodeSet, published: dict[str, int], split: str) -> dict:
     """Merge the per-episode records; write ``records.parquet`` and ``summary.json`` when complete:
-    every episode of the split recorded, and the split itself whole (``required``: the
-    benchmark's published count, e.g. 1,839 R2R-CE val_unseen episodes; a subset file is not;
-    ``short``: why the file falls short, from :func:`required_episodes`)."""
+    every episode of the split recorded, and the split itself whole (``published``:
+    ``dataset.episodes``, the benchmark's counts, e.g. 1,839 R2R-CE val_unseen episodes; a
+    subset file is not whole; :func:`required_episodes`)."""
+    expected = episodes.ids
+    required, short = required_episodes(published, split, episodes)
     files = sorted((out / "records").glob("*.parquet"))
     have = {f.stem for f in files}
     missing, extra = sorted(set(expected) - have), sorted(have - set(expected))
     if extra:
         raise ValueError(f"{out}/records holds {len(extra)} episodes not in the split (e.g. {extra[:3]}); it was "
                          f"written for another dataset: use a new out folder")
-    total = max(len(expected), required or 0)
+    total = max(len(expected), required)
     summary = {"episodes": len(have), "expected": total,
                "complete": not missing and len(have) >= total and short is None, "missing": missing[:20]}
     if len(expected) < total and short is None:

@@ -21,6 +21,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from g2p.data.episodes import gt_path_of
 from g2p.results import atomic_write, git_commit
 
 PACKAGES = ("g2p", "torch", "transformers", "numpy", "hydra-core", "omegaconf", "submitit", "pandas", "numba",
@@ -70,7 +71,7 @@ def dataset_identity(name: str, root: str | Path, split_file: str | Path, role: 
     """Which episodes exactly: files and their hashes, the language subset, the episode-id
     list's hash and count."""
     split_file = Path(split_file)
-    gt = split_file.with_name(split_file.name.replace(".json.gz", "_gt.json.gz"))
+    gt = gt_path_of(split_file)
     stamp = Path(root) / "dataset.json"  # embedded datasets: the generator's fingerprint is the version
     version = json.loads(stamp.read_text())["fingerprint"] if stamp.exists() else sha256_file(split_file)[:16]
     return {"dataset": name, "dataset_version": version, "split": split_file.parent.name, "role": role,

@@ -25,7 +25,7 @@ METRIC_FIELDS = tuple(f.name for f in fields(EpisodeMetrics))
 
 def rescore(out: str | Path) -> dict:
     """Rescore the complete evaluation in ``out``; return what ``rescored.json`` records."""
-    from g2p.evaluate import merge, open_split, required_episodes
+    from g2p.evaluate import merge, open_split
 
     out = Path(out)
     if not (out / "records.parquet").exists() or not (out / "eval.json").exists():
@@ -33,14 +33,13 @@ def rescore(out: str | Path) -> dict:
     cfg = json.loads((out / "eval.json").read_text())["config"]
     ds, sim_cfg = cfg["dataset"], cfg["sim"]
     _, split = open_split(ds["root"], cfg["split"], ds.get("role"), cfg.get("languages"))
-    by_id = {e.episode_id: e for e in split.episodes}
     settings = SimSettings(**sim_cfg).sim_config(DatasetConfig(**ds))
     sims: dict[str, object] = {}
     changed = dict.fromkeys(METRIC_FIELDS, 0)
     for f in sorted((out / "records").glob("*.parquet")):
         row = pd.read_parquet(f)
         rec = row.iloc[0]
-        e = by_id[rec.episode_id]
+        e = split[rec.episode_id]
         if e.scene_id not in sims:
             sims = {e.scene_id: make_simulator(sim_cfg["name"], e.scene_id, ds["scenes"], settings)}  # one at a time
         sim = sims[e.scene_id]
@@ -53,7 +52,7 @@ def rescore(out: str | Path) -> dict:
             row.loc[row.index[0], k] = m[k]
         if diff:
             atomic_write(f, lambda p: row.to_parquet(p, index=False))
-    summary = merge(out, list(by_id), *required_episodes(ds.get("episodes", {}), cfg["split"], split))
+    summary = merge(out, split, ds.get("episodes", {}), cfg["split"])
     record = {"rescored_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "commit": git_commit(),
               "episodes": summary["episodes"], "changed": changed}
     atomic_write(out / "rescored.json", lambda p: p.write_text(json.dumps(record, indent=1)))

@@ -89,7 +89,6 @@ class DataJob:
     role: str | None
     sim: str
     corpus: str
-    multilingual: bool = False
 
 
 @dataclass
@@ -148,7 +147,7 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, common: li
                 tkey = stage_key(tcfg)
                 tcfg = replace(tcfg, out=_keyed(tcfg.out, tkey))
                 train = stages.setdefault(tkey, Stage("train", tkey, tcfg.out, tcfg, needs=(data.key,)))
-                subset = [f"languages=[{','.join(exp.languages)}]"] if exp.languages and data.cfg.multilingual else []
+                subset = [f"languages=[{','.join(exp.languages)}]"] if exp.languages and tcfg.dataset.multilingual else []
                 ecfg = _compose("evaluate", base + _route(shared + exp.eval, EVAL_KEYS)
                                 + subset + [f"policy.checkpoint={train.out}/model"])
                 ekey = stage_key(ecfg)
@@ -170,9 +169,8 @@ def _data_stage(dataset: str, base: list[str]) -> Stage:
     cfg = _compose("evaluate", base + [f"dataset={dataset}"])
     corpus = _compose("train", base + [f"dataset={dataset}"]).corpus
     d = cfg.dataset
-    job = DataJob(d.name, d.embedded, cfg.scale.name, d.root, d.scenes, d.role, cfg.sim.name, corpus, d.multilingual)
-    ident = {k: v for k, v in asdict(job).items() if k != "multilingual"}  # a label, not an input
-    key = config_hash({**ident, "root": None, "scenes": None, "corpus": None} if d.embedded else ident)
+    job = DataJob(d.name, d.embedded, cfg.scale.name, d.root, d.scenes, d.role, cfg.sim.name, corpus)
+    key = config_hash({**asdict(job), "root": None, "scenes": None, "corpus": None} if d.embedded else asdict(job))
     return Stage("data", key, str(Path(corpus).parent.parent), job)
 
 
@@ -383,12 +381,11 @@ def _error(job) -> str | None:
 
 
 def _finish_eval(s: Stage) -> None:
-    from g2p.evaluate import merge, open_split, required_episodes, write_provenance
+    from g2p.evaluate import merge, open_split, write_provenance
 
     c = s.cfg
     split_file, episodes = open_split(c.dataset.root, c.split, c.dataset.role, c.languages)
-    if merge(Path(s.out), [e.episode_id for e in episodes.episodes],
-             *required_episodes(c.dataset.episodes, c.split, episodes))["complete"]:
+    if merge(Path(s.out), episodes, c.dataset.episodes, c.split)["complete"]:
         write_provenance(c, split_file, episodes)
 
 

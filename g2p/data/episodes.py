@@ -32,6 +32,7 @@ import gzip
 import json
 import re
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -150,16 +151,23 @@ class EpisodeSet:
         return len(self.episodes)
 
     def __getitem__(self, episode_id: str) -> Episode:
-        for e in self.episodes:
-            if e.episode_id == episode_id:
-                return e
-        raise KeyError(f"episode {episode_id!r} is not in {self.source}")
+        if episode_id not in self.by_id:
+            raise KeyError(f"episode {episode_id!r} is not in {self.source}")
+        return self.by_id[episode_id]
+
+    @cached_property
+    def by_id(self) -> dict[str, Episode]:
+        return {e.episode_id: e for e in self.episodes}
+
+    @property
+    def ids(self) -> list[str]:
+        return [e.episode_id for e in self.episodes]
 
     def reference(self, episode_id: str) -> np.ndarray:
         """The gt ``locations`` nDTW is scored against; an error (never a quiet substitute)
         when the split has no ``_gt`` file or it lacks the episode."""
         if episode_id not in self.gt:
-            raise EpisodeFormatError(f"{self.gt_source or self.source.replace('.json.gz', '_gt.json.gz')}: episode "
+            raise EpisodeFormatError(f"{self.gt_source or gt_path_of(self.source)}: episode "
                                      f"{episode_id}: no gt rollout (field 'locations'); nDTW needs it")
         return self.gt[episode_id].locations
 

@@ -195,7 +195,7 @@ def _sample_episodes(scene: Scene, spec: DatasetSpec, style: StyleSpec, rng: np.
     nav: NavGrid = sim.nav
     zs, xs = np.nonzero(nav.navigable)
     cells = np.stack([(xs + 0.5) * scene.cell, np.zeros(len(xs)), (zs + 0.5) * scene.cell], axis=1)
-    out = []
+    out, r2r = [], spec.style == "r2r"  # RxR-CE: string ids, no geodesic in info, only the annotation role
     for attempt in range(spec.max_attempts):
         if len(out) == n:
             break
@@ -210,10 +210,9 @@ def _sample_episodes(scene: Scene, spec: DatasetSpec, style: StyleSpec, rng: np.
                 and geodesic >= style.direct_ratio * length):
             continue
         eid = f"{scene.scene_id[len('embedded_'):]}{split[4:6] if split != 'train' else 'tr'}{len(out):04d}"
-        episode_id = str(int(hashlib.sha256(eid.encode()).hexdigest()[:8], 16)) if spec.style == "r2r" else eid
+        episode_id = str(int(hashlib.sha256(eid.encode()).hexdigest()[:8], 16)) if r2r else eid
         events = describe_path(scene, path)
-        text = r2r_instruction(events, rng) if spec.style == "r2r" else rxr_instruction(events, rng)
-        r2r = spec.style == "r2r"  # RxR-CE: no geodesic in info, only the annotation role
+        text = r2r_instruction(events, rng) if r2r else rxr_instruction(events, rng)
         extra = {} if r2r else {"instruction_id": episode_id, "language": "en-US", "annotator_id": "template",
                                 "edit_distance": 0.0, "timed_instruction": []}
         episode = Episode(

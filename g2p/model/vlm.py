@@ -176,8 +176,9 @@ def load_model(cfg: ModelConfig, seed: int = 0) -> Goal2PixelVLM:
     if src.is_absolute() and not (src / "config.json").exists():
         raise FileNotFoundError(f"model.path={cfg.path} has no config.json; point it at an InternVL3 -hf checkpoint "
                                 f"folder (or a hub id such as OpenGVLab/InternVL3-2B-hf where the hub is reachable)")
-    check_architecture(cfg.name, InternVLConfig.from_pretrained(cfg.path))  # before reading gigabytes of weights
-    model = Goal2PixelVLM.from_pretrained(cfg.path, dtype=dtype)
+    config = InternVLConfig.from_pretrained(cfg.path)
+    check_architecture(cfg.name, config)  # before reading gigabytes of weights
+    model = Goal2PixelVLM.from_pretrained(cfg.path, config=config, dtype=dtype)
     if model.config.vision_config.image_size[0] != cfg.image_size:
         raise ValueError(f"checkpoint {cfg.path} uses {model.config.vision_config.image_size[0]} px images but the "
                          f"preset says model.image_size={cfg.image_size}")

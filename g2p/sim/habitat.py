@@ -54,7 +54,7 @@ def import_habitat_sim():
 class HabitatSimulator:
     def __init__(self, scene_path: str | Path, config: SimConfig = SimConfig()) -> None:
         self.config, self._hs = config, import_habitat_sim()
-        self._sim = None
+        self._sim, self.scene = None, None
         self.reconfigure(scene_path)
 
     # --- scene ---------------------------------------------------------------------------------
@@ -88,7 +88,7 @@ class HabitatSimulator:
         if not scene_path.exists():
             raise FileNotFoundError(f"scene {scene_path} does not exist (set the dataset's scenes to the folder "
                                     f"that holds mp3d/, e.g. data/scene_datasets)")
-        if self._sim is not None and getattr(self, "scene", None) == scene_path:
+        if self.scene == scene_path:
             return
         cfg = self._configuration(scene_path)
         if self._sim is None:
