@@ -15,6 +15,7 @@ import json
 import shutil
 import sys
 import time
+from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -22,8 +23,8 @@ import pandas as pd
 
 from analysis import figures, tables
 from analysis.heatmaps import write_heatmaps
-from g2p.results import atomic_write, git_commit
-from g2p.sweep import read_manifest
+from g2p.store import atomic_write, git_commit
+from g2p.experiment import read_manifest
 
 ROOT = Path(__file__).resolve().parent.parent
 REPORTS = ROOT / "reports"
@@ -39,33 +40,44 @@ def _provenance(rows: list[dict], scale: str, runs: Path) -> str:
             f"<code>{html.escape(', '.join(commits))}</code>; {len(outs)} run folder(s)</summary><ul>{listing}</ul></details>")
 
 
-def table_section(name: str, runs: Path, out: Path, scale: str, paper: pd.DataFrame, mixed: bool,
-                  best_of_seeds: bool) -> str:
-    spec = tables.SPECS[name]
-    episodes, rows = tables.load(runs, spec.experiment, scale)
-    t = tables.build(spec, episodes, rows, paper, scale, allow_mixed=mixed, best_of_seeds=best_of_seeds)
-    stem = out / f"{name}_{scale}"
+@dataclass(frozen=True)
+class Context:
+    runs: Path
+    out: Path
+    paper: pd.DataFrame
+    mixed: bool = False
+    best_of_seeds: bool = False
+
+
+def table_section(m: dict, ctx: Context) -> str:
+    """An experiment with a ``table:``: Markdown, LaTeX and HTML files, the HTML inline."""
+    scale, spec = m["scale"], m["exp"].table
+    episodes, rows = tables.load(m)
+    t = tables.build(m["exp"], episodes, rows, ctx.paper, scale, allow_mixed=ctx.mixed,
+                     best_of_seeds=ctx.best_of_seeds)
+    stem = ctx.out / f"{spec.name}_{scale}"
     for ext, render in (("md", tables.markdown), ("tex", tables.latex), ("html", tables.html)):
         atomic_write(stem.with_suffix(f".{ext}"), lambda p, r=render: p.write_text(r(t)))
     links = " · ".join(f"<a href='{stem.name}.{e}'>{e}</a>" for e in ("md", "tex", "html"))
-    return tables.html(t) + f"<p>{links}</p>" + _provenance(t.provenance, scale, runs)
+    return tables.html(t) + f"<p>{links}</p>" + _provenance(t.provenance, scale, ctx.runs)
 
 
-def training_efficiency_section(runs: Path, out: Path, scale: str, paper: pd.DataFrame) -> str:
-    episodes, rows = tables.load(runs, "training_efficiency", scale)
+def training_efficiency_section(m: dict, ctx: Context) -> str:
+    scale = m["scale"]
+    episodes, rows = tables.load(m)
     points = []
     for _, r in rows.iterrows() if len(rows) else ():
         if r.dataset == "r2r" and r.complete and pd.notna(r.get("device_hours")):
             mine = episodes[(episodes.row == r.row) & (episodes.model == r.model) & (episodes.dataset == "r2r")]
             points.append({"label": f"ours [{r.model}]", "model": r.model, "device_hours": r.device_hours,
                            "success": 100 * mine.success.mean()})
-    pub = paper[paper.table == "training_efficiency"].pivot_table(index=["label", "size"], columns="metric",
-                                                                  values="value").reset_index()
-    stem = out / f"training_efficiency_{scale}"
+    pub = ctx.paper[ctx.paper.table == "training_efficiency"].pivot_table(index=["label", "size"], columns="metric",
+                                                                          values="value").reset_index()
+    stem = ctx.out / f"training_efficiency_{scale}"
     figures.training_efficiency(pd.DataFrame(points, columns=["label", "model", "device_hours", "success"]), pub, stem)
     return (f"<img src='{stem.name}.png' width='600'><p><a href='{stem.name}.pdf'>pdf</a>; {len(points)} of our runs "
             f"(R2R-like), published point from the paper's text.</p>"
-            + _provenance(rows.to_dict("records") if len(rows) else [], scale, runs))
+            + _provenance(rows.to_dict("records") if len(rows) else [], scale, ctx.runs))
 
 
 def corpus_section(manifest: dict, runs: Path, scale: str, figure) -> str:
@@ -99,50 +111,52 @@ def vikeymem_figure(out: Path, scale: str):
     return figure
 
 
-def qualitative_section(manifest: dict, runs: Path, out: Path, scale: str) -> str:
-    parts = []
-    for r in manifest["rows"]:
+def heatmaps_section(m: dict, ctx: Context) -> str:
+    return corpus_section(m, ctx.runs, m["scale"], heatmap_figure(ctx.out, m["scale"]))
+
+
+def vikeymem_section(m: dict, ctx: Context) -> str:
+    return corpus_section(m, ctx.runs, m["scale"], vikeymem_figure(ctx.out, m["scale"]))
+
+
+def qualitative_section(m: dict, ctx: Context) -> str:
+    parts, scale = [], m["scale"]
+    for r in m["rows"]:
         found = sorted((Path(r["eval_out"]) / "qualitative").glob("*.png"))
         for png in found:
-            dest = out / f"qualitative_{r['dataset']}_{scale}_{png.stem}.png"
+            dest = ctx.out / f"qualitative_{r['dataset']}_{scale}_{png.stem}.png"
             for twin in (png, png.with_suffix(".pdf")):
                 if twin.exists():
                     shutil.copyfile(twin, dest.with_suffix(twin.suffix))
             parts.append(f"<img src='{dest.name}' width='900'><p><a href='{dest.stem}.pdf'>pdf</a></p>")
         if not found:
             parts.append(f"<p>{html.escape(r['dataset'])}: no qualitative figures yet (evaluation incomplete).</p>")
-    return "".join(parts) + _provenance(manifest["rows"], scale, runs)
+    return "".join(parts) + _provenance(m["rows"], scale, ctx.runs)
+
+
+# an experiment's ``report:`` names its renderer: (manifest, context) -> HTML section
+RENDERERS = {"table": table_section, "training_efficiency": training_efficiency_section,
+             "gt_pixel_heatmaps": heatmaps_section, "qualitative": qualitative_section,
+             "vikeymem_visualisation": vikeymem_section}
 
 
 def artefacts(runs: Path, out: Path, mixed: bool = False, best_of_seeds: bool = False) -> tuple[list[str], list[str]]:
     """Every artefact the stored manifests support, as HTML sections (in the paper's order),
     and the tables refused (rows evaluated differently: see ``--mixed``)."""
-    from experiments import CATALOGUE
-
-    paper = tables.paper_numbers()
+    ctx = Context(runs, out, tables.paper_numbers(), mixed, best_of_seeds)
     sections, refused = [], []
-    for exp in CATALOGUE:
-        for path in sorted((runs / "experiments").glob(f"{exp.name}-*.json")):
-            manifest = read_manifest(path)
-            scale, report = manifest["scale"], manifest["report"]
-            if report in tables.SPECS:
-                try:
-                    body = table_section(report, runs, out, scale, paper, mixed, best_of_seeds)
-                except tables.IncomparableRows as e:
-                    refused.append(str(e))
-                    body = f"<p><b>Not tabulated:</b> {html.escape(str(e))}</p>"
-            elif report == "training_efficiency":
-                body = training_efficiency_section(runs, out, scale, paper)
-            elif report == "gt_pixel_heatmaps":
-                body = corpus_section(manifest, runs, scale, heatmap_figure(out, scale))
-            elif report == "qualitative":
-                body = qualitative_section(manifest, runs, out, scale)
-            elif report == "vikeymem_visualisation":
-                body = corpus_section(manifest, runs, scale, vikeymem_figure(out, scale))
-            else:
-                raise ValueError(f"{path}: unknown report {report!r}")
-            sections.append(f"<h2 id='{exp.name}-{scale}'>{html.escape(exp.artefact)} ({html.escape(scale)})</h2>{body}")
-            print(f"wrote {exp.name} ({scale})")
+    found = [read_manifest(p) for p in sorted((runs / "experiments").glob("*.json"))]
+    for m in sorted(found, key=lambda m: (m["exp"].order, m["experiment"], m["scale"])):
+        exp, scale = m["exp"], m["scale"]
+        if exp.report not in RENDERERS:
+            raise ValueError(f"experiment {exp.name}: unknown report {exp.report!r}; choose one of {sorted(RENDERERS)}")
+        try:
+            body = RENDERERS[exp.report](m, ctx)
+        except tables.IncomparableRows as e:
+            refused.append(str(e))
+            body = f"<p><b>Not tabulated:</b> {html.escape(str(e))}</p>"
+        sections.append(f"<h2 id='{exp.name}-{scale}'>{html.escape(exp.artefact)} ({html.escape(scale)})</h2>{body}")
+        print(f"wrote {exp.name} ({scale})")
     return sections, refused
 
 

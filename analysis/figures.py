@@ -19,7 +19,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from g2p.data.corpus import load_frames  # noqa: E402
+from g2p.data.corpus import corpus_camera, episode_track, load_frames  # noqa: E402
+from g2p.history.vikeymem import ViKeyMem  # noqa: E402
 from g2p.qualitative import top_down  # noqa: E402
 from g2p.sim import make_simulator  # noqa: E402
 
@@ -56,10 +57,14 @@ def training_efficiency(points: pd.DataFrame, published: pd.DataFrame, stem: Pat
 
 def vikeymem_rows(corpus: Path, scenes: str | Path, stem: Path, episodes: int = 3, backend: str = "embedded") -> dict:
     """Rows of keyframes (ViKeyMem's history at each episode's last step) and a BEV map."""
-    index = pd.read_parquet(corpus / "index.parquet", columns=["episode_id", "scene_id", "step", "hist_vikeymem"])
+    index = pd.read_parquet(corpus / "index.parquet", columns=["episode_id", "scene_id", "step"])
     last = index.sort_values("step").groupby("episode_id").tail(1).sort_values("episode_id").head(episodes)
-    rows = [(r.episode_id, r.scene_id, np.sort(np.asarray(r.hist_vikeymem, dtype=int)), int(r.step))  # oldest first
-            for r in last.itertuples()]
+    camera, vikeymem = corpus_camera(corpus), ViKeyMem()
+    rows = []
+    for r in last.itertuples():
+        with np.load(corpus / "episodes" / f"{r.episode_id}.npz") as z:
+            track = episode_track(z, camera)
+        rows.append((r.episode_id, r.scene_id, np.sort(vikeymem.select(track, int(r.step))), int(r.step)))  # oldest first
     width = max(len(k) for _, _, k, _ in rows) + 1
     fig, axes = plt.subplots(len(rows), width, figsize=(2.2 * width, 2.3 * len(rows)), squeeze=False)
     facts = []

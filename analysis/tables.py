@@ -16,70 +16,18 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from g2p.metrics import bootstrap_ci, bootstrap_ci_grouped, paired_p_value
+import pyarrow.parquet as pq
+
+from g2p.experiment import Column, Experiment, TableSpec
+from g2p.metrics import METRICS, bootstrap_ci, bootstrap_ci_grouped, paired_p_value
 from g2p.provenance import comparability, describe_difference
-from g2p.sweep import read_manifest
 
 PAPER_NUMBERS = Path(__file__).resolve().parent / "paper_numbers.csv"
 BENCHMARK = {"embedded_r2r": "r2r", "r2r_ce": "r2r", "embedded_rxr": "rxr", "rxr_ce": "rxr"}
 BLOCK = {"r2r": "R2R-CE Val-Unseen", "rxr": "RxR-CE Val-Unseen"}
 NAME = {"r2r": "R2R", "rxr": "RxR"}
-PERCENT = {"success", "spl", "oracle_success", "ndtw"}
-EPISODE_METRICS = ("success", "spl", "ne", "oracle_success", "ndtw", "calls", "calls_forward")
 SIGNIFICANT = 0.05
 CHECKS = "Parse failures / fallbacks / unreachable"
-
-
-@dataclass(frozen=True)
-class Column:
-    dataset: str  # r2r | rxr
-    metric: str  # an episode metric, or policy_s (per VLM call) / device_hours (training)
-    label: str
-    better: str = "max"  # max | min
-
-
-@dataclass(frozen=True)
-class TableSpec:
-    name: str
-    title: str
-    source: str  # the paper's table it reproduces
-    experiment: str
-    rows: tuple[tuple[str, str], ...]  # (row, label) in the paper's order
-    columns: tuple[Column, ...]
-    reference: str | None = None  # the full model's row: significance is tested against it
-
-
-def _cols(dataset: str, spec: str) -> tuple[Column, ...]:
-    named = {"ne": ("NE", "min"), "oracle_success": ("OS", "max"), "success": ("SR", "max"), "spl": ("SPL", "max"),
-             "ndtw": ("nDTW", "max"), "calls": ("Calls", "min"), "calls_forward": ("# Calls", "min"),
-             "policy_s": ("Inf. T", "min"), "device_hours": ("Train T", "min")}
-    return tuple(Column(dataset, m, named[m][0], named[m][1]) for m in spec.split())
-
-
-SPECS = {s.name: s for s in (
-    TableSpec("table1", "Comparison with published methods", "Table 1 (tab:r2r_rxr)", "table1_main",
-              (("goal2pixel", "Goal2Pixel (ours)"),), _cols("r2r", "ne oracle_success success spl")
-              + _cols("rxr", "ne success spl ndtw")),
-    TableSpec("table2", "Output paradigms", "Table 2 (tab:ablation_output)", "table2_paradigm",
-              (("one_action", "One Action"), ("four_actions", "Four Actions"), ("action_pixel_par", "Action-Pixel (Par)"),
-               ("action_pixel_seq", "Action-Pixel (Seq)"), ("pixel", "Pixel")),
-              _cols("r2r", "success spl calls_forward policy_s") + _cols("rxr", "success spl calls_forward policy_s"),
-              reference="pixel"),
-    TableSpec("table3a", "History image representation", "Table 3a (tab:ablation_history)", "table3a_history",
-              (("none", "w/o History Images"), ("fixed_1", "Fixed-Interval (1-step)"), ("fixed_5", "Fixed-Interval (5-step)"),
-               ("uniform", "Uniform History"), ("multi_frequency", "Different Frequency"), ("vikeymem", "ViKeyMem"),
-               ("vikeymem_no_overlay", "w/o Trajectory Overlay")),
-              _cols("r2r", "success spl") + _cols("rxr", "success spl") + _cols("r2r", "policy_s device_hours"),
-              reference="vikeymem"),
-    TableSpec("table3b", "Losses and visual semantic embeddings", "Table 3b (tab:ablation_component)", "table3b_components",
-              (("full", "Full Model"), ("no_angular", "w/o Angular Loss"), ("no_numeric", "w/o Numeric Loss"),
-               ("no_directive", "w/o Directive Embedding"), ("no_trajectory", "w/o Trajectory Embedding")),
-              _cols("r2r", "success spl") + _cols("rxr", "success spl"), reference="full"),
-    TableSpec("horizon", "Max low-level execution steps t per VLM call", "Appendix table (tab:ablation_execution_steps)",
-              "horizon", (("t1", "t=1"), ("t2", "t=2"), ("t5", "t=5"), ("t10", "t=10"), ("unlimited", "Unlimited")),
-              _cols("r2r", "ne oracle_success success spl calls") + _cols("rxr", "ne success spl ndtw calls"),
-              reference="t5"),
-)}
 
 
 # --- records ---------------------------------------------------------------------------------------
@@ -87,14 +35,13 @@ def paper_numbers(path: Path = PAPER_NUMBERS) -> pd.DataFrame:
     return pd.read_csv(path, comment="#", keep_default_na=False, na_values=[""])
 
 
-def load(runs: Path, experiment: str, scale: str) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """(episodes, rows) of one experiment at one scale from its manifest: every complete
-    evaluation's episode records, and per row its state, counts, timing and provenance."""
-    manifest = Path(runs) / "experiments" / f"{experiment}-{scale}.json"
-    if not manifest.exists():
-        return pd.DataFrame(), pd.DataFrame()
+def load(manifest: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(episodes, rows) of one experiment at one scale from its manifest
+    (:func:`g2p.experiment.read_manifest`): every complete evaluation's episode records (the
+    metrics of :data:`g2p.metrics.METRICS` it holds), and per row its state, counts, timing
+    and provenance."""
     episodes, rows = [], []
-    for r in read_manifest(manifest)["rows"]:
+    for r in manifest["rows"]:
         if r["row"] is None:
             continue
         out, facts = Path(r["eval_out"]), {"row": r["row"], "dataset": BENCHMARK.get(r["dataset"], r["dataset"]),
@@ -107,7 +54,8 @@ def load(runs: Path, experiment: str, scale: str) -> tuple[pd.DataFrame, pd.Data
         prov = json.loads((out / "provenance.json").read_text()) if (out / "provenance.json").exists() else {}
         facts["comparable"] = json.dumps(comparability(prov), sort_keys=True) if prov else None
         if facts["complete"]:
-            table = pd.read_parquet(out / "records.parquet", columns=["episode_id", *EPISODE_METRICS, "policy_s"])
+            stored = set(pq.read_schema(out / "records.parquet").names)
+            table = pd.read_parquet(out / "records.parquet", columns=["episode_id", *(m for m in METRICS if m in stored)])
             episodes.append(table.assign(row=r["row"], dataset=facts["dataset"], model=r["model"], seed=facts["seed"]))
             facts.update(policy_s=float(table.policy_s.sum() / max(table.calls.sum(), 1)),
                          parse_failure_rate=summary.get("parse_failure_rate", 0.0),
@@ -150,6 +98,7 @@ class Table:
     spec: TableSpec
     blocks: list[tuple[str, list[Line]]]  # (block title, lines)
     provenance: list[dict] = field(default_factory=list)
+    reference: str = "the full model"  # the label of the row significance is tested against
 
 
 class IncomparableRows(ValueError):
@@ -177,13 +126,14 @@ def _mismatched(spec: TableSpec, rows: pd.DataFrame, allow_mixed: bool) -> dict[
     return out
 
 
-def build(spec: TableSpec, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd.DataFrame, scale: str,
+def build(exp: Experiment, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd.DataFrame, scale: str,
           resamples: int = 1000, allow_mixed: bool = False, best_of_seeds: bool = False) -> Table:
     """The table's cells. Rows of one benchmark must share their provenance's comparability
     fields (dataset version, episode ids, split, simulator settings; :mod:`g2p.provenance`):
     otherwise :class:`IncomparableRows`, or with ``allow_mixed`` the odd rows marked ``‡``.
     Several seeds: mean ± 95% CI across seeds and episodes; ``best_of_seeds`` shows each row's
     best seed instead and says so in its label."""
+    spec = exp.table
     pub = paper[paper.table == spec.name]
     published = []
     for row in dict.fromkeys(pub.row):  # the paper's rows, in its order
@@ -196,7 +146,7 @@ def build(spec: TableSpec, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
     models = list(dict.fromkeys(rows.model)) if len(rows) else []
     odd = _mismatched(spec, rows, allow_mixed)
     for model in models:
-        for row, label in spec.rows:
+        for row, label in ((name, r.label) for name, r in exp.rows.items()):
             cells = [_cell(spec, c, row, model, episodes, rows, resamples, best_of_seeds) for c in spec.columns]
             mark = f" ‡ ({odd[(row, model)]})" if (row, model) in odd else ""
             n = rows[(rows.row == row) & (rows.model == model)].seed.nunique()
@@ -208,7 +158,8 @@ def build(spec: TableSpec, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
     for _, lines in blocks:
         _rank(spec.columns, lines)
     prov = rows.to_dict("records") if len(rows) else []
-    return Table(spec, blocks, prov)
+    ref = exp.rows.get(spec.reference)
+    return Table(spec, blocks, prov, ref.label if ref else "the full model")
 
 
 def _select(frame: pd.DataFrame, row: str, model: str, dataset: str, seeds: list | None = None) -> pd.DataFrame:
@@ -243,7 +194,7 @@ def _cell(spec: TableSpec, c: Column, row: str, model: str, episodes: pd.DataFra
     groups = [x[np.isfinite(x)] for x in groups]
     if not any(len(x) for x in groups):
         return Cell(note="no finite value")
-    scale = 100.0 if c.metric in PERCENT else 1.0
+    scale = 100.0 if METRICS[c.metric].percent else 1.0
     pooled = np.concatenate(groups)
     lo, hi = bootstrap_ci(pooled, resamples) if len(groups) == 1 else bootstrap_ci_grouped(groups, resamples)
     cell = Cell(scale * float(pooled.mean()), (scale * lo, scale * hi))
@@ -286,7 +237,7 @@ def _rank(columns: tuple[Column, ...], lines: list[Line]) -> None:
 
 # --- rendering -------------------------------------------------------------------------------------
 def _digits(metric: str) -> int:
-    return 3 if metric == "policy_s" else 2 if metric in ("ne", "calls", "calls_forward", "device_hours") else 1
+    return METRICS[metric].digits
 
 
 def _text(cell: Cell, metric: str, ci: str = " ± ", dagger: str = "†") -> str:
@@ -304,13 +255,9 @@ def _header(spec: TableSpec) -> list[str]:
     return [f"{NAME[c.dataset]} {c.label}{arrow[c.better]}" for c in spec.columns]
 
 
-def _first_column(spec: TableSpec) -> str:
-    return "Method" if spec.name == "table1" else "Max Exec. Steps t" if spec.name == "horizon" else "Model Configuration"
-
-
-def _note(spec: TableSpec) -> str:
+def _note(t: Table) -> str:
     return (f"Ours: mean ± half-width of the 95% bootstrap interval over episodes; † differs from "
-            f"{dict(spec.rows).get(spec.reference, 'the full model')} (paired sign-flip test, p < {SIGNIFICANT}). "
+            f"{t.reference} (paired sign-flip test, p < {SIGNIFICANT}). "
             f"SR/OS/SPL/nDTW in %, NE in m, Inf. T in s per VLM call (policy time), Train T in device-hours. "
             f"Best bold, second underlined, within each block. NE excludes unreachable goals (counted in the "
             f"last column); every parse failure got a counted fallback; ‡ marks a row evaluated differently "
@@ -319,7 +266,7 @@ def _note(spec: TableSpec) -> str:
 
 def markdown(t: Table) -> str:
     spec = t.spec
-    head = [_first_column(spec), *_header(spec), CHECKS]
+    head = [spec.first_column, *_header(spec), CHECKS]
     out = [f"**{spec.title}** (reproduces {spec.source})", "", "| " + " | ".join(head) + " |",
            "|" + "---|" * len(head)]
     for title, lines in t.blocks:
@@ -330,7 +277,7 @@ def markdown(t: Table) -> str:
                 s = _text(cell, c.metric)
                 cells.append(f"**{s}**" if cell.rank == 1 else f"<u>{s}</u>" if cell.rank == 2 else s)
             out.append(f"| {line.label} | " + " | ".join(cells) + f" | {line.checks or '-'} |")
-    return "\n".join(out + ["", _note(spec), ""])
+    return "\n".join(out + ["", _note(t), ""])
 
 
 def latex(t: Table) -> str:
@@ -348,7 +295,7 @@ def latex(t: Table) -> str:
         rules.append(rf"\cmidrule(lr){{{start}-{start + n - 1}}}")
         start += n
     out = [r"\begin{tabular}{l" + "".join("|" + "c" * n for _, n in groups) + "|l}", r"\toprule",
-           rf"\multirow{{2}}{{*}}{{{_first_column(spec)}}} & {spans} & \multirow{{2}}{{*}}{{{_tex(CHECKS)}}} \\",
+           rf"\multirow{{2}}{{*}}{{{spec.first_column}}} & {spans} & \multirow{{2}}{{*}}{{{_tex(CHECKS)}}} \\",
            " ".join(rules), " & " + " & ".join(f"{_tex(c.label)}{arrow[c.better]}" for c in spec.columns) + r" & \\"]
     for title, lines in t.blocks:
         out += [r"\midrule", rf"\multicolumn{{{len(spec.columns) + 2}}}{{l}}{{\textit{{{_tex(title)}}}}} \\"]
@@ -374,7 +321,7 @@ def html(t: Table) -> str:
     import html as h
 
     spec = t.spec
-    head = "".join(f"<th>{h.escape(x)}</th>" for x in [_first_column(spec), *_header(spec), CHECKS])
+    head = "".join(f"<th>{h.escape(x)}</th>" for x in [spec.first_column, *_header(spec), CHECKS])
     body = []
     for title, lines in t.blocks:
         body.append(f"<tr><td colspan='{len(spec.columns) + 2}'><i>{h.escape(title)}</i></td></tr>")
@@ -387,4 +334,4 @@ def html(t: Table) -> str:
             body.append(f"<tr><td>{h.escape(line.label)}</td>{''.join(cells)}<td class='note'>"
                         f"{h.escape(line.checks or '-')}</td></tr>")
     return (f"<table class='t'><caption>{h.escape(spec.title)} (reproduces {h.escape(spec.source)})</caption>"
-            f"<tr>{head}</tr>{''.join(body)}</table><p class='note'>{h.escape(_note(spec))}</p>")
+            f"<tr>{head}</tr>{''.join(body)}</table><p class='note'>{h.escape(_note(t))}</p>")

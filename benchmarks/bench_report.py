@@ -13,19 +13,19 @@ import numpy as np
 import pandas as pd
 
 from analysis.__main__ import main as report
-from analysis.tables import SPECS
+from experiments import CATALOGUE
+from g2p.experiment import manifest, write_manifests
 
 EPISODES = {"embedded_r2r": 1839, "embedded_rxr": 3669}
 
 
 def _write(runs: Path, rng: np.random.Generator) -> int:
     rows = 0
-    (runs / "experiments").mkdir(parents=True)
-    for spec in SPECS.values():
-        manifest = []
-        for row, _ in spec.rows:
+    for exp in (e for e in CATALOGUE if e.table):
+        rows_of = []
+        for row in exp.rows:
             for dataset, n in EPISODES.items():
-                ev, tr = runs / "eval" / spec.name / f"{dataset}-{row}", runs / "train" / spec.name / f"{dataset}-{row}"
+                ev, tr = runs / "eval" / exp.name / f"{dataset}-{row}", runs / "train" / exp.name / f"{dataset}-{row}"
                 ev.mkdir(parents=True), tr.mkdir(parents=True)
                 success = rng.random(n) < 0.5
                 pd.DataFrame({"episode_id": [f"{i:05d}" for i in range(n)], "success": success.astype(float),
@@ -36,11 +36,10 @@ def _write(runs: Path, rng: np.random.Generator) -> int:
                 (ev / "summary.json").write_text(json.dumps({"complete": True, "episodes": n, "expected": n,
                                                              "parse_failure_rate": 0.0}))
                 (tr / "train_record.json").write_text(json.dumps({"device_hours": 70.0}))
-                manifest.append({"dataset": dataset, "row": row, "model": "internvl3_2b", "train_out": str(tr),
-                                 "eval_out": str(ev)})
+                rows_of.append({"dataset": dataset, "row": row, "model": "internvl3_2b", "train_out": str(tr),
+                                "eval_out": str(ev)})
                 rows += 1
-        (runs / "experiments" / f"{spec.experiment}-paper.json").write_text(json.dumps(
-            {"experiment": spec.experiment, "scale": "paper", "report": spec.name, "rows": manifest}))
+        write_manifests({exp.name: manifest(exp, "paper", [], list(EPISODES), [0], rows_of)}, runs)
     return rows
 
 

@@ -18,6 +18,7 @@ import torch
 from g2p.data.corpus import build_corpus
 from g2p.data.episodes import split_path
 from g2p.data.generate import DatasetSpec, build_dataset, scenes_dir
+from g2p.history import build_history
 from g2p.model.dataset import CorpusDataset
 from g2p.model.inputs import collate
 from g2p.model.losses import LossConfig, goal2pixel_loss
@@ -35,9 +36,10 @@ def run() -> dict[str, tuple[float, str]]:
     with tempfile.TemporaryDirectory() as tmp:
         root = build_dataset(spec, Path(tmp) / "data", progress=False)
         corpus = build_corpus(split_path(root, "train"), scenes_dir(root), Path(tmp) / "corpus", progress=False)
-        full = CorpusDataset(corpus.root, tok, mc.input_config(), history="fixed_1")
-        rows = np.flatnonzero([len(h) >= 8 for h in full.table[full.column]])
-        data = CorpusDataset(corpus.root, tok, mc.input_config(), history="fixed_1", rows=rows)
+        fixed_1 = build_history("fixed_interval", interval=1, max_images=8)
+        full = CorpusDataset(corpus.root, tok, mc.input_config(), fixed_1)
+        rows = np.flatnonzero(full.table.step.to_numpy() >= 8)  # fixed_1 has 8 history images from step 8
+        data = CorpusDataset(corpus.root, tok, mc.input_config(), fixed_1, rows=rows)
         t0 = time.perf_counter()
         samples = [data[i] for i in range(len(data))]
         loader = len(samples) / (time.perf_counter() - t0)

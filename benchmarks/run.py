@@ -12,7 +12,7 @@ import pkgutil
 import sys
 from pathlib import Path
 
-from g2p.results import atomic_write
+from g2p.store import atomic_write
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "reports" / "bench.json"

@@ -11,6 +11,8 @@ rerun after a kill) launches only what is missing. The last line is ``ablations_
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -21,6 +23,7 @@ from omegaconf import OmegaConf
 from experiments import CATALOGUE
 from g2p import sweep
 from g2p.config import SweepConfig, register_configs
+from g2p.experiment import write_manifests
 
 register_configs()
 
@@ -41,7 +44,7 @@ def main(raw) -> int:
     cfg.runs = str(Path(cfg.runs).resolve())  # stage configs name absolute folders: any later cwd reads them
     chosen = select(cfg.experiments)
     p = sweep.plan(chosen, cfg.scale.name, cfg.runs, cfg.overrides, tuple(cfg.datasets), tuple(cfg.seeds))
-    sweep.write_manifests(p, cfg.runs)
+    write_manifests(p.manifests, cfg.runs)
     launcher = OmegaConf.to_container(HydraConfig.get().launcher, resolve=True)
     executor, parallel = sweep.make_executor(launcher, Path(cfg.runs) / "submitit")
     parallel = cfg.parallel or parallel
@@ -57,10 +60,8 @@ def main(raw) -> int:
         print(f"  FAILED  {p.stages[key].label}: {reason}")
     for key, need in out.blocked.items():
         print(f"  NOT RUN {p.stages[key].label}: needs {p.stages[need].label}")
-    if cfg.report:
-        from analysis.__main__ import main as report
-
-        report(["--runs", cfg.runs])
+    if cfg.report:  # the report is its own program (analysis reads what is on disk, never the sweep)
+        subprocess.run([sys.executable, "-m", "analysis", "--runs", cfg.runs], check=False)
     print(f"ablations_wall_s: {time.perf_counter() - t0:.1f}")
     if out.failed or out.blocked:
         raise SystemExit(1)

@@ -3,5 +3,5 @@
 artefact: "Appendix figures: qualitative R2R / RxR episodes"
 report: qualitative
 rows:
-  goal2pixel: []
+  goal2pixel: {label: Goal2Pixel (ours)}
 eval: [policy=vlm, qualitative=3]

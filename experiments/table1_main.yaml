@@ -1,8 +1,14 @@
 # Table 1: Goal2Pixel next to the published VLN-CE methods (their numbers: analysis/paper_numbers.csv).
 # One row per model of the scale (conf/scale: tiny on a laptop, InternVL3-2B / -8B on the cluster).
 artefact: "Table 1: comparison with published methods, R2R-CE / RxR-CE val-unseen"
-report: table1
+report: table
+table:
+  name: table1
+  title: Comparison with published methods
+  source: Table 1 (tab:r2r_rxr)
+  first_column: Method
+  columns: [r2r.ne, r2r.oracle_success, r2r.success, r2r.spl, rxr.ne, rxr.success, rxr.spl, rxr.ndtw]
 per_model: true
 rows:
-  goal2pixel: []
+  goal2pixel: {label: Goal2Pixel (ours)}
 eval: [policy=vlm]

@@ -3,5 +3,5 @@ artefact: "Appendix figure: SR vs training device-hours"
 report: training_efficiency
 per_model: true
 rows:
-  goal2pixel: []
+  goal2pixel: {label: Goal2Pixel (ours)}
 eval: [policy=vlm]

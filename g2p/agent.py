@@ -43,11 +43,9 @@ from g2p.canvas import FORWARD_FALLBACK, Canvas, Region
 from g2p.data.episodes import Episode
 from g2p.geometry import Camera, back_project, camera_to_world
 from g2p.labels import Action
-from g2p.paradigms import PARADIGMS, Decision, parse_output
+from g2p.paradigms import ACTION_PARADIGMS, PARADIGMS, Decision, parse_output
 from g2p.sim.protocol import Obs, Simulator
 from g2p.track import Track
-
-ACTION_PARADIGMS = ("one_action", "four_actions")
 
 
 @dataclass(frozen=True)

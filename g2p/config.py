@@ -6,21 +6,38 @@ files; the dataclasses here give their fields and types, so a misspelt option
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
+from typing import Any, Iterator
 
+from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
+from hydra.core.global_hydra import GlobalHydra
+from omegaconf import OmegaConf
 
+from g2p.data.generate import Sizes
 from g2p.geometry import Camera
+from g2p.history import HistoryConfig
 from g2p.model.losses import LossConfig
 from g2p.model.vlm import ModelConfig
-from g2p.results import config_hash
+from g2p.store import config_hash
 from g2p.sim.protocol import SimConfig
+
+
+def volatile(default=None, **kw):
+    """A field that never changes a stage's result (where it is written, how it is shown or
+    split up): :func:`stage_key` leaves it out."""
+    return field(default=default, metadata={"volatile": True}, **kw)
+
+
+CONF = Path(__file__).resolve().parent.parent / "conf"
+EMBEDDED = ("embedded_r2r", "embedded_rxr")  # R2R-like and RxR-like: every artefact is made on both
 
 
 @dataclass
 class Choice:
-    """A group whose option is just a name (``paradigm``, ``history``)."""
+    """A group whose option is just a name: ``paradigm`` (its language is code, :mod:`g2p.paradigms`)."""
 
     name: str = "???"
 
@@ -60,10 +77,10 @@ class DatasetConfig:
 
 @dataclass
 class ScaleConfig:
-    """``scale=smoke|cpu|paper``: how much data and compute a run gets (the embedded data
-    presets of :data:`g2p.data.generate.SCALES` carry the same names)."""
+    """``scale=smoke|cpu|paper``: how much data and compute a run gets."""
 
     name: str = "smoke"
+    data: Sizes = field(default_factory=Sizes)  # the embedded datasets' scenes and episodes per split
     train_max_steps: int = -1  # > 0 caps training (smoke); -1 trains the configured epochs
     eval_max_steps: int = 500  # low-level actions per episode before it is cut off
     eval_shards: int = 1  # array tasks per evaluation in a sweep
@@ -110,15 +127,15 @@ class TrainSettings:
     grad_accum: int = 1
     warmup_ratio: float = 0.03
     weight_decay: float = 0.0
-    save_steps: int = 100
-    save_total_limit: int = 2
-    logging_steps: int = 10
-    workers: int = 2
+    save_steps: int = volatile(100)
+    save_total_limit: int = volatile(2)
+    logging_steps: int = volatile(10)
+    workers: int = volatile(2)
     seed: int = 0
-    resume: bool = True
-    progress: bool = True
-    wandb: str = "offline"  # offline | online | disabled
-    wandb_project: str = "g2p"
+    resume: bool = volatile(True)
+    progress: bool = volatile(True)
+    wandb: str = volatile("offline")  # offline | online | disabled
+    wandb_project: str = volatile("g2p")
 
 
 @dataclass
@@ -130,30 +147,30 @@ class Groups:
     loss: LossConfig = field(default_factory=LossConfig)
     embedding: EmbeddingConfig = field(default_factory=EmbeddingConfig)
     paradigm: Choice = field(default_factory=Choice)
-    history: Choice = field(default_factory=Choice)
+    history: HistoryConfig = field(default_factory=HistoryConfig)
     max_images: int = 8  # history images per sample (App. B), in training and evaluation alike
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     scale: ScaleConfig = field(default_factory=ScaleConfig)
-    runs: str = "runs"
+    runs: str = volatile("runs")
 
 
 @dataclass
 class TrainConfig(Groups):
     train: TrainSettings = field(default_factory=TrainSettings)
     corpus: str = "${runs}/data/${dataset.name}/${scale.name}/corpus/train"
-    out: str = ("${runs}/train/${dataset.name}-${scale.name}/"
-                "${model.name}-${paradigm.name}-${history.name}-${loss.name}-${embedding.name}")
+    out: str = volatile("${runs}/train/${dataset.name}-${scale.name}/"
+                        "${model.name}-${paradigm.name}-${history.name}-${loss.name}-${embedding.name}")
 
 
 @dataclass
 class PolicyConfig:
-    """``policy=vlm|oracle_pixel|oracle_action|noisy_oracle|random|forward_only`` (g2p/policies.py)."""
+    """``policy=vlm|oracle_pixel|oracle_action|noisy_oracle|random|forward_only``: a class of
+    :mod:`g2p.policies` (``target``: a registered name or a dotted class path; default: the one
+    registered as ``name``) and the ``params`` its ``from_config`` takes."""
 
     name: str = "oracle_pixel"
-    checkpoint: str | None = None  # vlm: a trained model folder
-    constrained: bool = True  # vlm: constrained decoding (else free, validated by the parser)
-    pixel_sigma: float = 20.0  # noisy_oracle
-    flip_rate: float = 0.1  # noisy_oracle
+    target: str | None = None
+    params: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -173,34 +190,30 @@ class EvalConfig(Groups):
     dtw: str = "exact"  # nDTW: exact (InternNav) | fastdtw (VLN-CE's default harness)
     sim: SimSettings = field(default_factory=SimSettings)
     max_steps: int = 500
-    shard: int = 0
-    shards: int = 1
-    workers: int = 1
-    progress: bool = True
-    qualitative: int = 0  # figures of this many episodes: frames with the predicted pixel, top-down map
-    out: str = ("${runs}/eval/${dataset.name}-${scale.name}-${split}/"
-                "${policy.name}-${model.name}-${paradigm.name}-${history.name}-${loss.name}-${embedding.name}-${horizon.name}")
+    shard: int = volatile(0)
+    shards: int = volatile(1)
+    workers: int = volatile(1)
+    progress: bool = volatile(True)
+    qualitative: int = volatile(0)  # figures of this many episodes: frames with the predicted pixel, top-down map
+    out: str = volatile("${runs}/eval/${dataset.name}-${scale.name}-${split}/${policy.name}-${model.name}-"
+                        "${paradigm.name}-${history.name}-${loss.name}-${embedding.name}-${horizon.name}")
 
 
-# fields that never change a stage's result: where it is written, how it is shown or split up
-VOLATILE = {
-    "TrainConfig": ("out", "runs", "train.progress", "train.workers", "train.resume", "train.wandb",
-                    "train.wandb_project", "train.logging_steps", "train.save_steps", "train.save_total_limit"),
-    "EvalConfig": ("out", "runs", "shard", "shards", "workers", "progress", "qualitative"),
-}
+def identity(obj):
+    """A config as plain data without its :func:`volatile` fields (what :func:`stage_key` hashes)."""
+    if is_dataclass(obj):
+        return {f.name: identity(getattr(obj, f.name)) for f in fields(obj) if not f.metadata.get("volatile")}
+    if isinstance(obj, dict):
+        return {k: identity(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [identity(v) for v in obj]
+    return obj
 
 
 def stage_key(cfg: TrainConfig | EvalConfig) -> str:
     """The hash of the fields that affect a stage's result (its identity in a sweep and in
     the folder it claims). Paths under ``cfg.runs`` count relative to it, so a moved or
     copied ``runs/`` keeps its keys."""
-    data = asdict(cfg)
-    for dotted in VOLATILE[type(cfg).__name__]:
-        *parents, leaf = dotted.split(".")
-        node = data
-        for k in parents:
-            node = node[k]
-        node.pop(leaf)
     prefix = str(cfg.runs).rstrip("/") + "/"
 
     def relative(x):
@@ -208,7 +221,7 @@ def stage_key(cfg: TrainConfig | EvalConfig) -> str:
             return {k: relative(v) for k, v in x.items()}
         return "${runs}/" + x[len(prefix):] if isinstance(x, str) and x.startswith(prefix) else x
 
-    return config_hash(relative(data))
+    return config_hash(relative(identity(cfg)))
 
 
 @dataclass
@@ -216,7 +229,7 @@ class SweepConfig:
     """``python -m experiments``: which experiments, at which scale, launched how."""
 
     experiments: list[str] = field(default_factory=lambda: ["all"])
-    datasets: list[str] = field(default_factory=lambda: ["embedded_r2r", "embedded_rxr"])  # cluster: [r2r_ce, rxr_ce]
+    datasets: list[str] = field(default_factory=lambda: list(EMBEDDED))  # cluster: [r2r_ce, rxr_ce]
     seeds: list[int] = field(default_factory=lambda: [0])  # every row trained (and evaluated) once per seed
     scale: ScaleConfig = field(default_factory=ScaleConfig)
     runs: str = "runs"
@@ -228,8 +241,45 @@ class SweepConfig:
     report: bool = True  # regenerate reports/ when the sweep ends
 
 
+@dataclass
+class DataConfig:
+    """``python -m g2p.data``: build these datasets' data stages (the sweep's, by hand)."""
+
+    datasets: list[str] = field(default_factory=lambda: list(EMBEDDED))
+    scale: ScaleConfig = field(default_factory=ScaleConfig)
+    sim: SimSettings = field(default_factory=SimSettings)
+    runs: str = "runs"
+    workers: int = 1  # processes building episodes and corpus rollouts
+    progress: bool = True
+
+
+@contextmanager
+def hydra_context() -> Iterator[None]:
+    """Hydra's config search on ``conf/`` (a no-op inside a Hydra app, whose config dir it is)."""
+    if GlobalHydra.instance().is_initialized():
+        yield
+        return
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        yield
+
+
+def route(overrides: list[str], config: type) -> list[str]:
+    """The overrides a config class takes: those whose top-level key it has (``horizon=t1``
+    reaches evaluation only, ``train.lr=...`` training only)."""
+    keys = {f.name for f in fields(config)}
+    return [o for o in overrides if o.lstrip("+~").split("=", 1)[0].split(".", 1)[0].split("@", 1)[0] in keys]
+
+
+def compose_config(name: str, overrides: list[str]):
+    """A validated config of ``conf/{name}.yaml`` with ``overrides`` (typos fail with Hydra's message)."""
+    register_configs()
+    with hydra_context():
+        return OmegaConf.to_object(compose(name, overrides=list(overrides)))
+
+
 def register_configs() -> None:
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(name="evaluate_schema", node=EvalConfig)
     cs.store(name="sweep_schema", node=SweepConfig)
+    cs.store(name="data_schema", node=DataConfig)

@@ -23,13 +23,13 @@ how tables treat such episodes is the records' business (they count them).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from typing import Callable
 
 import numba
 import numpy as np
 
-SUCCESS_DISTANCE_M = 3.0
+SUCCESS_DISTANCE_M = 3.0  # VLN-CE: success within 3 m of the goal (its episodes' goal radius too)
 DTW_METHODS = ("exact", "fastdtw")
 
 GeodesicToGoal = Callable[[np.ndarray], np.ndarray]
@@ -37,15 +37,55 @@ GeodesicToGoal = Callable[[np.ndarray], np.ndarray]
 
 
 @dataclass(frozen=True)
+class Metric:
+    """How a per-episode number is shown: its table label, which way is better, its unit and
+    digits (``percent``: stored as a fraction, shown x100)."""
+
+    name: str
+    label: str
+    better: str = "max"  # max | min
+    unit: str = ""
+    digits: int = 1
+    percent: bool = False
+    summarised: bool = True  # evaluation's summary.json gives its mean and 95% interval
+
+
+def metric(label: str, better: str = "max", unit: str = "", digits: int = 1, percent: bool = False,
+           summarised: bool = True):
+    """A metric field of :class:`EpisodeMetrics` (its :class:`Metric` in the field's metadata)."""
+    return field(metadata={"metric": dict(label=label, better=better, unit=unit, digits=digits, percent=percent,
+                                          summarised=summarised)})
+
+
+@dataclass(frozen=True)
 class EpisodeMetrics:
-    ne: float
-    success: float
-    oracle_success: float
-    spl: float
-    ndtw: float
-    sdtw: float
-    path_length: float
-    reachable: bool
+    """The VLN-CE metrics of one episode. A new metric is a field here (with its :func:`metric`
+    metadata) and its value in :func:`episode_metrics`: records, summaries and tables read
+    :data:`METRICS`."""
+
+    ne: float = metric("NE", "min", "m", 2)
+    success: float = metric("SR", percent=True)
+    oracle_success: float = metric("OS", percent=True)
+    spl: float = metric("SPL", percent=True)
+    ndtw: float = metric("nDTW", percent=True)
+    sdtw: float = metric("SDTW", percent=True)
+    path_length: float = metric("PL", "min", "m", 2)
+    reachable: bool = True  # not a metric: whether the goal was reachable (NE excludes unreachable goals)
+
+
+# numbers an episode record holds besides its EpisodeMetrics (g2p.records.episode_record), and
+# the per-row timing tables show
+RECORD_METRICS = (
+    Metric("steps", "Steps", "min", digits=1),
+    Metric("calls", "Calls", "min", digits=2),
+    Metric("calls_forward", "# Calls", "min", digits=2),
+    Metric("policy_s", "Inf. T", "min", "s per VLM call", 3, summarised=False),
+    Metric("device_hours", "Train T", "min", "device-hours", 2, summarised=False),
+)
+METRICS: dict[str, Metric] = {
+    **{f.name: Metric(f.name, **f.metadata["metric"]) for f in fields(EpisodeMetrics) if "metric" in f.metadata},
+    **{m.name: m for m in RECORD_METRICS},
+}
 
 
 def path_length(path: np.ndarray) -> float:

@@ -25,7 +25,16 @@ import numpy as np
 from g2p.canvas import Region, format_coordinate, parse_coordinate
 from g2p.labels import Action
 
-PARADIGMS = ("pixel", "one_action", "four_actions", "action_pixel_par", "action_pixel_seq")
+# name -> (interface: what it names, pixel or action; the corpus columns of its targets, one per round)
+PARADIGMS = {
+    "pixel": ("pixel", ("target_pixel",)),
+    "one_action": ("action", ("target_one_action",)),
+    "four_actions": ("action", ("target_four_actions",)),
+    "action_pixel_par": ("pixel", ("target_action_pixel_par",)),
+    "action_pixel_seq": ("pixel", ("target_action_pixel_seq_1", "target_action_pixel_seq_2")),
+}
+ACTION_PARADIGMS = tuple(p for p, (interface, _) in PARADIGMS.items() if interface == "action")
+PIXEL_PARADIGMS = tuple(p for p, (interface, _) in PARADIGMS.items() if interface == "pixel")
 ACTION_WORDS = {Action.STOP: "Stop", Action.MOVE_FORWARD: "Forward", Action.TURN_LEFT: "Left",
                 Action.TURN_RIGHT: "Right"}
 REGION_WORDS = {Region.RGB: "Forward", Region.LEFT: "Left", Region.RIGHT: "Right", Region.STOP: "Stop"}
@@ -139,6 +148,12 @@ def output_forms(paradigm: str, round: int = 1) -> list[str]:
     if paradigm == "action_pixel_par":
         return ["Forward,000,000"] + words[1:]
     return [SELECT_PIXEL] + words[1:] if round == 1 else ["000,000"]
+
+
+def target_columns(paradigm: str) -> tuple[str, ...]:
+    """The corpus columns holding ``paradigm``'s target strings (:func:`target_strings`), one per round."""
+    _check_paradigm(paradigm, 1)
+    return PARADIGMS[paradigm][1]
 
 
 def _check_paradigm(paradigm: str, round: int) -> None:

@@ -16,23 +16,29 @@ paradigm's language, so the agent parses every policy's answers the same way.
 ``random``         a uniformly random well-formed answer, seeded by the episode id
 ``forward_only``   always forward: the pixel (500, 970), or ``Forward``
 =================  ===========================================================================
+
+A ``conf/policy/*.yaml`` option names its class (registered here, or a dotted class path)
+and its ``params``; :func:`build_policy` calls the class's ``from_config(cfg, **params)``. A
+new policy is one class with that classmethod and one yaml.
 """
 from __future__ import annotations
 
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
-from g2p.agent import ACTION_PARADIGMS, View
+from g2p.agent import View
 from g2p.canvas import DIRECTIVE_COORDS, FORWARD_FALLBACK, Canvas, Region
 from g2p.data.episodes import Episode
 from g2p.labels import Action, LabelConfig, pixel_target_at
-from g2p.paradigms import ACTION_WORDS, DIGIT, output_forms, pixel_answer
+from g2p.paradigms import ACTION_PARADIGMS, ACTION_WORDS, DIGIT, PIXEL_PARADIGMS, output_forms, pixel_answer
+from g2p.registry import Registry
 from g2p.sim.protocol import Simulator
 
-PIXEL_PARADIGMS = ("pixel", "action_pixel_par", "action_pixel_seq")
 GOAL_RADIUS = 0.25  # where the oracles stop, as the GT rollouts do
+POLICIES = Registry("policy")
 
 
 def render_pixel_answer(paradigm: str, round_: int, coord: tuple[int, int], canvas: Canvas) -> str:
@@ -47,7 +53,22 @@ def _seed(name: str, episode: Episode) -> int:
 class _Base:
     name = "base"
     needs_frames = False
+    parallel = True  # may run in forked evaluation workers
     paradigms: tuple[str, ...] = ()
+
+    @classmethod
+    def from_config(cls, cfg, **params):
+        """The policy an evaluation config (:class:`g2p.config.EvalConfig`) asks for."""
+        return cls(cfg.paradigm.name, **params)
+
+    @classmethod
+    def check(cls, **params) -> None:
+        """Fail before an evaluation writes anything when the policy cannot be built."""
+
+    @classmethod
+    def identity(cls, **params) -> dict:
+        """What provenance records about the policy beyond its config (a checkpoint's hash)."""
+        return {}
 
     def __init__(self, paradigm: str, canvas: Canvas = Canvas()) -> None:
         if paradigm not in self.paradigms:
@@ -60,6 +81,7 @@ class _Base:
         self.episode, self.sim = episode, sim
 
 
+@POLICIES.register("oracle_pixel")
 class OraclePixel(_Base):
     name, paradigms = "oracle_pixel", PIXEL_PARADIGMS
 
@@ -105,6 +127,7 @@ def resample(path: np.ndarray, spacing: float) -> np.ndarray:
     return np.stack([np.interp(at, s, p[:, k]) for k in range(3)], axis=1)
 
 
+@POLICIES.register("oracle_action")
 class OracleAction(_Base):
     name, paradigms = "oracle_action", ACTION_PARADIGMS
 
@@ -126,6 +149,7 @@ class OracleAction(_Base):
         return ",".join(ACTION_WORDS[a] for a in self.actions(view))
 
 
+@POLICIES.register("noisy_oracle")
 class NoisyOracle(_Base):
     name, paradigms = "noisy_oracle", PIXEL_PARADIGMS + ACTION_PARADIGMS
 
@@ -166,6 +190,7 @@ class NoisyOracle(_Base):
         return others[int(self.rng.integers(len(others)))]
 
 
+@POLICIES.register("random")
 class RandomPolicy(_Base):
     name, paradigms = "random", PIXEL_PARADIGMS + ACTION_PARADIGMS
 
@@ -179,6 +204,7 @@ class RandomPolicy(_Base):
         return "".join(str(int(self.rng.integers(10))) if ch == DIGIT else ch for ch in form)
 
 
+@POLICIES.register("forward_only")
 class ForwardOnly(_Base):
     name, paradigms = "forward_only", PIXEL_PARADIGMS + ACTION_PARADIGMS
 
@@ -188,29 +214,58 @@ class ForwardOnly(_Base):
         return render_pixel_answer(self.paradigm, view.round, FORWARD_FALLBACK, self.canvas)
 
 
+@POLICIES.register("vlm")
 @dataclass
 class VLMPolicy:
-    """The trained model: the current view plus history frames chosen by ``history`` from the
-    executed trajectory (with its dots), encoded exactly as in training, greedy-decoded."""
+    """The trained model: the current view plus history frames chosen by ``history`` (the
+    strategy training used, :meth:`g2p.history.HistoryConfig.build`) from the executed
+    trajectory, with its dots, encoded exactly as in training, greedy-decoded."""
 
     model: object
     tok: object
     input_cfg: object  # g2p.model.inputs.InputConfig
-    history: str = "vikeymem"
-    max_images: int = 8
+    history: object  # g2p.history.HistoryStrategy
     constrained: bool = True
-    name: str = "vlm"
-    needs_frames: bool = True
+    name = "vlm"
+    needs_frames = True
+    parallel = False  # one model per process; batch episodes instead
+
+    @classmethod
+    def from_config(cls, cfg, checkpoint: str, constrained: bool = True) -> "VLMPolicy":
+        import torch
+
+        from g2p.model.tokenizer import load_tokenizer
+        from g2p.model.vlm import load_model
+
+        model = load_model(replace(cfg.model, path=str(cls._checkpoint(checkpoint)))).eval()
+        if torch.cuda.is_available():
+            model = model.cuda()
+        icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=cfg.history.overlay,
+                                      directive_embedding=cfg.embedding.directive,
+                                      trajectory_embedding=cfg.embedding.trajectory)
+        return cls(model, load_tokenizer(), icfg, cfg.history.build(cfg.max_images), constrained)
+
+    @classmethod
+    def check(cls, checkpoint: str | None = None, **_) -> None:
+        cls._checkpoint(checkpoint)
+
+    @classmethod
+    def identity(cls, checkpoint: str | None = None, **_) -> dict:
+        from g2p.provenance import checkpoint_identity
+
+        return {"checkpoint": checkpoint_identity(checkpoint)}
+
+    @staticmethod
+    def _checkpoint(checkpoint: str | None) -> Path:
+        ckpt = Path(str(checkpoint))
+        if not (ckpt / "config.json").exists():
+            raise FileNotFoundError(f"policy.params.checkpoint={ckpt} holds no model; train it first (python -m "
+                                    f"g2p.train with the same model/paradigm/history/loss/embedding) or point "
+                                    f"policy.params.checkpoint at one")
+        return ckpt
 
     def __post_init__(self) -> None:
-        from g2p.data.corpus import HISTORIES
-        from g2p.history import build_history
         from g2p.history.overlay import trajectory_dots
-        from g2p.model.dataset import history_option
-
-        column, _ = history_option(self.history)
-        name, kw = HISTORIES[column.removeprefix("hist_")]
-        self.strategy = build_history(name, **({"max_images": self.max_images} if name != "none" else {}), **kw)
         from g2p.model.decode import OutputGrammar, greedy
         from g2p.model.inputs import collate, encode
 
@@ -224,7 +279,7 @@ class VLMPolicy:
     def answer(self, view: View) -> str:
         track = view.trajectory.track()
         t = len(track) - 1
-        frames = [int(k) for k in self.strategy.select(track, t)][: self.max_images]
+        frames = [int(k) for k in self.history.select(track, t)]
         sample = self._encode(self.tok, self.input_cfg, view.episode.instruction.text, view.obs.rgb,
                               [view.trajectory.rgb[k] for k in frames], [self._dots(track, k, t) for k in frames],
                               answers=view.answers, generate=True)
@@ -235,11 +290,21 @@ class VLMPolicy:
         return self._greedy(self.model, batch, self.tok, grammar, scores=False).texts[0]
 
 
-POLICIES = {p.name: p for p in (OraclePixel, OracleAction, NoisyOracle, RandomPolicy, ForwardOnly)}
+def policy_class(cfg) -> type:
+    """The class a :class:`g2p.config.PolicyConfig` names (``target``, else its ``name``)."""
+    return POLICIES.get(cfg.target or cfg.name)
+
+
+def build_policy(cfg):
+    """The policy of an evaluation config: ``policy_class(cfg.policy).from_config(cfg, **cfg.policy.params)``."""
+    cls = policy_class(cfg.policy)
+    try:
+        return cls.from_config(cfg, **cfg.policy.params)
+    except TypeError as e:
+        raise ValueError(f"bad parameters for policy {cfg.policy.name!r} (policy.params={dict(cfg.policy.params)}): "
+                         f"{e}") from None
 
 
 def make_policy(name: str, paradigm: str, **params):
-    """A reference policy by name (``vlm`` is built by :func:`g2p.evaluate.build_policy`)."""
-    if name not in POLICIES:
-        raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(list(POLICIES) + ['vlm'])}")
-    return POLICIES[name](paradigm, **params)
+    """A reference policy by registered name (the ones built from a paradigm alone)."""
+    return POLICIES.build(name, paradigm, **params)

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from g2p.data.episodes import gt_path_of
-from g2p.results import atomic_write, git_commit
+from g2p.store import atomic_write, git_commit
 
 PACKAGES = ("g2p", "torch", "transformers", "numpy", "hydra-core", "omegaconf", "submitit", "pandas", "numba",
             "scikit-fmm", "habitat-sim", "habitat-lab")

@@ -18,7 +18,7 @@ import numpy as np  # noqa: E402
 
 from g2p.canvas import Canvas  # noqa: E402
 from g2p.paradigms import parse_output  # noqa: E402
-from g2p.results import atomic_write  # noqa: E402
+from g2p.store import atomic_write  # noqa: E402
 
 MAP_CELL_M = 0.1
 

@@ -17,16 +17,15 @@ import pandas as pd
 
 from g2p.config import DatasetConfig, SimSettings
 from g2p.metrics import EpisodeMetrics, episode_metrics
-from g2p.results import atomic_write, git_commit
+from g2p.records import merge, open_split
 from g2p.sim import make_simulator
+from g2p.store import atomic_write, git_commit
 
 METRIC_FIELDS = tuple(f.name for f in fields(EpisodeMetrics))
 
 
 def rescore(out: str | Path) -> dict:
     """Rescore the complete evaluation in ``out``; return what ``rescored.json`` records."""
-    from g2p.evaluate import merge, open_split
-
     out = Path(out)
     if not (out / "records.parquet").exists() or not (out / "eval.json").exists():
         raise FileNotFoundError(f"{out} holds no complete evaluation (records.parquet and eval.json); finish it first")

@@ -2,7 +2,8 @@
 ``g2p resume`` relaunches.
 
 Each manifest the sweep wrote (``{runs}/experiments/{name}-{scale}.json``) carries the
-sweep's settings (scale, overrides, datasets); re-planning from them gives the exact stages
+experiment as it ran and the sweep's settings (scale, overrides, datasets); re-planning from
+them gives the exact stages
 (:func:`g2p.sweep.plan`), and each stage is then
 
 * ``complete``   -- its results and provenance are on disk for this very configuration;
@@ -18,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from g2p import sweep
+from g2p.experiment import read_manifest
 
 
 @dataclass(frozen=True)
@@ -48,21 +50,16 @@ def stage_state(stage: sweep.Stage) -> tuple[str, str]:
 
 
 def manifests(runs: str | Path) -> list[dict]:
-    return [json.loads(p.read_text()) for p in sorted(Path(runs).glob("experiments/*.json"))]  # settings only
+    return [read_manifest(p) for p in sorted(Path(runs).glob("experiments/*.json"))]
 
 
 def status(runs: str | Path) -> list[StageState]:
-    """Every stage of every stored experiment with its state (shared stages once per experiment)."""
-    from experiments import CATALOGUE
-
-    known = {e.name: e for e in CATALOGUE}
+    """Every stage of every stored experiment with its state (shared stages once per
+    experiment), replanned from the experiment as its manifest stored it."""
     states = []
     for m in manifests(runs):
-        if m["experiment"] not in known:
-            states.append(StageState(m["experiment"], m["scale"], "-", "unknown", "no experiments/*.yaml of that name"))
-            continue
-        p = sweep.plan([known[m["experiment"]]], m["scale"], str(Path(runs).resolve()), m.get("overrides", []),
-                       tuple(m.get("datasets", sweep.DATASETS)), tuple(m.get("seeds", (0,))))
+        p = sweep.plan([m["exp"]], m["scale"], str(Path(runs).resolve()), m["overrides"],
+                       tuple(m["datasets"]), tuple(m["seeds"]))
         states += [StageState(m["experiment"], m["scale"], s.label, *stage_state(s)) for s in p.stages.values()]
     return states
 
@@ -75,8 +72,8 @@ def to_resume(runs: str | Path) -> list[list[str]]:
     for s in status(runs):
         if s.state in ("failed", "incomplete", "missing"):
             m = by_name[(s.experiment, s.scale)]
-            key = (m["scale"], tuple(m.get("overrides", [])), tuple(m.get("datasets", sweep.DATASETS)),
-                   tuple(m.get("seeds", (0,))))
+            key = (m["scale"], tuple(m["overrides"]), tuple(m["datasets"]),
+                   tuple(m["seeds"]))
             if s.experiment not in todo.setdefault(key, []):
                 todo[key].append(s.experiment)
     args = []

@@ -1,9 +1,11 @@
 """Sweeps: the paper's experiments as stages, launched as submitit jobs (Sec. 4, App. C).
 
-An experiment (``experiments/*.yaml``) is a grid of override lists, one per table row, on
-R2R-like and RxR-like data. :func:`plan` expands it into *stages*:
+An experiment (``experiments/*.yaml``, :class:`g2p.experiment.Experiment`) is a grid of
+rows, each a list of overrides of the full model, on R2R-like and RxR-like data. :func:`plan`
+expands it into *stages* and each experiment's manifest (:func:`g2p.experiment.manifest`):
 
-* ``data``  -- one dataset at one scale: episodes, scenes and the train corpus;
+* ``data``  -- one dataset at one scale: episodes, scenes and the train corpus
+  (:class:`g2p.data.stage.DataJob`, with the scale's sizes and the sim group's settings);
 * ``train`` -- one :class:`~g2p.config.TrainConfig` (needs its corpus);
 * ``eval``  -- one :class:`~g2p.config.EvalConfig` (needs its checkpoint), split into
   ``scale.eval_shards`` array tasks whose records merge by episode id.
@@ -28,39 +30,20 @@ import time
 import traceback
 from itertools import product
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Iterator
 
 import submitit
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
 from tqdm import tqdm
 
-from g2p.config import EvalConfig, TrainConfig, register_configs, stage_key
+from g2p.config import EMBEDDED, EvalConfig, TrainConfig, compose_config, hydra_context, route, stage_key
+from g2p.data.stage import DataJob, compose_data_job, run_data
+from g2p.experiment import Experiment, manifest
 from g2p.provenance import job_identity
-from g2p.provenance import write as write_provenance
-from g2p.results import atomic_write, config_hash, git_commit
+from g2p.store import atomic_write, git_commit
 
 log = logging.getLogger(__name__)
-CONF = Path(__file__).resolve().parent.parent / "conf"
-TRAIN_KEYS = {f.name for f in fields(TrainConfig)}
-EVAL_KEYS = {f.name for f in fields(EvalConfig)}
-DATASETS = ("embedded_r2r", "embedded_rxr")  # R2R-like and RxR-like: every artefact is made on both
-
-
-# --- what an experiment is -----------------------------------------------------------------------
-@dataclass(frozen=True)
-class Experiment:
-    """One paper artefact (``experiments/{name}.yaml``)."""
-
-    name: str
-    artefact: str
-    rows: dict[str, list[str]] = field(default_factory=dict)  # row -> overrides of the full model
-    eval: list[str] = field(default_factory=list)  # overrides every evaluation of this experiment takes
-    languages: list[str] | None = None  # evaluated on this language subset of multilingual (RxR) data
-    per_model: bool = False  # rows crossed with the scale's models (Table 1, training efficiency)
-    report: str = ""  # the analysis renderer (analysis/__main__.py) that turns its runs into the artefact
 
 
 @dataclass(frozen=True)
@@ -77,37 +60,16 @@ class Stage:
         return f"{self.kind} {Path(self.out).parent.name}/{Path(self.out).name}"
 
 
-@dataclass(frozen=True)
-class DataJob:
-    """The data stage of one dataset: generate it (embedded) and build its train corpus."""
-
-    dataset: str
-    embedded: bool
-    scale: str
-    root: str
-    scenes: str
-    role: str | None
-    sim: str
-    corpus: str
-
-
 @dataclass
 class Plan:
     stages: dict[str, Stage]  # by key, in dependency order
-    manifests: dict[str, dict]  # experiment -> its rows and the stages behind them
+    manifests: dict[str, dict]  # experiment -> its manifest (g2p.experiment.manifest)
 
 
 # --- planning ------------------------------------------------------------------------------------
 def _compose(name: str, overrides: list[str]):
     """A validated config (inside :func:`plan`'s Hydra context): typos fail here, with Hydra's message."""
-    from omegaconf import OmegaConf
-
-    return OmegaConf.to_object(compose(name, overrides=overrides))
-
-
-def _route(overrides: list[str], keys: set[str]) -> list[str]:
-    """The overrides a config with top-level ``keys`` takes (``horizon=t1`` is evaluation's only)."""
-    return [o for o in overrides if o.lstrip("+~").split("=", 1)[0].split(".", 1)[0].split("@", 1)[0] in keys]
+    return compose_config(name, overrides)
 
 
 def _keyed(out: str, key: str) -> str:
@@ -115,15 +77,16 @@ def _keyed(out: str, key: str) -> str:
 
 
 def plan(experiments: list[Experiment], scale: str, runs: str, common: list[str] = (),
-         datasets: tuple[str, ...] = DATASETS, seeds: tuple[int, ...] = (0,)) -> Plan:
+         datasets: tuple[str, ...] = EMBEDDED, seeds: tuple[int, ...] = (0,)) -> Plan:
     """Expand experiments on every dataset into stages (shared ones once) and each
     experiment's row manifest. ``common`` overrides apply to every stage (e.g.
-    ``train.batch_size=2`` for a quick try); every row is trained once per seed."""
-    register_configs()
+    ``train.batch_size=2`` for a quick try; each goes to the configs that have its key, so
+    ``sim.turn_deg=30`` reaches the data and evaluation stages); every row is trained once per seed."""
+    if stray := [o for o in common if not route([o], TrainConfig) + route([o], EvalConfig)]:
+        raise ValueError(f"override(s) {stray} name no key of the train or evaluate configs; check the spelling "
+                         f"(keys: {sorted({f.name for f in fields(TrainConfig)} | {f.name for f in fields(EvalConfig)})})")
     base = [f"scale={scale}", f"runs={runs}", *common]
-    if GlobalHydra.instance().is_initialized():  # called from a Hydra app whose config dir is conf/
-        return _plan(experiments, base, scale, list(common), datasets, seeds)
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+    with hydra_context():
         return _plan(experiments, base, scale, list(common), datasets, seeds)
 
 
@@ -131,7 +94,7 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, common: li
           datasets: tuple[str, ...], seeds: tuple[int, ...]) -> Plan:
     stages: dict[str, Stage] = {}
     manifests: dict[str, dict] = {}
-    models = _compose("train", base).scale.models
+    models = _compose("train", route(base, TrainConfig)).scale.models
     data_stages = {dataset: _data_stage(dataset, base) for dataset in datasets}  # every experiment shares them
     for exp in experiments:
         rows = []
@@ -140,38 +103,33 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, common: li
             if not exp.rows:
                 rows.append({"dataset": dataset, "row": None, "data": data.key, "data_out": data.out})
                 continue
-            for model, seed, (row, overrides) in product(models if exp.per_model else models[:1], seeds,
-                                                         exp.rows.items()):
-                shared = [f"dataset={dataset}", f"model={model}", f"train.seed={seed}", *overrides]
-                tcfg = _compose("train", base + _route(shared, TRAIN_KEYS))
+            for model, seed, (row, spec) in product(models if exp.per_model else models[:1], seeds, exp.rows.items()):
+                shared = [f"dataset={dataset}", f"model={model}", f"train.seed={seed}", *spec.overrides]
+                tcfg = _compose("train", route(base + shared, TrainConfig))
                 tkey = stage_key(tcfg)
                 tcfg = replace(tcfg, out=_keyed(tcfg.out, tkey))
                 train = stages.setdefault(tkey, Stage("train", tkey, tcfg.out, tcfg, needs=(data.key,)))
                 subset = [f"languages=[{','.join(exp.languages)}]"] if exp.languages and tcfg.dataset.multilingual else []
-                ecfg = _compose("evaluate", base + _route(shared + exp.eval, EVAL_KEYS)
-                                + subset + [f"policy.checkpoint={train.out}/model"])
+                ecfg = _compose("evaluate", route(base + shared + list(exp.eval), EvalConfig) + subset)
+                trained = "checkpoint" in ecfg.policy.params  # a trained policy reads this row's model
+                if trained:
+                    ecfg.policy.params["checkpoint"] = f"{train.out}/model"
                 ekey = stage_key(ecfg)
                 ecfg = replace(ecfg, out=_keyed(ecfg.out, ekey), shards=ecfg.scale.eval_shards)
-                needs = (data.key, tkey) if ecfg.policy.name == "vlm" else (data.key,)
+                needs = (data.key, tkey) if trained else (data.key,)
                 if ekey in stages:  # shared: it owes the figures every experiment asks of it
                     ecfg = replace(ecfg, qualitative=max(ecfg.qualitative, stages[ekey].cfg.qualitative))
                 stages[ekey] = Stage("eval", ekey, ecfg.out, ecfg, needs, tasks=ecfg.shards)
                 rows.append({"dataset": dataset, "row": row, "model": model, "seed": seed, "train": tkey,
                              "train_out": train.out, "eval": ekey, "eval_out": ecfg.out})
-        manifests[exp.name] = {"experiment": exp.name, "artefact": exp.artefact, "report": exp.report,
-                               "scale": scale, "overrides": common, "datasets": list(datasets), "seeds": list(seeds),
-                               "rows": rows}
+        manifests[exp.name] = manifest(exp, scale, common, list(datasets), list(seeds), rows)
     order = {"data": 0, "train": 1, "eval": 2}
     return Plan(dict(sorted(stages.items(), key=lambda kv: order[kv[1].kind])), manifests)
 
 
 def _data_stage(dataset: str, base: list[str]) -> Stage:
-    cfg = _compose("evaluate", base + [f"dataset={dataset}"])
-    corpus = _compose("train", base + [f"dataset={dataset}"]).corpus
-    d = cfg.dataset
-    job = DataJob(d.name, d.embedded, cfg.scale.name, d.root, d.scenes, d.role, cfg.sim.name, corpus)
-    key = config_hash({**asdict(job), "root": None, "scenes": None, "corpus": None} if d.embedded else asdict(job))
-    return Stage("data", key, str(Path(corpus).parent.parent), job)
+    job = compose_data_job(dataset, base)
+    return Stage("data", job.key, str(Path(job.corpus).parent.parent), job)
 
 
 # --- completeness --------------------------------------------------------------------------------
@@ -262,19 +220,7 @@ def running(stage: Stage) -> bool:
 
 
 def _run_data(job: DataJob) -> dict:
-    from g2p.data.corpus import CorpusConfig, build_corpus
-    from g2p.data.episodes import find_split
-    from g2p.data.generate import build_dataset, spec_for
-
-    if job.embedded:
-        build_dataset(spec_for(job.dataset, job.scale), job.root, progress=False)
-    elif not Path(job.root).exists():
-        raise FileNotFoundError(f"dataset {job.dataset}: {job.root} does not exist; put the published episode files "
-                                f"there or set dataset.root=... (see conf/dataset/{job.dataset}.yaml)")
-    summary = build_corpus(find_split(Path(job.root), "train", job.role), job.scenes, job.corpus,
-                           CorpusConfig(backend=job.sim), progress=False)
-    write_provenance(Path(job.corpus).parent.parent, "data", job,
-                     corpus=json.loads((Path(job.corpus) / "corpus.json").read_text()))
+    summary = run_data(job)
     return {"episodes": summary.episodes, "samples": summary.samples}
 
 
@@ -381,7 +327,8 @@ def _error(job) -> str | None:
 
 
 def _finish_eval(s: Stage) -> None:
-    from g2p.evaluate import merge, open_split, write_provenance
+    from g2p.evaluate import write_provenance
+    from g2p.records import merge, open_split
 
     c = s.cfg
     split_file, episodes = open_split(c.dataset.root, c.split, c.dataset.role, c.languages)
@@ -409,28 +356,3 @@ class _Inline:
         if self._error is not None:
             raise self._error
         return self._result
-
-
-OUTS = ("data_out", "train_out", "eval_out")
-
-
-def write_manifests(p: Plan, runs: str | Path) -> list[Path]:
-    """``{runs}/experiments/{name}-{scale}.json``: each experiment's rows and their stage folders
-    (what analysis reads), the folders relative to ``runs`` so the manifest moves with it."""
-    paths = []
-    for name, m in p.manifests.items():
-        rows = [{k: os.path.relpath(v, runs) if k in OUTS else v for k, v in r.items()} for r in m["rows"]]
-        path = Path(runs) / "experiments" / f"{name}-{m['scale']}.json"
-        atomic_write(path, lambda f, m={**m, "rows": rows}: f.write_text(json.dumps(m, indent=1)))
-        paths.append(path)
-    return paths
-
-
-def read_manifest(path: str | Path) -> dict:
-    """A manifest with its stage folders made absolute (relative ones are under its ``runs``)."""
-    path = Path(path)
-    runs = path.resolve().parent.parent
-    m = json.loads(path.read_text())
-    m["rows"] = [{k: str(runs / v) if k in OUTS and not Path(v).is_absolute() else v for k, v in r.items()}
-                 for r in m["rows"]]
-    return m

@@ -17,6 +17,7 @@ from g2p.geometry import (
     validate_depths,
     validate_poses,
     visibility,
+    world_to_camera,
 )
 
 
@@ -48,6 +49,25 @@ class Track:
         self.angle = _angles(v.cam)
         self._memo: dict = {}
 
+    @classmethod
+    def from_views(cls, camera: Camera, positions: np.ndarray, headings: np.ndarray, uv: np.ndarray,
+                   visible: np.ndarray, threshold: float = VISIBILITY_THRESHOLD_M) -> "Track":
+        """A track rebuilt from its stored views (a corpus episode's ``uv`` and ``visible``):
+        everything history selection and the overlay read, without the depth frames (so it
+        cannot :meth:`append`)."""
+        p, h = validate_poses(positions, headings)
+        n = p.shape[0]
+        uv, visible = np.asarray(uv, dtype=np.float64), np.asarray(visible, dtype=bool)
+        if uv.shape != (n, n, 2) or visible.shape != (n, n):
+            raise ValueError(f"a track of {n} poses needs uv ({n}, {n}, 2) and visible ({n}, {n}); got {uv.shape} "
+                             f"and {visible.shape}")
+        track = cls.__new__(cls)
+        track.camera, track.threshold, track.positions, track.headings, track.depths = camera, threshold, p, h, None
+        track.uv, track.visible = uv, visible
+        track.angle = _angles(world_to_camera(p, p, h, camera))
+        track._memo = {}
+        return track
+
     def __len__(self) -> int:
         return self.positions.shape[0]
 
@@ -72,6 +92,9 @@ class Track:
 
     def append(self, position: np.ndarray, heading: float, depth: np.ndarray) -> None:
         """Add one step: its frame's view of every waypoint and every frame's view of it."""
+        if self.depths is None:
+            raise ValueError("this track was rebuilt from stored views (Track.from_views) and has no depth frames "
+                             "to grow from; build it from poses and depths to append")
         p, h = validate_poses(np.asarray(position, dtype=np.float64)[None], np.array([heading], dtype=np.float64))
         d = validate_depths(np.asarray(depth)[None], self.camera, 1)
         check_depth_values(d, "depth")

@@ -24,7 +24,7 @@ import os
 import re
 import shutil
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 import hydra
@@ -34,12 +34,12 @@ from transformers import Trainer, TrainerCallback, TrainingArguments
 from transformers.trainer_callback import ExportableState
 
 from g2p.config import TrainConfig, register_configs, stage_key
-from g2p.model.dataset import CorpusDataset, history_option
+from g2p.model.dataset import CorpusDataset
 from g2p.model.inputs import collate
 from g2p.model.losses import goal2pixel_loss
 from g2p.model.tokenizer import digit_token_ids, load_tokenizer
 from g2p.model.vlm import load_model
-from g2p.results import atomic_write, claim_folder
+from g2p.store import atomic_write, claim_folder
 
 log = logging.getLogger(__name__)
 RECORD = "train_record.json"
@@ -130,11 +130,13 @@ def train(cfg: TrainConfig) -> dict:
             write_provenance(cfg, done)
         return done
     s = cfg.train
-    _, overlay = history_option(cfg.history.name)
+    if not 0 <= s.warmup_ratio < 1:  # transformers reads warmup_steps < 1 as a ratio, >= 1 as a step count
+        raise ValueError(f"train.warmup_ratio={s.warmup_ratio} must be a fraction of the steps in [0, 1)")
     tok = load_tokenizer()
-    icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=overlay, directive_embedding=cfg.embedding.directive,
+    icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=cfg.history.overlay,
+                                  directive_embedding=cfg.embedding.directive,
                                   trajectory_embedding=cfg.embedding.trajectory)
-    data = CorpusDataset(cfg.corpus, tok, icfg, cfg.history.name, cfg.max_images)
+    data = CorpusDataset(cfg.corpus, tok, icfg, cfg.history.build(cfg.max_images))
     model = load_model(cfg.model, s.seed)
     model.configure(cfg.model.freeze_vision, cfg.embedding.directive, cfg.embedding.trajectory)
     out.mkdir(parents=True, exist_ok=True)
@@ -147,7 +149,8 @@ def train(cfg: TrainConfig) -> dict:
     args = TrainingArguments(
         output_dir=str(out), run_name=out.name, per_device_train_batch_size=s.batch_size,
         gradient_accumulation_steps=s.grad_accum, learning_rate=cfg.model.lr, lr_scheduler_type="cosine",
-        warmup_steps=s.warmup_ratio, weight_decay=s.weight_decay, optim="adamw_torch", num_train_epochs=s.epochs,
+        warmup_steps=s.warmup_ratio,  # a float in [0, 1): the ratio of the total steps (transformers 5)
+        weight_decay=s.weight_decay, optim="adamw_torch", num_train_epochs=s.epochs,
         max_steps=s.max_steps, logging_steps=s.logging_steps, save_steps=s.save_steps, save_total_limit=s.save_total_limit,
         seed=s.seed, data_seed=s.seed, dataloader_num_workers=s.workers, dataloader_pin_memory=gpu,
         bf16=gpu and cfg.model.dtype == "bfloat16", deepspeed=cfg.model.deepspeed if gpu else None,

@@ -18,7 +18,8 @@ from g2p.canvas import Canvas
 from g2p.config import DatasetConfig, EvalConfig, PolicyConfig
 from g2p.data.episodes import load_split, split_path
 from g2p.data.generate import DatasetSpec, build_dataset, scenes_dir
-from g2p.evaluate import evaluate, shard_ids
+from g2p.evaluate import evaluate
+from g2p.records import shard_ids
 from g2p.geometry import Camera, project, world_to_camera
 from g2p.labels import Action
 from g2p.metrics import episode_metrics
@@ -245,12 +246,12 @@ def test_vlm_policy_drives_episodes_end_to_end(unseen, tmp_path):
 
     load_model(ModelConfig()).save_pretrained(tmp_path / "model")
     cfg = _eval(unseen, tmp_path / "eval", policy="vlm", max_steps=8)
-    cfg.policy.checkpoint = str(tmp_path / "model")
+    cfg.policy.params["checkpoint"] = str(tmp_path / "model")
     summary = evaluate(cfg)
     table = pd.read_parquet(tmp_path / "eval" / "records.parquet")
     assert summary["complete"] and summary["parse_failure_rate"] == 0  # constrained: always parses
     assert (table.steps <= 8).all() and (table.calls > 0).all() and (table.policy_s > 0).all()
-    cfg.policy.checkpoint = str(tmp_path / "nothing")
+    cfg.policy.params["checkpoint"] = str(tmp_path / "nothing")
     cfg.out = str(tmp_path / "eval2")
     with pytest.raises(FileNotFoundError, match="train it first"):
         evaluate(cfg)

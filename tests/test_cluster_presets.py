@@ -57,8 +57,9 @@ def _full_history_corpus(corpus: Path, out: Path) -> Path:
     training sample is then a 1 + 8-image sample."""
     out.mkdir()
     index = pd.read_parquet(corpus / "index.parquet")
-    index[index["hist_fixed_1"].map(len) == 8].reset_index(drop=True).to_parquet(out / "index.parquet")
+    index[index["step"] >= 8].reset_index(drop=True).to_parquet(out / "index.parquet")
     (out / "episodes").symlink_to(corpus / "episodes")
+    (out / "corpus.json").symlink_to(corpus / "corpus.json")
     return out
 
 
@@ -69,9 +70,9 @@ def _preset(preset: str, *overrides: str):
 
 
 def _nine_image_sample(cfg, tok):
-    icfg = cfg.model.input_config(paradigm="pixel", overlay=True)  # fixed_1 draws the trajectory dots
+    icfg = cfg.model.input_config(paradigm="pixel", overlay=cfg.history.overlay)  # fixed_1 draws the dots
     assert icfg.tokens_per_image == 256  # (448 / 14 / 2)^2: pixel shuffle 0.5
-    data = CorpusDataset(cfg.corpus, tok, icfg, cfg.history.name, cfg.max_images)
+    data = CorpusDataset(cfg.corpus, tok, icfg, cfg.history.build(cfg.max_images))
     sample = data[0]
     assert sample.pixel_values.shape == (9, 3, 448, 448)  # the current canvas + 8 history images
     flags = sample.image_flags.reshape(-1, 2)

@@ -11,15 +11,18 @@ import pandas as pd
 import pytest
 
 from g2p.canvas import Region, parse_coordinate
-from g2p.data.corpus import CorpusConfig, build_corpus, load_frames
+from g2p.data.corpus import CorpusConfig, build_corpus, corpus_camera, episode_track, load_frames
 from g2p.data.episodes import EpisodeFormatError, load_split, split_path, write_split
 from g2p.geometry import heading_to_quaternion, quaternion_to_heading
 from g2p.data.generate import DatasetSpec, build_dataset, scenes_dir
 from tests.conftest import SMALL
 from g2p.data.rollout import oracle_rollout
-from g2p.labels import Action
+from g2p.labels import Action, LabelConfig
 from g2p.paradigms import target_strings
+from g2p.history import build_history
 from g2p.sim import make_simulator
+from g2p.sim.protocol import SimConfig
+from g2p.track import Track
 from g2p.sim.habitat import BackendUnavailable
 
 def test_same_spec_same_bytes(r2r, tmp_path):  # also: two worker processes give the bytes of one
@@ -156,10 +159,53 @@ def test_corpus_samples_match_the_rollouts(r2r, corpus):
     for _, row in index.iterrows():
         assert tuple(parse_coordinate(row.target_pixel)) == (row.u, row.v)
         assert row.action == es.gt[row.episode_id].actions[row.step]
-        for h in ("fixed_1", "fixed_5", "uniform", "multi_frequency", "vikeymem"):
-            idx = np.asarray(row[f"hist_{h}"])
-            assert len(idx) <= 8 and np.all(idx < row.step) and np.all(np.diff(idx) < 0)  # past frames, latest first
     assert index.groupby("episode_id")["region"].last().eq(Region.STOP).all()  # every rollout ends at the goal
+
+
+def test_a_corpus_episode_rebuilds_the_rollouts_track(r2r, corpus):
+    """History strategies read a corpus episode's track rebuilt from its stored views: the
+    same views, angles and selections as the track of the rollout itself."""
+    e = load_split(split_path(r2r, "train")).episodes[2]
+    roll = oracle_rollout(make_simulator("embedded", e.scene_id, scenes_dir(r2r)), e, observe=True)
+    live = Track(SimConfig().camera, roll.locations, roll.headings, roll.depth)
+    with np.load(corpus.root / "episodes" / f"{e.episode_id}.npz") as z:
+        stored = episode_track(z, corpus_camera(corpus.root))
+    np.testing.assert_array_equal(stored.visible, live.visible)
+    np.testing.assert_allclose(stored.angle, live.angle, atol=1e-9)
+    np.testing.assert_allclose(stored.uv, live.uv, atol=1e-3)
+    for name, params in (("fixed_interval", {"interval": 5}), ("uniform", {}), ("multi_frequency", {}), ("vikeymem", {})):
+        s = build_history(name, max_images=8, **params)
+        for t in range(len(live)):
+            idx = s.select(stored, t)
+            assert idx.tolist() == s.select(live, t).tolist()
+            assert len(idx) <= 8 and np.all(idx < t) and np.all(np.diff(idx) < 0)  # past frames, latest first
+    with pytest.raises(ValueError, match="no depth frames"):
+        stored.append(roll.locations[0], 0.0, roll.depth[0])
+
+
+def test_training_samples_select_the_frames_evaluation_selects(corpus):
+    """A ``max_images`` below 8 trains on the frames the agent is given at evaluation. For
+    uniform and multi_frequency, ``select(max_images=k)`` is not ``select(max_images=8)[:k]``:
+    cutting the corpus's 8-frame selection (as training once did) trains on other frames."""
+    from g2p.history import HistoryConfig
+    from g2p.model.dataset import CorpusDataset
+    from g2p.model.tokenizer import load_tokenizer
+    from g2p.model.vlm import ModelConfig
+
+    data = CorpusDataset(corpus.root, load_tokenizer(), ModelConfig().input_config(),
+                         HistoryConfig("uniform", "uniform").build(max_images=3))
+    with np.load(corpus.root / "episodes" / f"{data.table.episode_id[0]}.npz") as z:
+        track = episode_track(z, corpus_camera(corpus.root))
+    uniform3, uniform8 = build_history("uniform", max_images=3), build_history("uniform", max_images=8)
+    rows = np.flatnonzero(data.table.episode_id == data.table.episode_id[0])
+    differs = 0
+    for i in rows:
+        t = int(data.table.step[i])
+        assert data.history(i).tolist() == uniform3.select(track, t).tolist()
+        differs += uniform3.select(track, t).tolist() != uniform8.select(track, t)[:3].tolist()
+    assert differs > 0  # the old truncation would have trained on different frames
+    assert build_history("uniform", max_images=3).select(track, 20).tolist() == [19, 10, 0]  # hand-checked
+    assert build_history("uniform", max_images=8).select(track, 20)[:3].tolist() == [19, 16, 14]
 
 
 def test_corpus_frames_are_the_simulator_frames(r2r, corpus):
@@ -173,7 +219,7 @@ def test_corpus_frames_are_the_simulator_frames(r2r, corpus):
 def test_corpus_stats_invariants(corpus):
     s = corpus.stats
     assert sum(s["share"].values()) == pytest.approx(1.0)
-    assert s["images_per_sample"]["none"] == 0 and 0 < s["images_per_sample"]["vikeymem"] <= 8
+    assert 0 < s["vikeymem_keyframes_per_episode"] <= s["steps_per_episode"]
     assert s["vikeymem_keyframes_per_100_steps"] == pytest.approx(
         100 * s["vikeymem_keyframes_per_episode"] / s["steps_per_episode"])
 
@@ -189,7 +235,7 @@ def test_corpus_resumes_without_duplicates_and_refuses_other_inputs(r2r, corpus,
     assert again.built_now == 1 and not list((out / "episodes").glob(".*"))
     pd.testing.assert_frame_equal(pd.read_parquet(out / "index.parquet"), before)
     with pytest.raises(ValueError, match="different fingerprint"):
-        build_corpus(split_path(r2r, "train"), scenes_dir(r2r), out, CorpusConfig(max_images=3), progress=False)
+        build_corpus(split_path(r2r, "train"), scenes_dir(r2r), out, CorpusConfig(label=LabelConfig(turn_lookahead=3)), progress=False)
 
 
 def test_gt_pixel_counts_and_clipping():

@@ -34,6 +34,19 @@ def test_data_only_experiments_run_and_report_with_provenance(tmp_path):
     assert "data/embedded_r2r/smoke" in index  # which runs made them
 
 
+def test_the_data_command_builds_the_sweeps_data_stage_with_the_sim_group(tmp_path):
+    tiny = [f"scale.data.{k}=1" for k in ("train_scenes", "episodes_per_scene", "val_seen_episodes", "unseen_scenes",
+                                          "unseen_episodes_per_scene")]
+    out = subprocess.run([sys.executable, "-m", "g2p.data", "datasets=[embedded_r2r]", f"runs={tmp_path}",
+                          "sim.turn_deg=30", "progress=false", *tiny], cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    root = tmp_path / "data" / "embedded_r2r" / "smoke"
+    assert json.loads((root / "dataset.json").read_text())["episodes"] == {"train": 1, "val_seen": 1, "val_unseen": 1}
+    corpus = json.loads((root / "corpus" / "train" / "corpus.json").read_text())
+    assert corpus["config"]["sim"]["turn_deg"] == 30.0 and "1 episodes" in out.stdout
+    assert json.loads((root / "provenance.json").read_text())["config"]["sim"]["turn_deg"] == 30.0
+
+
 def test_bench_prints_name_value_unit_and_writes_json(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(bench_run, "OUT", tmp_path / "bench.json")
     assert bench_run.main(["bench_labels"]) == 0

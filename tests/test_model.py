@@ -19,6 +19,7 @@ from safetensors.torch import load_file
 from transformers import InternVLForConditionalGeneration
 
 from g2p.canvas import Canvas
+from g2p.history import build_history
 from g2p.model.dataset import CorpusDataset
 from g2p.model.decode import OutputGrammar, greedy
 from g2p.model.inputs import (DIRECTIVE, IGNORE, TRAJECTORY, InputConfig, collate, encode, load_template, preprocess,
@@ -267,14 +268,14 @@ def test_tiny_model_overfits_and_generates_the_exact_strings(tok, corpus):
 
 
 def test_dataset_sample_matches_the_corpus(tok, corpus):
-    for history, overlay in (("vikeymem", True), ("vikeymem_no_overlay", False), ("uniform", True)):
+    for strategy, overlay in (("vikeymem", True), ("vikeymem", False), ("uniform", True)):
         cfg = ModelConfig().input_config(overlay=overlay)
-        data = CorpusDataset(corpus.root, tok, cfg, history=history, max_images=3)
+        data = CorpusDataset(corpus.root, tok, cfg, build_history(strategy, max_images=3))
         dots = [sum(map(len, data.dots(j))) for j in range(len(data))]
         i = int(np.argmax(dots))  # the row with the most trajectory dots on its history frames
         assert dots[i] > 0
         e = data[i]
-        assert e.n_images == 1 + min(3, len(data.table[data.column][i]))
+        assert e.n_images == 1 + len(data.history(i)) and 0 < len(data.history(i)) <= 3
         assert tok.decode(e.labels[e.labels != IGNORE]) == data.table["target_pixel"][i] + "<|im_end|>"
         assert e.image_flags[1:, :, TRAJECTORY].any() == overlay
 
@@ -314,6 +315,21 @@ def test_config_typos_fail_at_composition():
             compose("train", overrides=["model=tny"])
         with pytest.raises(ConfigCompositionException, match="lr"):
             compose("train", overrides=["train.lr=3"])
+
+
+def test_warmup_is_a_ratio_of_the_steps(tmp_path):
+    """train.warmup_ratio goes to transformers as a ratio (< 1), never as a step count."""
+    from transformers import TrainingArguments
+
+    from g2p.config import TrainConfig
+    from g2p.train import train
+
+    args = TrainingArguments(output_dir=str(tmp_path), warmup_steps=TrainConfig().train.warmup_ratio, report_to="none")
+    assert args.get_warmup_steps(1000) == 30  # 3 % of 1,000 steps (App. B)
+    cfg = TrainConfig(out=str(tmp_path / "t"))
+    cfg.train.warmup_ratio = 1.0  # would be read as one warm-up step
+    with pytest.raises(ValueError, match=r"train.warmup_ratio=1.0 must be a fraction"):
+        train(cfg)
 
 
 def _train_cmd(corpus, out, **over):

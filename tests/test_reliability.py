@@ -14,7 +14,7 @@ from g2p.sweep import make_executor
 ROOT = Path(__file__).resolve().parent.parent
 WRITER = """
 import json, sys
-from g2p.results import atomic_write
+from g2p.store import atomic_write
 path = sys.argv[1]
 for i in range(10**6):
     atomic_write(path, lambda p: p.write_text(json.dumps({"i": i, "pad": "x" * 3_000_000})))

@@ -10,7 +10,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from experiments import CATALOGUE, load
+from experiments import CATALOGUE
+from g2p.experiment import load_experiment, read_manifest, write_manifests
 from g2p import sweep
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -45,7 +46,7 @@ def test_plan_builds_shared_stages_once(tmp_path):
     assert train.out.endswith(f"tiny-pixel-vikeymem-full-both-{train.key[:8]}") and train.needs == (p.stages[
         train.needs[0]].key,)
     ev = p.stages[horizon[0]["eval"]]
-    assert ev.cfg.policy.checkpoint == f"{train.out}/model" and ev.needs == (train.needs[0], train.key)
+    assert ev.cfg.policy.params["checkpoint"] == f"{train.out}/model" and ev.needs == (train.needs[0], train.key)
     # seeds replicate every stage after the data; seed 0 is the default run itself
     seeded = sweep.plan([next(e for e in CATALOGUE if e.name == "horizon")], "smoke", str(tmp_path), seeds=(0, 1))
     kinds = [s.kind for s in seeded.stages.values()]
@@ -54,6 +55,18 @@ def test_plan_builds_shared_stages_once(tmp_path):
     # the key ignores where runs/ is
     assert sweep.plan(list(CATALOGUE[:1]), "smoke", str(tmp_path / "elsewhere")).manifests["table1_main"]["rows"][0][
         "train"] == p.manifests["table1_main"]["rows"][0]["train"]
+
+
+def test_the_data_stage_reads_the_scale_sizes_and_the_sim_group(tmp_path):
+    horizon = [next(e for e in CATALOGUE if e.name == "horizon")]
+    plain = sweep.plan(horizon, "smoke", str(tmp_path), datasets=("embedded_r2r",))
+    turned = sweep.plan(horizon, "smoke", str(tmp_path), ["sim.turn_deg=30", "scale.data.train_scenes=5"],
+                        datasets=("embedded_r2r",))
+    (before,), (after,) = ([s for s in p.stages.values() if s.kind == "data"] for p in (plain, turned))
+    assert before.cfg.sim.turn_deg == 15.0 and before.cfg.sizes.train_scenes == 3  # conf/scale/smoke.yaml
+    assert after.cfg.sim.turn_deg == 30.0 and after.cfg.sizes.train_scenes == 5 and after.key != before.key
+    cpu = sweep.plan(horizon, "cpu", str(tmp_path), datasets=("embedded_r2r",))
+    assert next(s for s in cpu.stages.values() if s.kind == "data").cfg.sizes.episodes_per_scene == 20
 
 
 def test_bad_values_fail_at_composition_naming_them(tmp_path):
@@ -67,7 +80,7 @@ def test_bad_values_fail_at_composition_naming_them(tmp_path):
     assert unknown.returncode != 0 and "unknown experiment(s) ['table9']" in unknown.stderr
     (tmp_path / "x.yaml").write_text("artefact: a\nrow: {}\n")
     with pytest.raises(ValueError, match=r"unknown key\(s\) \['row'\]"):
-        load(tmp_path / "x.yaml")
+        load_experiment(tmp_path / "x.yaml")
 
 
 def _sweep(runs: Path, reports: Path, **popen):
@@ -130,7 +143,7 @@ def test_status_rebuilt_from_disk_and_resume_relaunches_only_the_failed(tmp_path
     blocker = Path(train.out) / "train.json"  # another configuration's claim: this training fails
     blocker.parent.mkdir(parents=True)
     blocker.write_text(json.dumps({"config_hash": "0" * 16, "config": {}}))
-    sweep.write_manifests(p, runs)
+    write_manifests(p.manifests, runs)
     out = sweep.run(p, None, parallel=1, progress=False)
     assert list(out.failed) == [train.key] and len(out.blocked) == 5 and len(out.ran) == 1
     states = {s.label: s for s in status(runs)}
@@ -144,6 +157,6 @@ def test_status_rebuilt_from_disk_and_resume_relaunches_only_the_failed(tmp_path
     assert {s.state for s in status(runs)} == {"complete"} and to_resume(runs) == []
     stored = json.loads((runs / "experiments" / "horizon-smoke.json").read_text())["rows"][0]
     assert not Path(stored["eval_out"]).is_absolute()  # the manifest moves with runs/
-    read = sweep.read_manifest(runs / "experiments" / "horizon-smoke.json")["rows"][0]
+    read = read_manifest(runs / "experiments" / "horizon-smoke.json")["rows"][0]
     assert Path(read["eval_out"], "summary.json").exists() and read["eval"] == stored["eval"]
     assert not list(Path(train.out).glob("jobs/*.failed.json"))  # the success cleared the failure record

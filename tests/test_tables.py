@@ -8,6 +8,8 @@ import pandas as pd
 import pytest
 
 from analysis import tables
+from experiments import CATALOGUE
+from g2p.experiment import manifest, read_manifest, write_manifests
 
 GOLDEN = Path(__file__).resolve().parent / "golden"
 ROWS = {  # row -> dataset -> per-episode (success, spl, ne, oracle_success, ndtw)
@@ -39,7 +41,13 @@ def write_eval(out: Path, episodes: list[tuple], complete: bool = True, provenan
         (out / "provenance.json").write_text(json.dumps(provenance))
 
 
-def write_runs(runs: Path, rows=ROWS, incomplete: tuple = (), experiment="table3b_components", report="table3b",
+def write_manifest(runs: Path, experiment: str, rows: list[dict], scale: str = "smoke") -> None:
+    """The manifest the sweep would write for ``experiment`` (its experiments/*.yaml) and these rows."""
+    exp = next(e for e in CATALOGUE if e.name == experiment)
+    write_manifests({experiment: manifest(exp, scale, [], [], [0], rows)}, runs)
+
+
+def write_runs(runs: Path, rows=ROWS, incomplete: tuple = (), experiment="table3b_components",
                provenance=lambda row, dataset: None) -> None:
     manifest = []
     for row, by_dataset in rows.items():
@@ -51,15 +59,13 @@ def write_runs(runs: Path, rows=ROWS, incomplete: tuple = (), experiment="table3
             (tr / "train_record.json").write_text(json.dumps({"device_hours": 0.25}))
             manifest.append({"dataset": dataset, "row": row, "model": "tiny", "train": "t", "train_out": str(tr),
                              "eval": "e", "eval_out": str(ev)})
-    (runs / "experiments").mkdir(parents=True)
-    (runs / "experiments" / f"{experiment}-smoke.json").write_text(json.dumps(
-        {"experiment": experiment, "scale": "smoke", "report": report, "rows": manifest}))
+    write_manifest(runs, experiment, manifest)
 
 
-def _table(runs: Path, name: str = "table3b", **kw) -> tables.Table:
-    spec = tables.SPECS[name]
-    episodes, rows = tables.load(runs, spec.experiment, "smoke")
-    return tables.build(spec, episodes, rows, tables.paper_numbers(), "smoke", **kw)
+def _table(runs: Path, experiment: str = "table3b_components", **kw) -> tables.Table:
+    m = read_manifest(runs / "experiments" / f"{experiment}-smoke.json")
+    episodes, rows = tables.load(m)
+    return tables.build(m["exp"], episodes, rows, tables.paper_numbers(), "smoke", **kw)
 
 
 def test_cells_marks_and_significance(tmp_path):
@@ -140,7 +146,7 @@ def test_rows_differing_in_turn_angle_are_refused_unless_asked_and_then_marked(t
 
 def test_unreachable_goal_gives_finite_values_and_a_visible_count(tmp_path):
     rows = {"t5": {"embedded_r2r": [(1, 0.9, 1.0, 1, 0.8), (0, 0.0, float("inf"), 0, 0.0), (1, 0.5, 2.0, 1, 0.6)]}}
-    write_runs(tmp_path, rows, experiment="horizon", report="horizon")
+    write_runs(tmp_path, rows, experiment="horizon")
     t = _table(tmp_path, "horizon")
     ours = t.blocks[1][1][2]  # t=5
     assert ours.label == "t=5 [tiny]"
@@ -159,9 +165,7 @@ def test_seeds_pool_into_mean_and_ci_and_a_best_of_n_row_says_so(tmp_path):
         write_eval(ev, [(s, 0.5 * s, 1.0, s, 0.5) for s in successes])
         manifest.append({"dataset": "embedded_r2r", "row": "full", "model": "tiny", "seed": seed,
                          "train_out": str(tmp_path / "train"), "eval_out": str(ev)})
-    (tmp_path / "experiments").mkdir()
-    (tmp_path / "experiments" / "table3b_components-smoke.json").write_text(json.dumps(
-        {"experiment": "table3b_components", "scale": "smoke", "report": "table3b", "rows": manifest}))
+    write_manifest(tmp_path, "table3b_components", manifest)
     mean = _table(tmp_path).blocks[1][1][0]
     assert mean.label == "Full Model [tiny, 3 seeds]" and mean.cells[0].value == pytest.approx(50.0)
     lo, hi = mean.cells[0].ci

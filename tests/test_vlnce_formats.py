@@ -7,7 +7,7 @@ import pytest
 
 from g2p.data.episodes import (EpisodeFormatError, GroundTruth, build_vocab, encode, load_split, read_vocab,
                                vocab_dict, write_split)
-from g2p.evaluate import open_split, required_episodes
+from g2p.records import open_split, required_episodes
 from g2p.sim import scene_path
 from tests.vlnce_files import (R2R_CE_EPISODE, R2R_GT, R2R_WORDS, RXR_CE_EPISODE, RXR_GT, r2r_split, read_gz,
                                rxr_split, same_json)

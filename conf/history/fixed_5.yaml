@@ -1,2 +1,5 @@
-# Table 3a history strategy (g2p/history/, g2p/model/dataset.py)
+# Table 3a: Fixed-Interval (5-step) (g2p/history/)
 name: fixed_5
+strategy: fixed_interval
+params: {interval: 5}
+overlay: true

@@ -1,2 +1,5 @@
-# Table 3a history strategy (g2p/history/, g2p/model/dataset.py)
+# Table 3a: Different Frequency (4 recent frames + sparse older ones) (g2p/history/)
 name: multi_frequency
+strategy: multi_frequency
+params: {recent: 4}
+overlay: true

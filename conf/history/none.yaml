@@ -1,2 +1,5 @@
-# Table 3a history strategy (g2p/history/, g2p/model/dataset.py)
+# Table 3a: w/o History Images (g2p/history/)
 name: none
+strategy: none
+params: {}
+overlay: true

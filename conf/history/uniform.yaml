@@ -1,2 +1,5 @@
-# Table 3a history strategy (g2p/history/, g2p/model/dataset.py)
+# Table 3a: Uniform History (g2p/history/)
 name: uniform
+strategy: uniform
+params: {}
+overlay: true

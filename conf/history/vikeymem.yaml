@@ -1,2 +1,5 @@
-# Table 3a history strategy (g2p/history/, g2p/model/dataset.py)
+# Table 3a: ViKeyMem, the full model (App. D, Algorithm 1) (g2p/history/)
 name: vikeymem
+strategy: vikeymem
+params: {}
+overlay: true

@@ -1,2 +1,5 @@
-# Table 3a history strategy (g2p/history/, g2p/model/dataset.py)
+# Table 3a: w/o Trajectory Overlay (ViKeyMem's frames, no dots) (g2p/history/)
 name: vikeymem_no_overlay
+strategy: vikeymem
+params: {}
+overlay: false

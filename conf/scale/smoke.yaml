@@ -1,6 +1,8 @@
 # Minutes on a laptop: the pipeline end to end, numbers not meaningful (8 training steps,
 # episodes cut off after 40 actions).
 name: smoke
+# embedded datasets (g2p/data/generate.py Sizes): scenes and episodes per split
+data: {train_scenes: 3, episodes_per_scene: 4, val_seen_episodes: 6, unseen_scenes: 2, unseen_episodes_per_scene: 4}
 train_max_steps: 8
 eval_max_steps: 40
 eval_shards: 1

@@ -1,45 +1,43 @@
-"""``python -m g2p.data [--scale S] [--datasets ...] [--out DIR] [--workers N]``
+"""``python -m g2p.data [datasets=[...]] [scale=S] [sim=...] [workers=N]`` (Hydra)
 
-Builds the embedded benchmark datasets (R2R-CE / RxR-CE format) and their training corpora
-at a scale, resuming whatever is already built, and prints the corpus statistics the paper
-reports. Layout: ``{out}/{dataset}/{scale}/`` (scenes, splits) and ``.../corpus/train/``.
+Builds each dataset's data stage exactly as the sweep does (:mod:`g2p.data.stage`): the
+embedded benchmark datasets (R2R-CE / RxR-CE format) generated at the scale's sizes
+(``scale.data``) and their training corpora, resuming whatever is already built, then prints
+the corpus statistics the paper reports. Layout: ``{runs}/data/{dataset}/{scale}/`` (scenes,
+splits) and ``.../corpus/train/``. Published datasets (``r2r_ce``, ``rxr_ce``) get their
+corpus built from the files on disk.
 """
 from __future__ import annotations
 
-import argparse
-import json
-import os
-from pathlib import Path
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import OmegaConf
 
-from g2p.data.corpus import CorpusConfig, build_corpus, format_stats
-from g2p.data.episodes import split_path
-from g2p.data.generate import SCALES, SPLITS, build_dataset, scenes_dir, spec_for
+from g2p.config import DataConfig, register_configs
+from g2p.data.corpus import format_stats
+from g2p.data.stage import compose_data_job, run_data
 
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scale", default="smoke", choices=sorted(SCALES))
-    ap.add_argument("--datasets", nargs="+", default=["embedded_r2r", "embedded_rxr"],
-                    choices=["embedded_r2r", "embedded_rxr"])
-    ap.add_argument("--out", type=Path, default=Path("runs/data"))
-    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    args = ap.parse_args(argv)
-    for name in args.datasets:
-        spec = spec_for(name, args.scale)
-        root = build_dataset(spec, args.out / name / args.scale, workers=args.workers)
-        role = None if spec.style == "r2r" else "guide"
-        print(f"{name} ({args.scale}) at {root}: " + ", ".join(
-            f"{s} {_count(root, s)}" for s in SPLITS))
-        summary = build_corpus(split_path(root, "train", role), scenes_dir(root), root / "corpus" / "train",
-                               CorpusConfig(workers=args.workers))
-        print(f"corpus {summary.root}: built {summary.built_now} episodes now "
-              f"({summary.samples_per_s:.0f} samples/s)\n" + format_stats(summary.stats))
-    return 0
+OWN = ("datasets", "workers", "progress")  # this command's own keys; every other override goes to the stage
 
 
-def _count(root: Path, split: str) -> int:
-    return json.loads((root / "dataset.json").read_text())["episodes"][split]
+def stage_overrides(task: list[str]) -> list[str]:
+    """The command line's overrides that configure a data stage (all but this command's own)."""
+    return [o for o in task if o.lstrip("+~").split("=", 1)[0] not in OWN]
+
+
+register_configs()
+
+
+@hydra.main(config_path="../../conf", config_name="data", version_base="1.3")
+def main(raw) -> None:
+    cfg: DataConfig = OmegaConf.to_object(raw)
+    common = stage_overrides(list(HydraConfig.get().overrides.task))
+    for name in cfg.datasets:
+        job = compose_data_job(name, common)
+        summary = run_data(job, workers=cfg.workers, progress=cfg.progress)
+        print(f"{name} ({cfg.scale.name}) at {job.root}; corpus {summary.root}: built {summary.built_now} episodes "
+              f"now ({summary.samples_per_s:.0f} samples/s)\n" + format_stats(summary.stats))
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    main()

@@ -11,10 +11,12 @@ Layout of a corpus directory::
     stats.json                the statistics the paper reports (printed by ``build_corpus``)
 
 A sample row holds the step's targets for every paradigm (GT pixel with its region,
-waypoint and continuous RGB pixel ``rgb_x, rgb_y``, next action, next four actions, the action-pixel strings), the history frame
-indices of every Table 3a strategy (latest first), the uncapped ViKeyMem keyframe count so
-far, and the Euclidean distance to the goal. The frames of a sample's history are
-``episodes/{id}.npz`` frames at those indices; the blue dots on history frame k at step t
+waypoint and continuous RGB pixel ``rgb_x, rgb_y``, next action, next four actions, the
+action-pixel strings), the uncapped ViKeyMem keyframe count so far (the paper's statistic),
+and the Euclidean distance to the goal. History frames are not stored per strategy: an
+episode's poses and views are what every strategy reads, so :func:`episode_track` rebuilds
+its :class:`~g2p.track.Track` and the configured strategy selects from it, in training as at
+evaluation (:class:`g2p.history.HistoryConfig`). The blue dots on history frame k at step t
 are ``uv[k, :t + 1][visible[k, :t + 1]]`` (:mod:`g2p.history.overlay`).
 
 Building is parallel over episodes (a process pool) and resumable: an episode's files are
@@ -38,25 +40,17 @@ from tqdm import tqdm
 from g2p.canvas import Canvas, Region
 from g2p.data.episodes import Episode, load_split
 from g2p.data.rollout import RolloutConfig, oracle_rollout
-from g2p.history import build_history
+from g2p.geometry import Camera
 from g2p.history.vikeymem import ViKeyMem
 from g2p.labels import LabelConfig, action_targets, pixel_targets
 from g2p.paradigms import target_strings
 from g2p.provenance import sha256_file
-from g2p.results import atomic_write, config_hash, stale_temps
+from g2p.store import atomic_write, config_hash, stale_temps
 from g2p.sim import SceneSimulators
 from g2p.sim.protocol import SimConfig
 from g2p.track import Track
 
-# Table 3a's rows and the frames they select (vikeymem_no_overlay uses vikeymem's frames)
-HISTORIES = {
-    "none": ("none", {}),
-    "fixed_1": ("fixed_interval", {"interval": 1}),
-    "fixed_5": ("fixed_interval", {"interval": 5}),
-    "uniform": ("uniform", {}),
-    "multi_frequency": ("multi_frequency", {}),
-    "vikeymem": ("vikeymem", {}),
-}
+FORMAT = 2  # 2: no per-strategy history columns (tracks rebuilt from the stored views)
 
 
 @dataclass(frozen=True)
@@ -66,7 +60,7 @@ class CorpusConfig:
     rollout: RolloutConfig = field(default_factory=RolloutConfig)
     label: LabelConfig = field(default_factory=LabelConfig)
     canvas: Canvas = field(default_factory=Canvas)
-    max_images: int = 8
+    format: int = FORMAT
     workers: int = 1
 
     def fingerprint(self) -> str:
@@ -119,7 +113,7 @@ def build_corpus(episodes_file: str | Path, scenes_dir: str | Path, out: str | P
 
 
 def corpus_stats(index: pd.DataFrame, stop_radius: float, blind_distance: float) -> dict:
-    """Keyframes per 100 steps / per episode (ViKeyMem), images per sample per strategy, target shares."""
+    """Keyframes per 100 steps / per episode (ViKeyMem), target shares."""
     steps = index.groupby("episode_id").size()
     keys = index.groupby("episode_id")["vikeymem_keyframes"].max()
     region = index["region"].to_numpy()
@@ -131,7 +125,6 @@ def corpus_stats(index: pd.DataFrame, stop_radius: float, blind_distance: float)
         "steps_per_episode": float(steps.mean()),
         "vikeymem_keyframes_per_episode": float(keys.mean()),
         "vikeymem_keyframes_per_100_steps": float(100 * keys.sum() / steps.sum()),
-        "images_per_sample": {h: float(index[f"hist_{h}"].map(len).mean()) for h in HISTORIES},
         "share": {"forward": float(np.mean(region == Region.RGB)), "turn": float(np.mean(turn)),
                   "stop": float(np.mean(region == Region.STOP))},
         "blind_band_turns": int(np.sum(turn & (d >= stop_radius) & (d < blind_distance))),
@@ -139,12 +132,10 @@ def corpus_stats(index: pd.DataFrame, stop_radius: float, blind_distance: float)
 
 
 def format_stats(stats: dict) -> str:
-    imgs = ", ".join(f"{k} {v:.2f}" for k, v in stats["images_per_sample"].items())
     s = stats["share"]
     return (f"{stats['episodes']} episodes, {stats['samples']} samples ({stats['steps_per_episode']:.1f} steps/episode)\n"
             f"ViKeyMem keyframes: {stats['vikeymem_keyframes_per_100_steps']:.2f} per 100 steps, "
             f"{stats['vikeymem_keyframes_per_episode']:.2f} per episode (paper: 4-5 per 100 steps, 3-4 per R2R episode)\n"
-            f"images per sample: {imgs}\n"
             f"targets: forward {s['forward']:.1%}, turn {s['turn']:.1%}, stop {s['stop']:.1%}; "
             f"turns in the blind band before the goal: {stats['blind_band_turns']}")
 
@@ -166,9 +157,7 @@ def _build_episode(e: Episode, scenes_dir: str | Path, out: Path, config: Corpus
     nxt = action_targets(roll.actions, 4)
     strings = target_strings(px.region, px.coord, nxt)
     n = len(track)
-    history = {h: build_history(name, **({"max_images": config.max_images} if name != "none" else {}), **params)
-               for h, (name, params) in HISTORIES.items()}
-    vk = ViKeyMem(max_images=config.max_images)
+    vk = ViKeyMem()
     rows = {
         "episode_id": [e.episode_id] * n, "scene_id": [e.scene_id] * n, "step": np.arange(n, dtype=np.int32),
         "instruction": [e.instruction.text] * n,
@@ -177,7 +166,6 @@ def _build_episode(e: Episode, scenes_dir: str | Path, out: Path, config: Corpus
         "rgb_y": px.rgb_xy[:, 1].astype(np.float32), "action": nxt[:, 0].astype(np.int8),
         "actions4": [r.astype(np.int8) for r in nxt],
         **{f"target_{k}": v for k, v in strings.items()},
-        **{f"hist_{h}": [s.select(track, t).astype(np.int32) for t in range(n)] for h, s in history.items()},
         "vikeymem_keyframes": np.array([len(vk.keyframes(track, t)) for t in range(n)], dtype=np.int32),
         "dist_to_goal": np.linalg.norm(roll.locations - e.goal, axis=1).astype(np.float32),
     }
@@ -190,6 +178,19 @@ def _build_episode(e: Episode, scenes_dir: str | Path, out: Path, config: Corpus
                                     uv=track.uv.astype(np.float32), visible=track.visible))
     atomic_write(_parquet(out, e.episode_id), lambda p: pd.DataFrame(rows).to_parquet(p, index=False))
     return n
+
+
+def corpus_camera(root: str | Path) -> Camera:
+    """The camera a corpus was rendered with (its ``corpus.json``)."""
+    manifest = Path(root) / "corpus.json"
+    if not manifest.exists():
+        raise FileNotFoundError(f"{manifest} is missing: {root} is not a corpus (python -m g2p.data builds one)")
+    return Camera(**json.loads(manifest.read_text())["config"]["sim"]["camera"])
+
+
+def episode_track(arrays, camera: Camera) -> Track:
+    """The :class:`~g2p.track.Track` of a corpus episode from its ``npz`` arrays (poses and views)."""
+    return Track.from_views(camera, arrays["positions"], arrays["headings"], arrays["uv"], arrays["visible"])
 
 
 def load_frames(npz: str | Path, steps) -> np.ndarray:

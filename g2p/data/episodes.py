@@ -39,9 +39,9 @@ from typing import Any
 import numpy as np
 
 from g2p.geometry import quaternion_to_heading
-from g2p.results import atomic_write
+from g2p.metrics import SUCCESS_DISTANCE_M
+from g2p.store import atomic_write
 
-SUCCESS_RADIUS = 3.0  # VLN-CE goal radius (metres)
 TOKENS_LENGTH = 200  # R2R-CE pads instruction_tokens to 200
 PAD, UNK = "<pad>", "<unk>"  # habitat VocabDict's PAD_TOKEN / UNK_TOKEN
 FORWARD = 1  # habitat action id of move_forward
@@ -378,7 +378,7 @@ def _parse_episode(rec: Any, path: Path, index: int, vocab: list[str] | None) ->
     if not isinstance(goals, list) or not goals or not isinstance(goals[0], dict):
         raise EpisodeFormatError(f"{_where(path, eid, 'goals')} must be a non-empty list of {{position, radius}}")
     goal = _vector(goals[0].get("position"), _where(path, eid, "goals[0].position"))
-    radius = goals[0].get("radius", SUCCESS_RADIUS)
+    radius = goals[0].get("radius", SUCCESS_DISTANCE_M)
     if not isinstance(radius, (int, float)) or not radius > 0:
         raise EpisodeFormatError(f"{_where(path, eid, 'goals[0].radius')} must be a positive number, got {radius!r}")
     ref = need("reference_path")

@@ -14,7 +14,8 @@ Every written episode has been walked by the follower (its gt rollout ends withi
 rollout's goal radius), so every episode is reachable by construction. Same spec -> the
 same bytes: all randomness comes from the spec's seeds.
 
-Scale presets (``SCALES``; counts of scenes / episodes per split):
+How much of it a scale makes is :class:`Sizes`, which ``conf/scale/*.yaml`` carries as
+``scale.data`` (counts of scenes / episodes per split):
 
 =========  ============================  ============================  =====================
 scale      train                         val_seen                      val_unseen
@@ -36,10 +37,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from g2p.data.episodes import SUCCESS_RADIUS, Episode, GroundTruth, Instruction, build_vocab, encode, write_split
+from g2p.data.episodes import Episode, GroundTruth, Instruction, build_vocab, encode, write_split
 from g2p.geometry import heading_to_quaternion
+from g2p.metrics import SUCCESS_DISTANCE_M
 from g2p.data.instructions import describe_path, r2r_instruction, resample, rxr_instruction
-from g2p.results import atomic_write, config_hash
+from g2p.store import atomic_write, config_hash
 from g2p.data.rollout import RolloutConfig, RolloutError, oracle_rollout
 from g2p.sim.embedded.nav import NavGrid
 from g2p.sim.embedded.scene import Scene, generate_scene
@@ -69,16 +71,22 @@ STYLES = {
 }
 
 
-@dataclass(frozen=True)
-class DatasetSpec:
-    name: str = "embedded_r2r"
-    style: str = "r2r"
-    seed: int = 0
+@dataclass
+class Sizes:
+    """How many scenes and episodes an embedded dataset has (``scale.data``; defaults: smoke)."""
+
     train_scenes: int = 3
     unseen_scenes: int = 2
     episodes_per_scene: int = 4
     val_seen_episodes: int = 6
     unseen_episodes_per_scene: int = 4
+
+
+@dataclass
+class DatasetSpec(Sizes):
+    name: str = "embedded_r2r"
+    style: str = "r2r"
+    seed: int = 0
     sim: SimConfig = field(default_factory=SimConfig)
     rollout: RolloutConfig = field(default_factory=RolloutConfig)
     max_attempts: int = 400
@@ -101,22 +109,12 @@ class DatasetSpec:
         return config_hash({"format": FORMAT_VERSION, "spec": self})
 
 
-SCALES = {
-    "smoke": dict(train_scenes=3, episodes_per_scene=4, val_seen_episodes=6, unseen_scenes=2, unseen_episodes_per_scene=4),
-    "cpu": dict(train_scenes=24, episodes_per_scene=20, val_seen_episodes=60, unseen_scenes=8, unseen_episodes_per_scene=20),
-    "paper": dict(train_scenes=200, episodes_per_scene=50, val_seen_episodes=500, unseen_scenes=30,
-                  unseen_episodes_per_scene=60),
-}
-
-
-def spec_for(name: str, scale: str, seed: int = 0) -> DatasetSpec:
-    """The preset spec of ``embedded_r2r`` / ``embedded_rxr`` at a scale."""
-    if scale not in SCALES:
-        raise ValueError(f"unknown scale {scale!r}; choose one of {sorted(SCALES)}")
+def spec_for(name: str, sizes: Sizes | None = None, seed: int = 0, sim: SimConfig | None = None) -> DatasetSpec:
+    """The spec of ``embedded_r2r`` / ``embedded_rxr`` with a scale's ``sizes`` and the sim group's settings."""
     styles = {"embedded_r2r": "r2r", "embedded_rxr": "rxr"}
     if name not in styles:
         raise ValueError(f"unknown embedded dataset {name!r}; choose one of {sorted(styles)}")
-    return DatasetSpec(name=name, style=styles[name], seed=seed, **SCALES[scale])
+    return DatasetSpec(name=name, style=styles[name], seed=seed, sim=sim or SimConfig(), **asdict(sizes or Sizes()))
 
 
 def scenes_dir(root: str | Path) -> Path:
@@ -218,7 +216,7 @@ def _sample_episodes(scene: Scene, spec: DatasetSpec, style: StyleSpec, rng: np.
         episode = Episode(
             episode_id=episode_id, trajectory_id=attempt, scene_id=f"embedded/{scene.scene_id}.npz",
             start_position=start, start_rotation=tuple(heading_to_quaternion(float(rng.uniform(-np.pi, np.pi)))), goal=goal,
-            goal_radius=SUCCESS_RADIUS, reference_path=resample(path, REFERENCE_SPACING),
+            goal_radius=SUCCESS_DISTANCE_M, reference_path=resample(path, REFERENCE_SPACING),
             instruction=Instruction(text, (), extra),
             geodesic_distance=geodesic if r2r else None, info={} if r2r else {"role": "guide"}, int_id=r2r,
         )

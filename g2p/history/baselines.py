@@ -1,7 +1,6 @@
 """The conventional history strategies Goal2Pixel is compared with (Sec. 2, Table 3a).
 
-None of them looks at the images: they are functions of ``t`` alone. Overlay is off by
-default (the paper's baselines feed plain frames).
+None of them looks at the images: they are functions of ``t`` alone.
 """
 from __future__ import annotations
 
@@ -9,14 +8,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from g2p.history import check_budget, check_step, register
+from g2p.history.base import check_budget, check_step, register
 from g2p.track import Track
 
 
 @dataclass(frozen=True)
 class _Budget:
     max_images: int = 8
-    overlay: bool = False
 
     def __post_init__(self) -> None:
         check_budget(self.max_images)
@@ -25,9 +23,7 @@ class _Budget:
 @register("none")
 @dataclass(frozen=True)
 class NoHistory(_Budget):
-    """"w/o History Images": the current observation only."""
-
-    max_images: int = 0
+    """"w/o History Images": the current observation only (whatever the budget)."""
 
     def select(self, track: Track, t: int) -> np.ndarray:
         check_step(track, t)

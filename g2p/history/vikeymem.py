@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from g2p.history import check_budget, check_step, register
+from g2p.history.base import check_budget, check_step, register
 from g2p.track import Track
 
 LOOKAHEADS = ("oracle", "executed")
@@ -44,7 +44,6 @@ class KeyframeFacts:
 @dataclass(frozen=True)
 class ViKeyMem:
     max_images: int = 8
-    overlay: bool = True
     fov_deg: float = 45.0
     same_position_radius: float = 0.1
     lookahead: str = "oracle"

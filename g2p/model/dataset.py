@@ -1,10 +1,13 @@
 """Training samples assembled on the fly from a corpus (:mod:`g2p.data.corpus`).
 
 Item ``i`` of :class:`CorpusDataset` is row ``i`` of the corpus index: the step's RGB frame,
-the history frames the chosen strategy selected (latest first, at most ``max_images``), their
+the history frames the configured strategy selects (latest first, at most its
+``max_images``) from the episode's track (:func:`g2p.data.corpus.episode_track`), their
 trajectory dots ``uv[k, :t + 1][visible[k, :t + 1]]``, and the paradigm's target strings,
-encoded by :func:`g2p.model.inputs.encode`. Episode arrays are read lazily and kept in a small
-per-worker cache, so ``DataLoader`` worker processes share nothing and start fast.
+encoded by :func:`g2p.model.inputs.encode`. The strategy is the object the agent uses at
+evaluation (:meth:`g2p.history.HistoryConfig.build`), so training and evaluation select the
+same frames. Episode arrays (and their tracks) are read lazily and kept in a small per-worker
+cache, so ``DataLoader`` worker processes share nothing and start fast.
 """
 from __future__ import annotations
 
@@ -15,43 +18,25 @@ import numpy as np
 import pandas as pd
 from torch.utils.data import Dataset
 
-from g2p.data.corpus import decode_frame
+from g2p.data.corpus import corpus_camera, decode_frame, episode_track
+from g2p.history import HistoryStrategy, build_history
+from g2p.history.overlay import trajectory_dots
 from g2p.model.inputs import Encoded, InputConfig, encode
-from g2p.paradigms import SELECT_PIXEL
-
-# history option (conf/history) -> (corpus column, overlay drawn)
-HISTORY_OPTIONS = {
-    "none": ("hist_none", True), "fixed_1": ("hist_fixed_1", True), "fixed_5": ("hist_fixed_5", True),
-    "uniform": ("hist_uniform", True), "multi_frequency": ("hist_multi_frequency", True),
-    "vikeymem": ("hist_vikeymem", True), "vikeymem_no_overlay": ("hist_vikeymem", False),
-}
-TARGETS = {
-    "pixel": ("target_pixel",), "one_action": ("target_one_action",), "four_actions": ("target_four_actions",),
-    "action_pixel_par": ("target_action_pixel_par",),
-    "action_pixel_seq": ("target_action_pixel_seq_1", "target_action_pixel_seq_2"),
-}
-
-
-def history_option(name: str) -> tuple[str, bool]:
-    if name not in HISTORY_OPTIONS:
-        raise ValueError(f"unknown history {name!r}; choose one of {', '.join(HISTORY_OPTIONS)}")
-    return HISTORY_OPTIONS[name]
+from g2p.paradigms import SELECT_PIXEL, target_columns
 
 
 class CorpusDataset(Dataset):
-    def __init__(self, corpus: str | Path, tok, cfg: InputConfig, history: str = "vikeymem", max_images: int = 8,
+    def __init__(self, corpus: str | Path, tok, cfg: InputConfig, history: HistoryStrategy | None = None,
                  rows: np.ndarray | None = None, cache_episodes: int = 8) -> None:
         self.root = Path(corpus)
         index = self.root / "index.parquet"
         if not index.exists():
             raise FileNotFoundError(f"{index} is missing: the corpus at {self.root} is not built (or its build was "
                                     f"interrupted); run `python -m g2p.data` to build or resume it")
-        column, overlay = history_option(history)
-        if overlay != cfg.overlay:
-            raise ValueError(f"history={history} draws the overlay={overlay} but InputConfig.overlay={cfg.overlay}")
-        self.column, self.tok, self.cfg, self.max_images = column, tok, cfg, max_images
-        cols = ["episode_id", "step", "instruction", column, *TARGETS[cfg.paradigm]]
-        table = pd.read_parquet(index, columns=cols)
+        self.tok, self.cfg, self.camera = tok, cfg, corpus_camera(self.root)
+        self.strategy = history if history is not None else build_history("vikeymem")
+        self.targets = target_columns(cfg.paradigm)
+        table = pd.read_parquet(index, columns=["episode_id", "step", "instruction", *self.targets])
         self.table = table if rows is None else table.iloc[np.asarray(rows)].reset_index(drop=True)
         self._episodes: OrderedDict[str, dict] = OrderedDict()
         self._cache = cache_episodes
@@ -63,7 +48,7 @@ class CorpusDataset(Dataset):
         return self._answers(self.table.iloc[i])
 
     def history(self, i: int) -> np.ndarray:
-        """History frame indices of sample ``i``, latest first, capped at ``max_images``."""
+        """History frame indices of sample ``i``, latest first (the strategy's ``max_images`` at most)."""
         return self._history(self.table.iloc[i])
 
     def dots(self, i: int) -> list[np.ndarray]:
@@ -79,27 +64,28 @@ class CorpusDataset(Dataset):
         return self._encode(self.table.iloc[i], answers, generate=True)
 
     def _answers(self, row) -> tuple[str, ...]:
-        first, *rest = (row[c] for c in TARGETS[self.cfg.paradigm])
+        first, *rest = (row[c] for c in self.targets)
         return (first, *rest) if first == SELECT_PIXEL else (first,)
 
     def _history(self, row) -> np.ndarray:
-        return np.asarray(row[self.column], dtype=np.int64)[: self.max_images]
+        return self.strategy.select(self._episode(row["episode_id"])["track"], int(row["step"]))
 
-    def _dots(self, row) -> list[np.ndarray]:
-        ep, t = self._episode(row["episode_id"]), int(row["step"])
-        return [ep["uv"][k, : t + 1][ep["visible"][k, : t + 1]] for k in self._history(row)]
+    def _dots(self, row, frames: np.ndarray | None = None) -> list[np.ndarray]:
+        track, t = self._episode(row["episode_id"])["track"], int(row["step"])
+        return [trajectory_dots(track, int(k), t) for k in (self._history(row) if frames is None else frames)]
 
     def _encode(self, row, answers: tuple[str, ...], generate: bool) -> Encoded:
-        ep, t = self._episode(row["episode_id"]), int(row["step"])
-        return encode(self.tok, self.cfg, row["instruction"], _frame(ep, t), [_frame(ep, k) for k in self._history(row)],
-                      self._dots(row), answers=answers, generate=generate)
+        ep, t, frames = self._episode(row["episode_id"]), int(row["step"]), self._history(row)
+        return encode(self.tok, self.cfg, row["instruction"], _frame(ep, t), [_frame(ep, k) for k in frames],
+                      self._dots(row, frames), answers=answers, generate=generate)
 
     def _episode(self, episode_id: str) -> dict:
         if episode_id in self._episodes:
             self._episodes.move_to_end(episode_id)
             return self._episodes[episode_id]
         with np.load(self.root / "episodes" / f"{episode_id}.npz") as z:
-            ep = {k: z[k] for k in ("frames", "offsets", "frame_shape", "uv", "visible")}
+            ep = {k: z[k] for k in ("frames", "offsets", "frame_shape", "uv", "visible", "positions", "headings")}
+        ep["track"] = episode_track(ep, self.camera)
         self._episodes[episode_id] = ep
         if len(self._episodes) > self._cache:
             self._episodes.popitem(last=False)

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from g2p.results import atomic_write
+from g2p.store import atomic_write
 
 FLOOR, WALL, LANDMARK = 0, 1, 2
 

@@ -1,4 +1,4 @@
-"""Stored results: every file the suite writes goes through :func:`atomic_write`, so a
+"""Storage: every file the suite writes goes through :func:`atomic_write`, so a
 process killed while writing leaves the old file or the new one, never a partial one; and
 every stage's inputs are identified by :func:`config_hash`."""
 from __future__ import annotations
