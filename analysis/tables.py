@@ -50,7 +50,7 @@ def load(manifest: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
         summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else None
         recorded = summary["episodes"] if summary else len(list((out / "records").glob("*.parquet")))
         facts.update(complete=bool(summary and summary["complete"]), episodes=recorded,
-                     expected=summary["expected"] if summary else None, commits=_commits(out, Path(r["train_out"])))
+                     expected=summary["expected"] if summary else None, commits=_commits(out, *([Path(r["train_out"])] if r["train_out"] else [])))
         prov = json.loads((out / "provenance.json").read_text()) if (out / "provenance.json").exists() else {}
         facts["comparable"] = json.dumps(comparability(prov), sort_keys=True) if prov else None
         if facts["complete"]:
@@ -61,8 +61,8 @@ def load(manifest: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
                          parse_failure_rate=summary.get("parse_failure_rate", 0.0),
                          fallbacks=sum(summary.get("fallbacks", {}).values()), unreachable=summary.get("unreachable", 0),
                          dtw=",".join(summary.get("dtw", ["exact"])), languages=",".join(prov.get("languages") or []))
-        train_record = Path(r["train_out"]) / "train_record.json"
-        if train_record.exists():
+        train_record = Path(r["train_out"] or out) / "train_record.json"
+        if r["train_out"] and train_record.exists():
             facts["device_hours"] = json.loads(train_record.read_text())["device_hours"]
         rows.append(facts)
     return (pd.concat(episodes, ignore_index=True) if episodes else pd.DataFrame()), pd.DataFrame(rows)
@@ -190,6 +190,8 @@ def _cell(spec: TableSpec, c: Column, row: str, model: str, episodes: pd.DataFra
     if c.metric == "policy_s":
         return Cell(float(_select(facts, row, model, c.dataset, seeds).policy_s.mean()))
     mine = _select(episodes, row, model, c.dataset, seeds)
+    if c.metric not in mine:
+        return Cell(note="not recorded")  # e.g. token counts of a policy that reports none
     groups = [g[c.metric].to_numpy(np.float64) for _, g in mine.groupby("seed")]
     groups = [x[np.isfinite(x)] for x in groups]
     if not any(len(x) for x in groups):

@@ -10,6 +10,6 @@ from g2p.experiment import load_catalogue
 
 HERE = Path(__file__).resolve().parent
 ORDER = (  # the paper's order; a new file goes after these
-    "table1_main", "table2_paradigm", "table3a_history", "table3b_components", "horizon",
+    "table1_main", "table1_zero_shot", "table2_paradigm", "table3a_history", "table3b_components", "horizon",
     "training_efficiency", "gt_pixel_heatmaps", "qualitative", "vikeymem_visualisation")
 CATALOGUE = load_catalogue(HERE, ORDER)

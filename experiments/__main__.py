@@ -31,7 +31,7 @@ register_configs()
 def select(names: list[str]) -> list:
     known = {e.name: e for e in CATALOGUE}
     if names == ["all"]:
-        return list(CATALOGUE)
+        return [e for e in CATALOGUE if e.default]
     if unknown := [n for n in names if n not in known]:
         raise SystemExit(f"unknown experiment(s) {unknown}; choose from {sorted(known)} or all")
     return [known[n] for n in names]

@@ -242,10 +242,22 @@ class SweepConfig:
 
 
 @dataclass
+class ServeConfig(EvalConfig):
+    """``python -m g2p.serve``: evaluation's groups (the model behind ``policy=vlm``) and the server."""
+
+    host: str = "127.0.0.1"
+    port: int = 8000
+    served_model: str = "g2p"  # the id clients name as ``model``
+    max_batch: int = 8
+    batch_wait_ms: float = 5.0
+
+
+@dataclass
 class DataConfig:
     """``python -m g2p.data``: build these datasets' data stages (the sweep's, by hand)."""
 
     datasets: list[str] = field(default_factory=lambda: list(EMBEDDED))
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)  # each of ``datasets`` in turn (dataset.root=...)
     scale: ScaleConfig = field(default_factory=ScaleConfig)
     sim: SimSettings = field(default_factory=SimSettings)
     runs: str = "runs"
@@ -283,3 +295,4 @@ def register_configs() -> None:
     cs.store(name="evaluate_schema", node=EvalConfig)
     cs.store(name="sweep_schema", node=SweepConfig)
     cs.store(name="data_schema", node=DataConfig)
+    cs.store(name="serve_schema", node=ServeConfig)

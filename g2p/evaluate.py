@@ -49,8 +49,9 @@ def _run_one(episode_id: str) -> dict:
     e = episodes[episode_id]
     sim = _STATE["sims"].get(e.scene_id)
     agent = AgentConfig(paradigm=cfg.paradigm.name, horizon=cfg.horizon.steps, max_steps=cfg.max_steps)
-    rec = episode_record(run_episode(sim, e, _STATE["policy"], agent), e, episodes.reference(episode_id), sim,
-                         cfg.dtw)
+    policy = _STATE["policy"]
+    rec = episode_record(run_episode(sim, e, policy, agent), e, episodes.reference(episode_id), sim, cfg.dtw)
+    rec.update(getattr(policy, "episode_stats", dict)())  # what a policy counts per episode (remote requests, tokens)
     path = Path(cfg.out) / "records" / f"{episode_id}.parquet"
     atomic_write(path, lambda p: pd.DataFrame([rec]).to_parquet(p, index=False))
     return rec

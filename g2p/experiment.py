@@ -35,7 +35,7 @@ import yaml
 from g2p.metrics import METRICS
 from g2p.store import atomic_write
 
-OUTS = ("data_out", "train_out", "eval_out")  # a manifest row's stage folders (relative to runs/ on disk)
+OUTS = ("data_out", "train_out", "eval_out")  # a manifest row's stage folders (relative to runs/ on disk; None: none)
 
 
 @dataclass(frozen=True)
@@ -101,6 +101,7 @@ class Experiment:
     eval: tuple[str, ...] = ()  # overrides every evaluation of this experiment takes
     languages: tuple[str, ...] | None = None  # evaluated on this language subset of multilingual (RxR) data
     per_model: bool = False  # rows crossed with the scale's models (Table 1, training efficiency)
+    default: bool = True  # run by experiments=[all] (false: only when named, e.g. rows that need an endpoint)
     table: TableSpec | None = None
     order: int = 0  # its place in the report (the paper's order)
 
@@ -150,7 +151,7 @@ def write_manifests(manifests: dict[str, dict], runs: str | Path) -> list[Path]:
     manifest moves with it."""
     paths = []
     for name, m in manifests.items():
-        rows = [{k: os.path.relpath(v, runs) if k in OUTS else v for k, v in r.items()} for r in m["rows"]]
+        rows = [{k: os.path.relpath(v, runs) if k in OUTS and v else v for k, v in r.items()} for r in m["rows"]]
         path = Path(runs) / "experiments" / f"{name}-{m['scale']}.json"
         atomic_write(path, lambda f, m={**m, "rows": rows}: f.write_text(json.dumps(m, indent=1)))
         paths.append(path)
@@ -165,7 +166,7 @@ def read_manifest(path: str | Path) -> dict:
     if "spec" not in m:
         raise ValueError(f"{path} was written by an older g2p (no experiment spec in it); rerun python -m experiments "
                          f"with the same settings (complete stages are skipped) to rewrite it")
-    m["rows"] = [{k: str(runs / v) if k in OUTS and not Path(v).is_absolute() else v for k, v in r.items()}
+    m["rows"] = [{k: str(runs / v) if k in OUTS and v and not Path(v).is_absolute() else v for k, v in r.items()}
                  for r in m["rows"]]
     spec = dict(m["spec"])
     spec["rows"] = {k: {"label": r["label"], "overrides": list(r["overrides"])} for k, r in spec["rows"].items()}

@@ -81,6 +81,7 @@ RECORD_METRICS = (
     Metric("calls_forward", "# Calls", "min", digits=2),
     Metric("policy_s", "Inf. T", "min", "s per VLM call", 3, summarised=False),
     Metric("device_hours", "Train T", "min", "device-hours", 2, summarised=False),
+    Metric("remote_tokens", "Tokens", "min", "per episode (endpoint-reported)", 0, summarised=False),
 )
 METRICS: dict[str, Metric] = {
     **{f.name: Metric(f.name, **f.metadata["metric"]) for f in fields(EpisodeMetrics) if "metric" in f.metadata},

@@ -283,11 +283,16 @@ class VLMPolicy:
         sample = self._encode(self.tok, self.input_cfg, view.episode.instruction.text, view.obs.rgb,
                               [view.trajectory.rgb[k] for k in frames], [self._dots(track, k, t) for k in frames],
                               answers=view.answers, generate=True)
-        if self.constrained and view.round not in self.grammars:
-            self.grammars[view.round] = self._grammar(self.tok, view.paradigm, view.round)
-        batch = self._collate([sample], self.tok.pad_token_id, left_pad=True)
-        grammar = self.grammars.get(view.round) if self.constrained else None
-        return self._greedy(self.model, batch, self.tok, grammar, scores=False).texts[0]
+        return self.decide([sample], view.round)[0]
+
+    def decide(self, samples: list, round_: int) -> list[str]:
+        """Greedy answers to encoded samples of one round, in one left-padded batch (also
+        :mod:`g2p.serve`'s batched forward pass)."""
+        if self.constrained and round_ not in self.grammars:
+            self.grammars[round_] = self._grammar(self.tok, self.input_cfg.paradigm, round_)
+        batch = self._collate(samples, self.tok.pad_token_id, left_pad=True)
+        grammar = self.grammars.get(round_) if self.constrained else None
+        return self._greedy(self.model, batch, self.tok, grammar, scores=False).texts
 
 
 def policy_class(cfg) -> type:

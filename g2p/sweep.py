@@ -108,20 +108,22 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, common: li
                 tcfg = _compose("train", route(base + shared, TrainConfig))
                 tkey = stage_key(tcfg)
                 tcfg = replace(tcfg, out=_keyed(tcfg.out, tkey))
-                train = stages.setdefault(tkey, Stage("train", tkey, tcfg.out, tcfg, needs=(data.key,)))
                 subset = [f"languages=[{','.join(exp.languages)}]"] if exp.languages and tcfg.dataset.multilingual else []
                 ecfg = _compose("evaluate", route(base + shared + list(exp.eval), EvalConfig) + subset)
                 trained = "checkpoint" in ecfg.policy.params  # a trained policy reads this row's model
-                if trained:
-                    ecfg.policy.params["checkpoint"] = f"{train.out}/model"
+                if trained:  # the row trains its model (once, however many rows evaluate it)
+                    stages.setdefault(tkey, Stage("train", tkey, tcfg.out, tcfg, needs=(data.key,)))
+                    ecfg.policy.params["checkpoint"] = f"{tcfg.out}/model"
                 ekey = stage_key(ecfg)
                 ecfg = replace(ecfg, out=_keyed(ecfg.out, ekey), shards=ecfg.scale.eval_shards)
                 needs = (data.key, tkey) if trained else (data.key,)
                 if ekey in stages:  # shared: it owes the figures every experiment asks of it
                     ecfg = replace(ecfg, qualitative=max(ecfg.qualitative, stages[ekey].cfg.qualitative))
                 stages[ekey] = Stage("eval", ekey, ecfg.out, ecfg, needs, tasks=ecfg.shards)
-                rows.append({"dataset": dataset, "row": row, "model": model, "seed": seed, "train": tkey,
-                             "train_out": train.out, "eval": ekey, "eval_out": ecfg.out})
+                shown = model if trained else str(ecfg.policy.params.get("model", ecfg.policy.name))  # zero-shot: the endpoint's
+                rows.append({"dataset": dataset, "row": row, "model": shown, "seed": seed,
+                             "train": tkey if trained else None, "train_out": tcfg.out if trained else None,
+                             "eval": ekey, "eval_out": ecfg.out})
         manifests[exp.name] = manifest(exp, scale, common, list(datasets), list(seeds), rows)
     order = {"data": 0, "train": 1, "eval": 2}
     return Plan(dict(sorted(stages.items(), key=lambda kv: order[kv[1].kind])), manifests)

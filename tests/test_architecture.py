@@ -17,7 +17,8 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("g2p", "analysis", "experiments", "benchmarks")
 # entry points: what a user or the scheduler runs; nothing below them imports them
-ENTRY = {"g2p.train", "g2p.evaluate", "g2p.sweep", "g2p.status", "g2p.rescore", "g2p.__main__", "g2p.data.__main__"}
+ENTRY = {"g2p.train", "g2p.evaluate", "g2p.sweep", "g2p.status", "g2p.rescore", "g2p.serve", "g2p.__main__",
+         "g2p.data.__main__"}
 
 
 def _modules() -> dict[str, Path]:

@@ -19,7 +19,7 @@ QUICK = '+overrides=["scale.train_max_steps=2","scale.eval_max_steps=10"]'
 
 
 def test_plan_builds_shared_stages_once(tmp_path):
-    p = sweep.plan(list(CATALOGUE), "smoke", str(tmp_path))
+    p = sweep.plan([e for e in CATALOGUE if e.default], "smoke", str(tmp_path))
     kinds = [s.kind for s in p.stages.values()]
     # per dataset: 15 trained models (Table 2's 5, Table 3a's 6 more, Table 3b's 4 more; the full model is in all
     # three and Table 1), 19 evaluations (those 15 plus 4 more horizons of the full model); on the RxR-like data
@@ -57,16 +57,28 @@ def test_plan_builds_shared_stages_once(tmp_path):
         "train"] == p.manifests["table1_main"]["rows"][0]["train"]
 
 
+def test_zero_shot_rows_train_nothing_and_say_which_endpoint_model(tmp_path):
+    zero = next(e for e in CATALOGUE if e.name == "table1_zero_shot")
+    assert not zero.default  # experiments=[all] leaves out rows that need an endpoint
+    p = sweep.plan([zero], "smoke", str(tmp_path), ["policy.params.model=some/vlm"], datasets=("embedded_r2r",))
+    assert [s.kind for s in p.stages.values()] == ["data", "eval"]
+    (row,) = p.manifests["table1_zero_shot"]["rows"]
+    assert row["train"] is None and row["model"] == "some/vlm"
+    ev = p.stages[row["eval"]]
+    assert ev.needs == (row["eval"] and p.stages[ev.needs[0]].key,) and ev.cfg.policy.target == "g2p.remote.OpenAIPolicy"
+
+
 def test_the_data_stage_reads_the_scale_sizes_and_the_sim_group(tmp_path):
-    horizon = [next(e for e in CATALOGUE if e.name == "horizon")]
-    plain = sweep.plan(horizon, "smoke", str(tmp_path), datasets=("embedded_r2r",))
-    turned = sweep.plan(horizon, "smoke", str(tmp_path), ["sim.turn_deg=30", "scale.data.train_scenes=5"],
-                        datasets=("embedded_r2r",))
-    (before,), (after,) = ([s for s in p.stages.values() if s.kind == "data"] for p in (plain, turned))
-    assert before.cfg.sim.turn_deg == 15.0 and before.cfg.sizes.train_scenes == 3  # conf/scale/smoke.yaml
-    assert after.cfg.sim.turn_deg == 30.0 and after.cfg.sizes.train_scenes == 5 and after.key != before.key
-    cpu = sweep.plan(horizon, "cpu", str(tmp_path), datasets=("embedded_r2r",))
-    assert next(s for s in cpu.stages.values() if s.kind == "data").cfg.sizes.episodes_per_scene == 20
+    from g2p.data.stage import compose_data_job
+
+    before = compose_data_job("embedded_r2r", ["scale=smoke", f"runs={tmp_path}"])
+    after = compose_data_job("embedded_r2r", ["scale=smoke", f"runs={tmp_path}", "sim.turn_deg=30",
+                                              "scale.data.train_scenes=5", "train.batch_size=2", "horizon=t1"])
+    assert before.sim.turn_deg == 15.0 and before.sizes.train_scenes == 3  # conf/scale/smoke.yaml
+    assert after.sim.turn_deg == 30.0 and after.sizes.train_scenes == 5 and after.key != before.key
+    assert compose_data_job("embedded_r2r", ["scale=cpu", f"runs={tmp_path}"]).sizes.episodes_per_scene == 20
+    with pytest.raises(ValueError, match=r"override\(s\) \['smi\.turn_deg=30'\] name no key"):
+        sweep.plan(list(CATALOGUE[:1]), "smoke", str(tmp_path), ["smi.turn_deg=30"])
 
 
 def test_bad_values_fail_at_composition_naming_them(tmp_path):

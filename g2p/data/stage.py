@@ -8,7 +8,7 @@ import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from g2p.config import EvalConfig, TrainConfig, compose_config, route
+from g2p.config import DataConfig, EvalConfig, TrainConfig, compose_config, route
 from g2p.data.corpus import CorpusConfig, CorpusSummary, build_corpus
 from g2p.data.episodes import find_split
 from g2p.data.generate import Sizes, build_dataset, spec_for
@@ -40,8 +40,9 @@ class DataJob:
 def compose_data_job(dataset: str, overrides: list[str]) -> DataJob:
     """The data stage of ``dataset`` under ``overrides`` (``scale=...``, ``sim.*``, ``dataset.root=...``):
     the dataset, scale and sim groups as evaluation composes them, the corpus where training reads it."""
-    cfg = compose_config("evaluate", route(overrides, EvalConfig) + [f"dataset={dataset}"])
-    corpus = compose_config("train", route(overrides, TrainConfig) + [f"dataset={dataset}"]).corpus
+    mine = [o for o in overrides if route([o], DataConfig)] + [f"dataset={dataset}"]  # not policy=..., train.*
+    cfg = compose_config("evaluate", route(mine, EvalConfig))
+    corpus = compose_config("train", route(mine, TrainConfig)).corpus
     d = cfg.dataset
     return DataJob(d.name, d.embedded, cfg.scale.name, cfg.scale.data, d.root, d.scenes, d.role, cfg.sim.name,
                    cfg.sim.sim_config(d), corpus)

@@ -161,6 +161,38 @@ class Encoded:
         return len(self.pixel_values)
 
 
+@dataclass
+class Chat:
+    """One decision step as a chat, before tokenising: the user turns (text with one
+    ``<image>`` per image), the assistant answers so far, the images in prompt order as uint8
+    RGB (the padded current canvas, then the history frames with their overlay drawn) and each
+    image's trajectory mask (pixels a dot touched; ``None`` for the canvas or without overlay).
+    What :mod:`g2p.remote` sends to an endpoint and :mod:`g2p.serve` reads back."""
+
+    users: list[str]
+    answers: tuple[str, ...]
+    images: list[np.ndarray]
+    trajectory: list[np.ndarray | None]
+
+
+def chat(cfg: InputConfig, instruction: str, current: np.ndarray, history: list[np.ndarray],
+         dots: list[np.ndarray], answers: tuple[str, ...] = (), generate: bool = False) -> Chat:
+    """The chat of one decision step (see :func:`encode`)."""
+    if len(dots) != len(history):
+        raise ValueError(f"need one dot array per history frame, got {len(dots)} for {len(history)} frames")
+    images, masks = [cfg.canvas.pad(current)], [None]
+    for frame, d in zip(history, dots):
+        drawn, touched = draw_dots(frame, d, cfg.dot_radius) if cfg.overlay else (frame, None)
+        images.append(drawn)
+        masks.append(touched)
+    users = [render_prompt(load_template(cfg.paradigm, cfg.prompt_version), instruction, len(history))]
+    if cfg.paradigm == "action_pixel_seq" and (answers[:1] == (SELECT_PIXEL,) and (len(answers) > 1 or generate)):
+        users.append(load_template(cfg.paradigm, cfg.prompt_version, round=2))
+    if len(answers) != len(users) - int(generate):
+        raise ValueError(f"{cfg.paradigm}: {len(answers)} answers for {len(users)} user turns (generate={generate})")
+    return Chat(users, tuple(answers), images, masks)
+
+
 def encode(tok, cfg: InputConfig, instruction: str, current: np.ndarray, history: list[np.ndarray],
            dots: list[np.ndarray], answers: tuple[str, ...] = (), generate: bool = False) -> Encoded:
     """Encode one decision step.
@@ -170,31 +202,28 @@ def encode(tok, cfg: InputConfig, instruction: str, current: np.ndarray, history
     turns (training targets, or round 1's answer when generating round 2); ``generate`` ends
     the chat with an open assistant turn for the model to complete.
     """
-    if len(dots) != len(history):
-        raise ValueError(f"need one dot array per history frame, got {len(dots)} for {len(history)} frames")
+    return encode_chat(tok, cfg, chat(cfg, instruction, current, history, dots, answers, generate), generate)
+
+
+def encode_chat(tok, cfg: InputConfig, c: Chat, generate: bool = False) -> Encoded:
+    """Tokenise a :class:`Chat`: images preprocessed with their directive (first image: the
+    canvas layout) and trajectory token flags, the ChatML turns with ``<IMG_CONTEXT>`` runs."""
     g = cfg.tokens_per_side
+    if not c.images or c.images[0].shape[:2] != (cfg.canvas.height, cfg.canvas.width):
+        raise ValueError(f"the first image must be the {cfg.canvas.width}x{cfg.canvas.height} padded canvas, got "
+                         f"{c.images[0].shape[:2] if c.images else 'none'}")
     images, flags = [], []
-    x, _ = preprocess(cfg.canvas.pad(current), cfg.image_size)
-    f = np.zeros((g * g, 2), dtype=bool)
-    if cfg.directive_embedding:
-        f[:, DIRECTIVE] = directive_flags(cfg.canvas, g)
-    images.append(x)
-    flags.append(f)
-    for frame, d in zip(history, dots):
-        drawn, touched = draw_dots(frame, d, cfg.dot_radius) if cfg.overlay else (frame, None)
-        x, placement = preprocess(drawn, cfg.image_size)
+    for i, (img, touched) in enumerate(zip(c.images, c.trajectory)):
+        x, placement = preprocess(img, cfg.image_size)
         f = np.zeros((g * g, 2), dtype=bool)
-        if cfg.trajectory_embedding and touched is not None:
+        if i == 0 and cfg.directive_embedding:
+            f[:, DIRECTIVE] = directive_flags(cfg.canvas, g)
+        if i > 0 and cfg.trajectory_embedding and touched is not None:
             f[:, TRAJECTORY] = token_flags(touched, placement, g)
         images.append(x)
         flags.append(f)
-
-    prompt = render_prompt(load_template(cfg.paradigm, cfg.prompt_version), instruction, len(history))
-    users = [prompt]
-    if cfg.paradigm == "action_pixel_seq" and (answers[:1] == (SELECT_PIXEL,) and (len(answers) > 1 or generate)):
-        users.append(load_template(cfg.paradigm, cfg.prompt_version, round=2))
-    if len(answers) != len(users) - int(generate):
-        raise ValueError(f"{cfg.paradigm}: {len(answers)} answers for {len(users)} user turns (generate={generate})")
+    if len(c.answers) != len(c.users) - int(generate):
+        raise ValueError(f"{len(c.answers)} answers for {len(c.users)} user turns (generate={generate})")
     ids, labels = [], []
 
     def add(text: str, supervised: bool) -> None:
@@ -202,11 +231,11 @@ def encode(tok, cfg: InputConfig, instruction: str, current: np.ndarray, history
         ids.extend(t)
         labels.extend(t if supervised else [IGNORE] * len(t))
 
-    for i, user in enumerate(users):
+    for i, user in enumerate(c.users):
         add(f"{IM_START}user\n{_expand_images(user)}{IM_END}\n{IM_START}assistant\n", False)
-        if i < len(answers):
-            add(f"{answers[i]}{IM_END}", True)
-            if i + 1 < len(users):
+        if i < len(c.answers):
+            add(f"{c.answers[i]}{IM_END}", True)
+            if i + 1 < len(c.users):
                 add("\n", False)
     input_ids = _insert_image_tokens(np.array(ids, dtype=np.int64), tok, cfg.tokens_per_image, len(images))
     lab = np.full(len(input_ids), IGNORE, dtype=np.int64)

@@ -1,0 +1,104 @@
+"""The served model on loopback (``python -m g2p.serve``'s app in this process, uvicorn on
+127.0.0.1, the real ``openai`` client), the tiny model at random weights:
+
+  serve_overhead_ms       per decision, a request through the server over the same sample
+                          decided in-process (goal <= 5 ms)
+  serve_batched_speedup   decisions/s with 8 concurrent clients over 1 (dynamic batching;
+                          goal >= 3x on the tiny model)
+"""
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+N = 24  # decisions per measurement
+
+
+def _frames(n: int) -> list[np.ndarray]:
+    import tempfile
+    from pathlib import Path
+
+    from g2p.data.episodes import load_split, split_path
+    from g2p.data.generate import DatasetSpec, build_dataset, scenes_dir
+    from g2p.labels import Action
+    from g2p.sim import make_simulator
+
+    with tempfile.TemporaryDirectory() as tmp:
+        root = build_dataset(DatasetSpec(train_scenes=1, episodes_per_scene=1, val_seen_episodes=1, unseen_scenes=1,
+                                         unseen_episodes_per_scene=1), Path(tmp), progress=False)
+        e = load_split(split_path(root, "train")).episodes[0]
+        sim = make_simulator("embedded", e.scene_id, scenes_dir(root))
+        obs = [sim.reset(e.start_position, e.start_heading)]
+        obs += [sim.step(Action.TURN_LEFT) for _ in range(n - 1)]
+    return [o.rgb for o in obs]
+
+
+def run() -> dict[str, tuple[float, str]]:
+    import httpx
+    import torch
+    import uvicorn
+    from openai import OpenAI
+
+    from g2p.config import ServeConfig
+    from g2p.history import build_history
+    from g2p.model.inputs import chat, encode_chat
+    from g2p.model.tokenizer import load_tokenizer
+    from g2p.model.vlm import ModelConfig, load_model
+    from g2p.policies import VLMPolicy
+    from g2p.remote import messages
+    from g2p.serve import make_app
+
+    torch.set_num_threads(1)
+    mc = ModelConfig()
+    icfg = mc.input_config()
+    policy = VLMPolicy(load_model(mc).eval(), load_tokenizer(), icfg, build_history("vikeymem"))
+    frames = _frames(4)  # rendered by the embedded simulator: what an evaluation sends
+    c = chat(icfg, "walk to the kitchen and stop by the table", frames[0], frames[1:], [np.zeros((0, 2))] * 3,
+             generate=True)
+    sample = encode_chat(policy.tok, icfg, c, generate=True)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cfg = ServeConfig(port=port, max_batch=8, batch_wait_ms=5.0)
+    server = uvicorn.Server(uvicorn.Config(make_app(policy, cfg), host="127.0.0.1", port=port, log_level="error"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    while True:
+        try:
+            httpx.get(f"http://127.0.0.1:{port}/v1/models", timeout=1)
+            break
+        except httpx.HTTPError:
+            time.sleep(0.1)
+    client = OpenAI(base_url=f"http://127.0.0.1:{port}/v1", api_key="EMPTY", max_retries=0)
+
+    def ask() -> str:  # what policy=openai does per call: the request built from the chat, then sent
+        msgs = messages(c.users, c.answers, c.images)
+        return client.chat.completions.create(model="g2p", messages=msgs, temperature=0.0, max_tokens=10) \
+            .choices[0].message.content
+
+    def in_process() -> str:  # what policy=vlm does per call: the chat encoded, then decided
+        return policy.decide([encode_chat(policy.tok, icfg, c, generate=True)], 1)[0]
+
+    try:
+        assert ask() == in_process()  # warm both paths; the same answer
+        t0 = time.perf_counter()
+        for _ in range(N):
+            in_process()
+        local = (time.perf_counter() - t0) / N
+        t0 = time.perf_counter()
+        for _ in range(N):
+            ask()
+        served = (time.perf_counter() - t0) / N
+        with ThreadPoolExecutor(8) as pool:
+            t0 = time.perf_counter()
+            list(pool.map(lambda _: ask(), range(8 * N)))
+            concurrent = 8 * N / (time.perf_counter() - t0)
+    finally:
+        server.should_exit = True
+        thread.join(10)
+    return {"serve_overhead_ms": (1000 * (served - local), "ms/decision"),
+            "serve_batched_speedup": (concurrent * served, "x")}
