@@ -290,7 +290,10 @@ def compose_config(name: str, overrides: list[str]):
 
 
 def register_configs() -> None:
+    """Store the schemas in Hydra's ConfigStore (once per process: storing converts each dataclass)."""
     cs = ConfigStore.instance()
+    if "data_schema.yaml" in cs.list(""):
+        return
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(name="evaluate_schema", node=EvalConfig)
     cs.store(name="sweep_schema", node=SweepConfig)
