@@ -134,6 +134,10 @@ def qualitative_section(m: dict, ctx: Context) -> str:
     return "".join(parts) + _provenance(m["rows"], scale, ctx.runs)
 
 
+PIPELINE_CHECK = ("<p class='check'><b>Pipeline check, not a finding.</b> scale={scale} trains for minutes and cuts "
+                  "episodes short: it shows that every stage runs end to end, not how well anything navigates. "
+                  "Read numbers from scale=cpu or scale=paper.</p>")
+
 # an experiment's ``report:`` names its renderer: (manifest, context) -> HTML section
 RENDERERS = {"table": table_section, "training_efficiency": training_efficiency_section,
              "gt_pixel_heatmaps": heatmaps_section, "qualitative": qualitative_section,
@@ -155,6 +159,8 @@ def artefacts(runs: Path, out: Path, mixed: bool = False, best_of_seeds: bool = 
         except tables.IncomparableRows as e:
             refused.append(str(e))
             body = f"<p><b>Not tabulated:</b> {html.escape(str(e))}</p>"
+        if m.get("pipeline_check"):
+            body = PIPELINE_CHECK.format(scale=html.escape(scale)) + body
         sections.append(f"<h2 id='{exp.name}-{scale}'>{html.escape(exp.artefact)} ({html.escape(scale)})</h2>{body}")
         print(f"wrote {exp.name} ({scale})")
     return sections, refused

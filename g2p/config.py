@@ -85,6 +85,7 @@ class ScaleConfig:
     eval_max_steps: int = 500  # low-level actions per episode before it is cut off
     eval_shards: int = 1  # array tasks per evaluation in a sweep
     models: list[str] = field(default_factory=lambda: ["tiny"])  # Table 1's model rows at this scale
+    pipeline_check: bool = False  # the scale only checks that the pipeline runs: reports say its numbers are no findings
 
 
 @dataclass

@@ -140,10 +140,11 @@ def load_catalogue(folder: Path, order: tuple[str, ...] = ()) -> tuple[Experimen
 
 # --- manifests ------------------------------------------------------------------------------------
 def manifest(exp: Experiment, scale: str, overrides: list[str], datasets: list[str], seeds: list[int],
-             rows: list[dict]) -> dict:
-    """What analysis reads of one experiment at one scale: the experiment and its row stages."""
+             rows: list[dict], pipeline_check: bool = False) -> dict:
+    """What analysis reads of one experiment at one scale: the experiment and its row stages
+    (``pipeline_check``: the scale only checks the pipeline; its numbers are no findings)."""
     return {"experiment": exp.name, "scale": scale, "overrides": list(overrides), "datasets": list(datasets),
-            "seeds": list(seeds), "spec": asdict(exp), "rows": rows}
+            "seeds": list(seeds), "pipeline_check": pipeline_check, "spec": asdict(exp), "rows": rows}
 
 
 def write_manifests(manifests: dict[str, dict], runs: str | Path) -> list[Path]:

@@ -94,7 +94,8 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, common: li
           datasets: tuple[str, ...], seeds: tuple[int, ...]) -> Plan:
     stages: dict[str, Stage] = {}
     manifests: dict[str, dict] = {}
-    models = _compose("train", route(base, TrainConfig)).scale.models
+    scale_cfg = _compose("train", route(base, TrainConfig)).scale
+    models = scale_cfg.models
     data_stages = {dataset: _data_stage(dataset, base) for dataset in datasets}  # every experiment shares them
     for exp in experiments:
         rows = []
@@ -124,7 +125,7 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, common: li
                 rows.append({"dataset": dataset, "row": row, "model": shown, "seed": seed,
                              "train": tkey if trained else None, "train_out": tcfg.out if trained else None,
                              "eval": ekey, "eval_out": ecfg.out})
-        manifests[exp.name] = manifest(exp, scale, common, list(datasets), list(seeds), rows)
+        manifests[exp.name] = manifest(exp, scale, common, list(datasets), list(seeds), rows, scale_cfg.pipeline_check)
     order = {"data": 0, "train": 1, "eval": 2}
     return Plan(dict(sorted(stages.items(), key=lambda kv: order[kv[1].kind])), manifests)
 

@@ -32,6 +32,7 @@ def test_data_only_experiments_run_and_report_with_provenance(tmp_path):
     index = (reports / "index.html").read_text()
     assert "gt_pixel_heatmap_embedded_rxr_smoke.png" in index and "vikeymem_embedded_r2r_smoke.png" in index
     assert "data/embedded_r2r/smoke" in index  # which runs made them
+    assert index.count("Pipeline check, not a finding") == 2  # smoke artefacts say their numbers are no findings
 
 
 def test_the_data_command_builds_the_sweeps_data_stage_with_the_sim_group(tmp_path):

@@ -7,3 +7,4 @@ train_max_steps: 8
 eval_max_steps: 40
 eval_shards: 1
 models: [tiny]
+pipeline_check: true  # the report says so above every artefact: these numbers are not findings
