@@ -61,9 +61,8 @@ def load(manifest: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
                          parse_failure_rate=summary.get("parse_failure_rate", 0.0),
                          fallbacks=sum(summary.get("fallbacks", {}).values()), unreachable=summary.get("unreachable", 0),
                          dtw=",".join(summary.get("dtw", ["exact"])), languages=",".join(prov.get("languages") or []))
-        train_record = Path(r["train_out"] or out) / "train_record.json"
-        if r["train_out"] and train_record.exists():
-            facts["device_hours"] = json.loads(train_record.read_text())["device_hours"]
+        if r["train_out"] and (record := Path(r["train_out"]) / "train_record.json").exists():
+            facts["device_hours"] = json.loads(record.read_text())["device_hours"]
         rows.append(facts)
     return (pd.concat(episodes, ignore_index=True) if episodes else pd.DataFrame()), pd.DataFrame(rows)
 

@@ -59,7 +59,6 @@ def run() -> dict[str, tuple[float, str]]:
     frames = _frames(4)  # rendered by the embedded simulator: what an evaluation sends
     c = chat(icfg, "walk to the kitchen and stop by the table", frames[0], frames[1:], [np.zeros((0, 2))] * 3,
              generate=True)
-    sample = encode_chat(policy.tok, icfg, c, generate=True)
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]

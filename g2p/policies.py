@@ -265,25 +265,20 @@ class VLMPolicy:
         return ckpt
 
     def __post_init__(self) -> None:
-        from g2p.history.overlay import trajectory_dots
         from g2p.model.decode import OutputGrammar, greedy
-        from g2p.model.inputs import collate, encode
+        from g2p.model.inputs import collate, encode_chat, trajectory_chat
 
-        self._dots, self._grammar, self._greedy, self._collate, self._encode = (trajectory_dots, OutputGrammar, greedy,
-                                                                             collate, encode)
+        self._grammar, self._greedy, self._collate = OutputGrammar, greedy, collate
+        self._encode, self._chat = encode_chat, trajectory_chat
         self.grammars: dict[int, object] = {}
 
     def reset(self, episode: Episode, sim: Simulator) -> None:
         self.episode = episode
 
     def answer(self, view: View) -> str:
-        track = view.trajectory.track()
-        t = len(track) - 1
-        frames = [int(k) for k in self.history.select(track, t)]
-        sample = self._encode(self.tok, self.input_cfg, view.episode.instruction.text, view.obs.rgb,
-                              [view.trajectory.rgb[k] for k in frames], [self._dots(track, k, t) for k in frames],
-                              answers=view.answers, generate=True)
-        return self.decide([sample], view.round)[0]
+        c = self._chat(self.input_cfg, self.history, view.episode.instruction.text, view.obs.rgb, view.trajectory,
+                       view.answers)
+        return self.decide([self._encode(self.tok, self.input_cfg, c, generate=True)], view.round)[0]
 
     def decide(self, samples: list, round_: int) -> list[str]:
         """Greedy answers to encoded samples of one round, in one left-padded batch (also

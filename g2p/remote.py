@@ -150,8 +150,8 @@ class OpenAIPolicy:
         self.input_cfg, self.history, self.model, self.guided = input_cfg, history, model, guided
         self.paradigm = input_cfg.paradigm
         self.retries, self.backoff, self.cache = retries, backoff, ResponseCache(cache)
-        self.max_tokens = max_tokens or max(len(f) for r in (1, 2) if r == 1 or self.paradigm == "action_pixel_seq"
-                                            for f in output_forms(self.paradigm, r)) + 2
+        rounds = (1, 2) if self.paradigm == "action_pixel_seq" else (1,)
+        self.max_tokens = max_tokens or max(len(f) for r in rounds for f in output_forms(self.paradigm, r)) + 2
         self.client = OpenAI(base_url=base_url, api_key=os.environ.get(api_key_env) or "EMPTY", timeout=timeout,
                              max_retries=0)
         self.stats: dict[str, float] = {}
@@ -208,14 +208,10 @@ class OpenAIPolicy:
                 "remote_tokens": self.stats["prompt_tokens"] + self.stats["completion_tokens"]}
 
     def answer(self, view) -> str:
-        from g2p.history.overlay import trajectory_dots
-        from g2p.model.inputs import chat
+        from g2p.model.inputs import trajectory_chat
 
-        track = view.trajectory.track()
-        t = len(track) - 1
-        frames = [int(k) for k in self.history.select(track, t)]
-        c = chat(self.input_cfg, view.episode.instruction.text, view.obs.rgb, [view.trajectory.rgb[k] for k in frames],
-                 [trajectory_dots(track, k, t) for k in frames], answers=view.answers, generate=True)
+        c = trajectory_chat(self.input_cfg, self.history, view.episode.instruction.text, view.obs.rgb, view.trajectory,
+                            view.answers)
         msgs = messages(c.users, c.answers, c.images)
         decoding = {"temperature": 0.0, "max_tokens": self.max_tokens}
         if self.guided == "regex":

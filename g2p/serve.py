@@ -26,6 +26,7 @@ each client's executed trajectory and history frames kept server-side by ``clien
 from __future__ import annotations
 
 import asyncio
+import base64
 import json
 import logging
 import time
@@ -41,7 +42,7 @@ from omegaconf import OmegaConf
 from g2p.agent import Trajectory, waypoint_from_pixel
 from g2p.canvas import Region
 from g2p.config import ServeConfig, register_configs
-from g2p.history.overlay import DOT_COLOR, trajectory_dots
+from g2p.history.overlay import DOT_COLOR
 from g2p.paradigms import ACTION_WORDS, parse_output
 from g2p.remote import image_from_data_url
 from g2p.sim.protocol import Obs
@@ -79,14 +80,10 @@ def parse_messages(msgs: list[dict]) -> tuple[list[str], tuple[str, ...], list[n
 
 def encode_depth(depth: np.ndarray) -> str:
     """A depth frame as the deployment endpoint takes it: base64 of row-major little-endian float32 metres."""
-    import base64
-
     return base64.b64encode(np.ascontiguousarray(depth, dtype="<f4").tobytes()).decode()
 
 
 def decode_depth(text: str, camera) -> np.ndarray:
-    import base64
-
     raw = np.frombuffer(base64.b64decode(text), dtype="<f4")
     if raw.size != camera.height * camera.width:
         raise ValueError(f"depth has {raw.size} values, the camera {camera.height}x{camera.width}")
@@ -132,7 +129,7 @@ class Batcher:
 
 def make_app(policy, cfg: ServeConfig):
     """The FastAPI app around a :class:`g2p.policies.VLMPolicy` (built from ``cfg``)."""
-    from g2p.model.inputs import Chat, chat, encode_chat
+    from g2p.model.inputs import Chat, encode_chat, trajectory_chat
 
     batcher = Batcher(policy, cfg.max_batch, cfg.batch_wait_ms / 1000)
     icfg = policy.input_cfg
@@ -173,20 +170,15 @@ def make_app(policy, cfg: ServeConfig):
             clients[client] = Trajectory(camera, obs, keep_frames=True)
         else:
             clients[client].add(obs)
-        trajectory = clients[client]
-        track = trajectory.track()
-        t = len(track) - 1
-        frames = [int(k) for k in policy.history.select(track, t)]
         answers: tuple[str, ...] = ()
         while True:  # action_pixel_seq asks a second round after Select_Pixel
-            c = chat(icfg, instruction, obs.rgb, [trajectory.rgb[k] for k in frames],
-                     [trajectory_dots(track, k, t) for k in frames], answers=answers, generate=True)
+            c = trajectory_chat(icfg, policy.history, instruction, obs.rgb, clients[client], answers)
             text = await batcher.submit(encode_chat(policy.tok, icfg, c, generate=True), len(answers) + 1)
             decision = parse_output(icfg.paradigm, text, len(answers) + 1)
             if not decision.select_pixel:
                 break
             answers = (text,)
-        out = {"client_id": client, "step": t, "answer": text, "failure": decision.failure,
+        out = {"client_id": client, "step": len(clients[client].positions) - 1, "answer": text, "failure": decision.failure,
                "actions": [ACTION_WORDS[a] for a in decision.actions], "coord": decision.coord, "region": None,
                "waypoint": None, "fallback": None}
         if decision.coord is not None:

@@ -67,11 +67,6 @@ class Plan:
 
 
 # --- planning ------------------------------------------------------------------------------------
-def _compose(name: str, overrides: list[str]):
-    """A validated config (inside :func:`plan`'s Hydra context): typos fail here, with Hydra's message."""
-    return compose_config(name, overrides)
-
-
 def _keyed(out: str, key: str) -> str:
     return f"{out}-{key[:8]}"
 
@@ -94,7 +89,7 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, common: li
           datasets: tuple[str, ...], seeds: tuple[int, ...]) -> Plan:
     stages: dict[str, Stage] = {}
     manifests: dict[str, dict] = {}
-    scale_cfg = _compose("train", route(base, TrainConfig)).scale
+    scale_cfg = compose_config("train", route(base, TrainConfig)).scale
     models = scale_cfg.models
     data_stages = {dataset: _data_stage(dataset, base) for dataset in datasets}  # every experiment shares them
     for exp in experiments:
@@ -106,11 +101,11 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, common: li
                 continue
             for model, seed, (row, spec) in product(models if exp.per_model else models[:1], seeds, exp.rows.items()):
                 shared = [f"dataset={dataset}", f"model={model}", f"train.seed={seed}", *spec.overrides]
-                tcfg = _compose("train", route(base + shared, TrainConfig))
+                tcfg = compose_config("train", route(base + shared, TrainConfig))
                 tkey = stage_key(tcfg)
                 tcfg = replace(tcfg, out=_keyed(tcfg.out, tkey))
                 subset = [f"languages=[{','.join(exp.languages)}]"] if exp.languages and tcfg.dataset.multilingual else []
-                ecfg = _compose("evaluate", route(base + shared + list(exp.eval), EvalConfig) + subset)
+                ecfg = compose_config("evaluate", route(base + shared + list(exp.eval), EvalConfig) + subset)
                 trained = "checkpoint" in ecfg.policy.params  # a trained policy reads this row's model
                 if trained:  # the row trains its model (once, however many rows evaluate it)
                     stages.setdefault(tkey, Stage("train", tkey, tcfg.out, tcfg, needs=(data.key,)))

@@ -35,7 +35,7 @@ import torch
 from PIL import Image
 
 from g2p.canvas import Canvas
-from g2p.history.overlay import DOT_RADIUS, draw_dots
+from g2p.history.overlay import DOT_RADIUS, draw_dots, trajectory_dots
 from g2p.model.tokenizer import IM_END, IM_START, IMAGE_TOKEN_ID, IMG_END, IMG_START
 from g2p.paradigms import PARADIGMS, SELECT_PIXEL
 
@@ -191,6 +191,18 @@ def chat(cfg: InputConfig, instruction: str, current: np.ndarray, history: list[
     if len(answers) != len(users) - int(generate):
         raise ValueError(f"{cfg.paradigm}: {len(answers)} answers for {len(users)} user turns (generate={generate})")
     return Chat(users, tuple(answers), images, masks)
+
+
+def trajectory_chat(cfg: InputConfig, strategy, instruction: str, current: np.ndarray, trajectory,
+                    answers: tuple[str, ...] = ()) -> Chat:
+    """The chat of the next decision of an executed trajectory (:class:`g2p.agent.Trajectory`):
+    the frames ``strategy`` selects at its last step, with their dots. What every learned
+    policy asks, in process (``vlm``), over an endpoint (``openai``) and in :mod:`g2p.serve`."""
+    track = trajectory.track()
+    t = len(track) - 1
+    frames = [int(k) for k in strategy.select(track, t)]
+    return chat(cfg, instruction, current, [trajectory.rgb[k] for k in frames],
+                [trajectory_dots(track, k, t) for k in frames], answers=answers, generate=True)
 
 
 def encode(tok, cfg: InputConfig, instruction: str, current: np.ndarray, history: list[np.ndarray],
