@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from analysis import figures, tables
+from analysis import claims, figures, tables
 from analysis.heatmaps import write_heatmaps
 from g2p.store import atomic_write, git_commit
 from g2p.experiment import read_manifest
@@ -59,7 +59,34 @@ def table_section(m: dict, ctx: Context) -> str:
     for ext, render in (("md", tables.markdown), ("tex", tables.latex), ("html", tables.html)):
         atomic_write(stem.with_suffix(f".{ext}"), lambda p, r=render: p.write_text(r(t)))
     links = " · ".join(f"<a href='{stem.name}.{e}'>{e}</a>" for e in ("md", "tex", "html"))
-    return tables.html(t) + f"<p>{links}</p>" + _provenance(t.provenance, scale, ctx.runs)
+    return tables.html(t) + f"<p>{links}</p>" + learning_section(m, ctx) + _provenance(t.provenance, scale, ctx.runs)
+
+
+def learning_section(m: dict, ctx: Context) -> str:
+    """The held-out learning curve of every trained row of an experiment (one figure), if any has one."""
+    runs = {}
+    for r in m["rows"]:
+        record = Path(r["train_out"]) / "train_record.json" if r.get("train_out") else None
+        if record is not None and record.exists() and (rec := json.loads(record.read_text())).get("heldout"):
+            runs.setdefault(f"{m['exp'].rows[r['row']].label} [{r['dataset']}]", rec)
+    if not runs:
+        return ""
+    stem = ctx.out / f"learning_{m['exp'].name}_{m['scale']}"
+    figures.learning_curves(runs, stem)
+    worse = [label for label, rec in runs.items() if not _beats_baseline(rec)]
+    verdict = (f"<p><b>Below the constant answer at the end of training:</b> {html.escape(', '.join(worse))}.</p>"
+               if worse else "<p>Every trained row ends better than the constant answer on val_seen.</p>")
+    return (f"<h4>Learning curves (held-out val_seen)</h4><img src='{stem.name}.png' width='900'>"
+            f"<p><a href='{stem.name}.pdf'>pdf</a></p>{verdict}")
+
+
+def _beats_baseline(rec: dict) -> bool:
+    """The last held-out point is better than the constant answer in coordinate error (pixel
+    answers) or region accuracy (action answers)."""
+    last, base = rec["heldout"][-1], rec.get("heldout_baseline") or {}
+    if last.get("coord_err") is not None and base.get("coord_err") is not None:
+        return last["coord_err"] < base["coord_err"]
+    return last["region_acc"] > base.get("region_acc", 1.0)
 
 
 def training_efficiency_section(m: dict, ctx: Context) -> str:
@@ -144,9 +171,37 @@ RENDERERS = {"table": table_section, "training_efficiency": training_efficiency_
              "vikeymem_visualisation": vikeymem_section}
 
 
+def claims_section(found: list[dict], out: Path) -> str:
+    """The Claims section (:mod:`analysis.claims`) of every scale that is not a pipeline check."""
+    by_scale: dict[str, dict] = {}
+    for m in found:
+        by_scale.setdefault(m["scale"], {})[(m["experiment"], m["scale"])] = m
+    parts = []
+    for scale, manifests in sorted(by_scale.items()):
+        if any(m.get("pipeline_check") for m in manifests.values()):
+            parts.append(f"<p>scale <b>{html.escape(scale)}</b>: a pipeline check; no verdicts.</p>")
+            continue
+        lines = claims.verdicts(manifests, scale)
+        atomic_write(out / f"claims_{scale}.csv", lambda p: lines.to_csv(p, index=False))
+        body = "".join(
+            f"<tr><td>{html.escape(r.claim)}</td><td>{html.escape(r.dataset)} {html.escape(r.model)}</td>"
+            f"<td>{html.escape(r.a)} vs {html.escape(r.b)}</td><td>{html.escape(r.metric)}</td>"
+            f"<td>{_num(r.a_mean)} / {_num(r.b_mean)}</td><td>{_num(r.diff)}</td><td>{_num(r.p, 3)}</td>"
+            f"<td><b>{html.escape(r.verdict)}</b> (n={int(r.n)})</td></tr>" for r in lines.itertuples())
+        parts.append(f"<h3>scale {html.escape(scale)}</h3><table class='t'><tr><th>claim of the paper</th><th>rows of</th>"
+                     f"<th>a vs b</th><th>metric</th><th>a / b</th><th>a - b</th><th>paired p</th><th>verdict</th></tr>"
+                     f"{body}</table><p><a href='claims_{scale}.csv'>csv</a>. Verdicts are computed from the records "
+                     f"(paired sign-flip test on the shared val_unseen episodes, p &lt; 0.05); nothing is tuned to them.</p>")
+    return "".join(parts) or "<p>No stored runs yet.</p>"
+
+
+def _num(x: float, digits: int = 3) -> str:
+    return "-" if pd.isna(x) else f"{x:.{digits}f}"
+
+
 def artefacts(runs: Path, out: Path, mixed: bool = False, best_of_seeds: bool = False) -> tuple[list[str], list[str]]:
     """Every artefact the stored manifests support, as HTML sections (in the paper's order),
-    and the tables refused (rows evaluated differently: see ``--mixed``)."""
+    then the Claims section, and the tables refused (rows evaluated differently: see ``--mixed``)."""
     ctx = Context(runs, out, tables.paper_numbers(), mixed, best_of_seeds)
     sections, refused = [], []
     found = [read_manifest(p) for p in sorted((runs / "experiments").glob("*.json"))]
@@ -163,6 +218,8 @@ def artefacts(runs: Path, out: Path, mixed: bool = False, best_of_seeds: bool = 
             body = PIPELINE_CHECK.format(scale=html.escape(scale)) + body
         sections.append(f"<h2 id='{exp.name}-{scale}'>{html.escape(exp.artefact)} ({html.escape(scale)})</h2>{body}")
         print(f"wrote {exp.name} ({scale})")
+    if found:
+        sections.append(f"<h2 id='claims'>Claims</h2>{claims_section(found, out)}")
     return sections, refused
 
 

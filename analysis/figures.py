@@ -2,6 +2,9 @@
 
 * training efficiency (App., Fig. "training_efficiency"): R2R SR against training
   device-hours, log x, marker area by model size, our runs next to the published point;
+* learning curves (ours, issue 14): per trained row the training loss and the held-out
+  (val_seen) coordinate error and region accuracy against step, with the constant-answer
+  baseline as a dashed line (:mod:`g2p.heldout`);
 * ViKeyMem visualisation (App. D.2, Fig. "VikeyMem_all"): per training episode the
   keyframes ViKeyMem keeps at the episode's last step, chronologically, each with the
   later trajectory points it sees coloured by time, and a BEV map with the same colours.
@@ -53,6 +56,34 @@ def training_efficiency(points: pd.DataFrame, published: pd.DataFrame, stem: Pat
     fig.tight_layout()
     _save(fig, stem)
     return {"points": points.to_dict("records"), "published": published.to_dict("records")}
+
+
+def learning_curves(runs: dict[str, dict], stem: Path) -> dict:
+    """``runs``: row label -> its training record (``loss_curve``, ``heldout``,
+    ``heldout_baseline``). Three panels against step: loss, coordinate error, region accuracy."""
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, (label, rec) in enumerate(runs.items()):
+        c = colours[k % len(colours)]
+        loss = rec.get("loss_curve") or []
+        axes[0].plot([p["step"] for p in loss], [p["loss"] for p in loss], c=c, label=label)
+        held, base = rec.get("heldout") or [], rec.get("heldout_baseline") or {}
+        for ax, key in ((axes[1], "coord_err"), (axes[2], "region_acc")):
+            pts = [(p["step"], p[key]) for p in held if p.get(key) is not None]
+            if pts:
+                ax.plot(*zip(*pts), c=c, marker=".", label=label)
+            if base.get(key) is not None:
+                ax.axhline(base[key], c=c, ls="--", lw=0.8)
+    for ax, title in zip(axes, ("training loss", "val_seen coordinate error (000-999 units; lower is better)",
+                                "val_seen region accuracy (higher is better)")):
+        ax.set_xlabel("step")
+        ax.set_title(title, fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle("dashed: the constant answer (the training corpus' most frequent decision)", fontsize=8)
+    fig.tight_layout()
+    _save(fig, stem)
+    return {label: {"steps": [p["step"] for p in rec.get("heldout") or []]} for label, rec in runs.items()}
 
 
 def vikeymem_rows(corpus: Path, scenes: str | Path, stem: Path, episodes: int = 3, backend: str = "embedded") -> dict:

@@ -62,7 +62,8 @@ def load(manifest: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
                          fallbacks=sum(summary.get("fallbacks", {}).values()), unreachable=summary.get("unreachable", 0),
                          dtw=",".join(summary.get("dtw", ["exact"])), languages=",".join(prov.get("languages") or []))
         if r["train_out"] and (record := Path(r["train_out"]) / "train_record.json").exists():
-            facts["device_hours"] = json.loads(record.read_text())["device_hours"]
+            rec = json.loads(record.read_text())
+            facts.update(device_hours=rec["device_hours"], images_per_sample=rec.get("images_per_sample"))
         rows.append(facts)
     return (pd.concat(episodes, ignore_index=True) if episodes else pd.DataFrame()), pd.DataFrame(rows)
 

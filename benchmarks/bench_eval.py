@@ -4,12 +4,18 @@
                                 with oracle_pixel (t = 5), records and summary included (goal <= 60 s)
   oracle_pixel_sr               its success rate
   harness_overhead_ms           per decision, excluding simulator and policy time (goal <= 1 ms)
+  eval_batched_speedup          decisions per second of policy time of the tiny VLM (random weights) with
+                                batch=8 episodes in lock-step over batch=1: same episodes and answers, one
+                                process, one thread (goal >= 3)
+  vlm_decisions_per_s           decisions per second of policy time at batch=1 (inputs built, forward, decode)
 """
 from __future__ import annotations
 
 import tempfile
 import time
 from pathlib import Path
+
+import pandas as pd
 
 from g2p.config import DatasetConfig, EvalConfig, PolicyConfig
 from g2p.data.generate import DatasetSpec, build_dataset
@@ -30,8 +36,35 @@ def run() -> dict[str, tuple[float, str]]:
         summary = evaluate(cfg)
         wall = time.perf_counter() - t0
     assert summary["complete"] and summary["episodes"] == EPISODES
+    one, eight = vlm_decisions_per_s(1), vlm_decisions_per_s(8)
     return {
         "oracle_eval_1000_episodes_s": (wall, "s"),
         "oracle_pixel_sr": (summary["success"]["mean"], "SR"),
         "harness_overhead_ms": (summary["harness_ms_per_decision"], "ms/decision"),
+        "eval_batched_speedup": (eight / one, "x"),
+        "vlm_decisions_per_s": (one, "decisions/s"),
     }
+
+
+def vlm_decisions_per_s(batch: int, episodes: int = 16, max_steps: int = 20) -> float:
+    """Decisions per second of policy time (the records' ``policy_s``: the model's share, no
+    simulator, no start-up) of ``policy=vlm`` (the tiny preset, random weights) on ``episodes``
+    embedded episodes cut at ``max_steps`` actions, ``batch`` of them in lock-step."""
+    import torch
+
+    from g2p.model.vlm import ModelConfig, load_model
+
+    torch.set_num_threads(1)
+    spec = DatasetSpec(train_scenes=1, episodes_per_scene=1, val_seen_episodes=1, unseen_scenes=2,
+                       unseen_episodes_per_scene=episodes // 2)
+    with tempfile.TemporaryDirectory() as tmp:
+        root = build_dataset(spec, Path(tmp) / "data", progress=False)
+        load_model(ModelConfig()).save_pretrained(Path(tmp) / "model")
+        cfg = EvalConfig(policy=PolicyConfig(name="vlm", params={"checkpoint": str(Path(tmp) / "model")}),
+                         dataset=DatasetConfig.embedded_at(root), out=str(Path(tmp) / "eval"), progress=False,
+                         batch=batch, max_steps=max_steps)
+        cfg.paradigm.name, cfg.history.name = "pixel", "vikeymem"
+        summary = evaluate(cfg)
+        records = pd.read_parquet(Path(tmp) / "eval" / "records.parquet")
+    assert summary["complete"]
+    return records.decisions.sum() / records.policy_s.sum()

@@ -5,15 +5,22 @@
   train_steps_per_s       optimisation steps of the tiny model (batch 4): forward, loss, backward, AdamW
   loader_to_step_ratio    loader_samples_per_s / (train_steps_per_s * batch): how many times faster one
                           loader process feeds samples than the model consumes them (goal >= 5)
+  train_samples_per_s     the same steps as training samples per second (the rate g2p/estimate.py plans with)
+  frozen_embeddings_speedup  steps/s with the tied token embeddings frozen over trained, same run (the
+                          151k x 128 table is half of every step: its dense gradient and AdamW)
+
+The model is the ``tiny`` preset as ``conf/model/tiny.yaml`` sets it.
 """
 from __future__ import annotations
 
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
+from omegaconf import OmegaConf
 
 from g2p.data.corpus import build_corpus
 from g2p.data.episodes import split_path
@@ -26,11 +33,12 @@ from g2p.model.tokenizer import digit_token_ids, load_tokenizer
 from g2p.model.vlm import ModelConfig, load_model
 
 BATCH = 4
+CONF = Path(__file__).resolve().parent.parent / "conf" / "model"
 
 
 def run() -> dict[str, tuple[float, str]]:
     torch.set_num_threads(1)
-    tok, mc = load_tokenizer(), ModelConfig()
+    tok, mc = load_tokenizer(), preset()
     spec = DatasetSpec(train_scenes=2, episodes_per_scene=3, val_seen_episodes=1, unseen_scenes=1,
                        unseen_episodes_per_scene=1)
     with tempfile.TemporaryDirectory() as tmp:
@@ -44,10 +52,28 @@ def run() -> dict[str, tuple[float, str]]:
         samples = [data[i] for i in range(len(data))]
         loader = len(samples) / (time.perf_counter() - t0)
     assert all(s.n_images == 9 for s in samples)
-    model = load_model(mc)
-    model.configure(freeze_vision=True, directive=True, trajectory=True)
-    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-3)
     digits, batches = digit_token_ids(tok), [collate(samples[i:i + BATCH], tok.pad_token_id) for i in range(0, 48, BATCH)]
+    steps = steps_per_s(mc, batches, digits)
+    other = steps_per_s(replace(mc, freeze_embeddings=not mc.freeze_embeddings), batches, digits)
+    frozen, trained = (steps, other) if mc.freeze_embeddings else (other, steps)
+    return {
+        "loader_samples_per_s": (loader, "samples/s"),
+        "train_steps_per_s": (steps, "steps/s"),
+        "train_samples_per_s": (steps * BATCH, "samples/s"),
+        "loader_to_step_ratio": (loader / (steps * BATCH), "x"),
+        "frozen_embeddings_speedup": (frozen / trained, "x"),
+    }
+
+
+def preset(name: str = "tiny") -> ModelConfig:
+    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(ModelConfig), OmegaConf.load(CONF / f"{name}.yaml")))
+
+
+def steps_per_s(mc: ModelConfig, batches: list, digits: list[int]) -> float:
+    """Optimisation steps per second of ``mc`` as training configures it (after one warm-up step)."""
+    model = load_model(mc)
+    model.configure(mc.freeze_vision, directive=True, trajectory=True, freeze_embeddings=mc.freeze_embeddings)
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=mc.lr)
 
     def step(b):
         logits, targets, rows_ = model.answer_logits(b)
@@ -60,9 +86,4 @@ def run() -> dict[str, tuple[float, str]]:
     t0 = time.perf_counter()
     for b in batches[1:]:
         step(b)
-    steps = (len(batches) - 1) / (time.perf_counter() - t0)
-    return {
-        "loader_samples_per_s": (loader, "samples/s"),
-        "train_steps_per_s": (steps, "steps/s"),
-        "loader_to_step_ratio": (loader / (steps * BATCH), "x"),
-    }
+    return (len(batches) - 1) / (time.perf_counter() - t0)

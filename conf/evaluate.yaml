@@ -14,6 +14,7 @@ defaults:
   - _self_
 
 max_steps: ${scale.eval_max_steps}
+batch: ${scale.eval_batch}
 
 hydra:
   run:

@@ -12,6 +12,8 @@ defaults:
 
 train:
   max_steps: ${scale.train_max_steps}
+  heldout_samples: ${scale.heldout_samples}
+  heldout_points: ${scale.heldout_points}
 
 hydra:
   run:

@@ -23,6 +23,7 @@ from omegaconf import OmegaConf
 from experiments import CATALOGUE
 from g2p import sweep
 from g2p.config import SweepConfig, register_configs
+from g2p.estimate import Rates, format_duration, plan_seconds, stage_seconds
 from g2p.experiment import write_manifests
 
 register_configs()
@@ -35,6 +36,22 @@ def select(names: list[str]) -> list:
     if unknown := [n for n in names if n not in known]:
         raise SystemExit(f"unknown experiment(s) {unknown}; choose from {sorted(known)} or all")
     return [known[n] for n in names]
+
+
+def print_plan(p: sweep.Plan, rates: Rates, parallel: int) -> dict[str, float]:
+    """Print each stage still to run with its estimated time (:mod:`g2p.estimate`) and the
+    sweep's estimated wall time; return the estimates (stage key -> seconds)."""
+    todo = {k: s for k, s in p.stages.items() if not sweep.complete(s)}
+    estimates = {k: stage_seconds(s.kind, s.cfg, rates) for k, s in todo.items()}
+    for k, s in todo.items():
+        print(f"  {s.label:<96} ~{format_duration(estimates[k])}")
+    by_kind = {kind: sum(v for k, v in estimates.items() if todo[k].kind == kind and v == v) for kind in ("data", "train", "eval")}
+    unknown = sum(v != v for v in estimates.values())
+    print(f"estimated: {format_duration(plan_seconds(todo, estimates, parallel))} for {len(todo)} stages to run on "
+          f"{parallel} task slot(s) (work: data {format_duration(by_kind['data'])}, train "
+          f"{format_duration(by_kind['train'])}, eval {format_duration(by_kind['eval'])}"
+          f"{f'; {unknown} of unknown size' if unknown else ''}; rates from g2p/estimate.py and finished runs)")
+    return estimates
 
 
 @hydra.main(config_path="../conf", config_name="sweep", version_base="1.3")
@@ -53,7 +70,8 @@ def main(raw) -> int:
     print(f"scale={cfg.scale.name}: {len(chosen)} experiments -> {len(p.stages)} stages "
           f"({kinds['data']} data, {kinds['train']} train, {kinds['eval']} eval); "
           f"{'inline' if cfg.inline else launcher['_target_'].rsplit('.', 1)[-1]}, {parallel} at a time")
-    out = sweep.run(p, None if cfg.inline else executor, parallel, threads, cfg.progress)
+    estimates = print_plan(p, Rates.measured(cfg.runs), parallel)
+    out = sweep.run(p, None if cfg.inline else executor, parallel, threads, cfg.progress, estimates=estimates)
     print(f"stages: {len(out.skipped)} already complete, {len(out.ran)} ran ({out.jobs} tasks), "
           f"{len(out.failed)} failed, {len(out.blocked)} not run (needed a failed stage)")
     for key, reason in out.failed.items():

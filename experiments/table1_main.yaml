@@ -1,5 +1,6 @@
 # Table 1: Goal2Pixel next to the published VLN-CE methods (their numbers: analysis/paper_numbers.csv).
-# One row per model of the scale (conf/scale: tiny on a laptop, InternVL3-2B / -8B on the cluster).
+# One row per model of the scale (conf/scale: tiny on a laptop, InternVL3-2B / -8B on the cluster),
+# and two controls of it.
 artefact: "Table 1: comparison with published methods, R2R-CE / RxR-CE val-unseen"
 report: table
 table:
@@ -11,4 +12,8 @@ table:
 per_model: true
 rows:
   goal2pixel: {label: Goal2Pixel (ours)}
+  # controls (g2p/controls.py): the same model, each episode's instruction replaced; a model
+  # that reads the instruction drops under both (the Claims section tests it)
+  shuffled_instructions: {label: "Goal2Pixel, instructions shuffled (control)", overrides: [instructions=shuffled]}
+  blank_instructions: {label: "Goal2Pixel, instructions blank (control)", overrides: [instructions=blank]}
 eval: [policy=vlm]

@@ -25,6 +25,12 @@ Fallbacks, each counted in the result and never raised:
   already within ``waypoint_radius``): no action is executed; every decision counts against
   ``max_steps`` as well, so an episode always ends.
 
+An episode is a coroutine (:func:`episode_steps`): it yields each policy call's
+:class:`View` and is sent the answer. :func:`run_episode` answers one call at a time;
+:func:`run_episodes` runs several episodes in lock-step and answers each tick's calls
+together (:func:`answer_views`: a policy's ``answer_all`` batches them), which changes no
+episode's course.
+
 Call kinds: ``forward`` (an answer that named a forward pixel: the paper's pixel-selection
 count), ``directive`` (turn/stop through a pad or a word, in a pixel-capable paradigm),
 ``action`` (one_action / four_actions answers), ``select`` (action_pixel_seq's round 1
@@ -32,8 +38,10 @@ count), ``directive`` (turn/stop through a pad or a word, in a pixel-capable par
 """
 from __future__ import annotations
 
+import copy
 import time
 from collections import Counter
+from collections.abc import Callable, Generator, Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -110,6 +118,10 @@ class View:
 
 
 class Policy(Protocol):
+    """What the agent asks. Optional: ``answer_all(policies, views)`` (a classmethod-like
+    batched answer, one view per concurrent episode, each with its episode's instance) and
+    ``fork()`` (an instance for another concurrent episode), see :func:`run_episodes`."""
+
     name: str
     needs_frames: bool  # keep every frame of the executed trajectory (history images)
 
@@ -197,8 +209,12 @@ def oscillating(actions: list[int], window: int, switches: int) -> bool:
     return int(np.sum(tail[1:] != tail[:-1])) >= switches
 
 
-def run_episode(sim: Simulator, episode: Episode, policy: Policy, cfg: AgentConfig) -> EpisodeResult:
-    """Navigate one episode with ``policy``; never raises for anything the policy answers."""
+def episode_steps(sim: Simulator, episode: Episode, policy: Policy,
+                  cfg: AgentConfig) -> Generator[View, tuple[str, float], EpisodeResult]:
+    """One episode as a coroutine: it yields the :class:`View` of each policy call and is sent
+    ``(answer, seconds the answer took)``; it returns the :class:`EpisodeResult`. Whoever asks
+    the policy (:func:`run_episode` one call at a time, :func:`run_episodes` many episodes in
+    one batched call) the episode executes exactly the same; it never raises for an answer."""
     t_start = time.perf_counter()
     tsim = _TimedSim(sim)
     policy.reset(episode, tsim)
@@ -206,12 +222,18 @@ def run_episode(sim: Simulator, episode: Episode, policy: Policy, cfg: AgentConf
     traj = Trajectory(sim.config.camera, obs, policy.needs_frames)
     res = EpisodeResult(episode.episode_id, np.empty((0, 3)), [], [], False)
 
-    def ask(round_: int, answers: tuple[str, ...]) -> str:
-        t, s0 = time.perf_counter(), tsim.seconds
-        try:
-            return policy.answer(View(episode, obs, traj, cfg.paradigm, round_, answers))
-        finally:  # simulator queries of privileged policies count as simulator time
-            res.policy_s += time.perf_counter() - t - (tsim.seconds - s0)
+    clock = {"active": 0.0, "since": t_start, "answering": 0.0}  # wall_s: this episode's own time, not its batch's
+
+    def timed(answer: tuple[str, float], sim_before: float) -> str:
+        """Simulator queries of privileged policies while answering count as simulator time."""
+        text, seconds = answer
+        clock["since"], clock["answering"] = time.perf_counter(), clock["answering"] + seconds
+        res.policy_s += max(seconds - (tsim.seconds - sim_before), 0.0)
+        return text
+
+    def asking(view: View) -> View:
+        clock["active"] += time.perf_counter() - clock["since"]
+        return view
 
     def execute(action: Action) -> bool:
         """One low-level action; True when the episode is over."""
@@ -258,12 +280,14 @@ def run_episode(sim: Simulator, episode: Episode, policy: Policy, cfg: AgentConf
     done, since_override = False, 0
     while not done and res.decisions < cfg.max_steps:
         res.decisions += 1
-        text = ask(1, ())
+        s0 = tsim.seconds
+        text = timed((yield asking(View(episode, obs, traj, cfg.paradigm, 1, ()))), s0)
         res.answers.append((res.steps, text))
         decision = parse_output(cfg.paradigm, text)
         if decision.select_pixel:
             res.calls["select"] += 1
-            text2 = ask(2, (text,))
+            s0 = tsim.seconds
+            text2 = timed((yield asking(View(episode, obs, traj, cfg.paradigm, 2, (text,)))), s0)
             res.answers.append((res.steps, text2))
             decision = parse_output(cfg.paradigm, text2, round=2)
         res.calls[_kind(decision, cfg)] += 1
@@ -277,8 +301,79 @@ def run_episode(sim: Simulator, episode: Episode, policy: Policy, cfg: AgentConf
             since_override = res.steps  # a new window must fill before the next override
         done = run(decision)
     res.positions, res.headings = np.stack(traj.positions), [float(h) for h in traj.headings]
-    res.sim_s, res.wall_s = tsim.seconds, time.perf_counter() - t_start
+    res.sim_s = tsim.seconds
+    res.wall_s = clock["active"] + time.perf_counter() - clock["since"] + clock["answering"]
     return res
+
+
+def run_episode(sim: Simulator, episode: Episode, policy: Policy, cfg: AgentConfig) -> EpisodeResult:
+    """Navigate one episode with ``policy``, one call at a time; never raises for anything the policy answers."""
+    steps = episode_steps(sim, episode, policy, cfg)
+    try:
+        view = next(steps)
+        while True:
+            t = time.perf_counter()
+            text = policy.answer(view)
+            view = steps.send((text, time.perf_counter() - t))
+    except StopIteration as stop:
+        return stop.value
+
+
+def answer_views(policies: list[Policy], views: list[View]) -> list[tuple[str, float]]:
+    """Each view's answer from its episode's policy, with the seconds it took: one batched call
+    where the policy class has ``answer_all(policies, views)`` (the time split evenly), else one
+    ``answer`` per view."""
+    batched = getattr(type(policies[0]), "answer_all", None)
+    if batched is not None:
+        t = time.perf_counter()
+        texts = batched(policies, views)
+        share = (time.perf_counter() - t) / len(views)
+        return [(text, share) for text in texts]
+    out = []
+    for policy, view in zip(policies, views):
+        t = time.perf_counter()
+        out.append((policy.answer(view), time.perf_counter() - t))
+    return out
+
+
+def fork(policy: Policy) -> Policy:
+    """Another instance of ``policy`` for a concurrent episode (``policy.fork()`` where it shares
+    something heavy, a model say; else a deep copy: per-episode state must not be shared)."""
+    return policy.fork() if hasattr(policy, "fork") else copy.deepcopy(policy)
+
+
+def run_episodes(episodes: Iterable[Episode], slots: list[tuple[Callable[[Episode], Simulator], Policy]],
+                 cfg: AgentConfig) -> Iterator[tuple[int, Episode, Simulator, EpisodeResult]]:
+    """Navigate ``episodes`` in lock-step, one per slot (``(simulator for an episode, policy)``,
+    neither shared between slots): at each tick every running episode's pending call goes to
+    :func:`answer_views` together, and a slot whose episode ends takes the next one. Yields
+    ``(slot, episode, its simulator, result)`` as episodes end; each result is the one
+    :func:`run_episode` gives (the episode does not see the batch)."""
+    queue, running = iter(episodes), {}
+
+    def start(slot: int) -> Iterator[tuple[int, Episode, Simulator, EpisodeResult]]:
+        for e in queue:
+            sim = slots[slot][0](e)
+            steps = episode_steps(sim, e, slots[slot][1], cfg)
+            try:
+                running[slot] = (e, sim, steps, next(steps))
+                return
+            except StopIteration as stop:  # an episode that asks nothing
+                yield slot, e, sim, stop.value
+
+    for slot in range(len(slots)):
+        yield from start(slot)
+    while running:
+        order = sorted(running)
+        answers = answer_views([slots[k][1] for k in order], [running[k][3] for k in order])
+        for k, answer in zip(order, answers):
+            e, sim, steps, _ = running[k]
+            try:
+                running[k] = (e, sim, steps, steps.send(answer))
+            except StopIteration as stop:
+                del running[k]
+                yield k, e, sim, stop.value  # the caller reads the slot policy's episode_stats before it is reset
+                yield from start(k)
 
 
 def _kind(decision: Decision, cfg: AgentConfig) -> str:

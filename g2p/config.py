@@ -84,8 +84,11 @@ class ScaleConfig:
     train_max_steps: int = -1  # > 0 caps training (smoke); -1 trains the configured epochs
     eval_max_steps: int = 500  # low-level actions per episode before it is cut off
     eval_shards: int = 1  # array tasks per evaluation in a sweep
+    eval_batch: int = volatile(1)  # episodes per evaluation process in lock-step (EvalConfig.batch)
     models: list[str] = field(default_factory=lambda: ["tiny"])  # Table 1's model rows at this scale
     pipeline_check: bool = False  # the scale only checks that the pipeline runs: reports say its numbers are no findings
+    heldout_samples: int = volatile(128)  # training's held-out curve (train.heldout_samples)
+    heldout_points: int = volatile(10)  # (train.heldout_points)
 
 
 @dataclass
@@ -137,6 +140,10 @@ class TrainSettings:
     progress: bool = volatile(True)
     wandb: str = volatile("offline")  # offline | online | disabled
     wandb_project: str = volatile("g2p")
+    # the held-out curve (g2p/heldout.py): this many val_seen corpus samples (0: no curve), at
+    # the start and this many times more over the run (train.yaml takes both from the scale)
+    heldout_samples: int = volatile(128)
+    heldout_points: int = volatile(10)
 
 
 @dataclass
@@ -159,6 +166,7 @@ class Groups:
 class TrainConfig(Groups):
     train: TrainSettings = field(default_factory=TrainSettings)
     corpus: str = "${runs}/data/${dataset.name}/${scale.name}/corpus/train"
+    heldout_corpus: str = volatile("${runs}/data/${dataset.name}/${scale.name}/corpus/val_seen")
     out: str = volatile("${runs}/train/${dataset.name}-${scale.name}/"
                         "${model.name}-${paradigm.name}-${history.name}-${loss.name}-${embedding.name}")
 
@@ -189,15 +197,17 @@ class EvalConfig(Groups):
     split: str = "val_unseen"
     languages: list[str] | None = None  # RxR-CE language subset, e.g. [en-US] (Tables 2, 3); None: all
     dtw: str = "exact"  # nDTW: exact (InternNav) | fastdtw (VLN-CE's default harness)
+    instructions: str = "original"  # original | shuffled | blank: the controls of g2p/controls.py
     sim: SimSettings = field(default_factory=SimSettings)
     max_steps: int = 500
     shard: int = volatile(0)
     shards: int = volatile(1)
     workers: int = volatile(1)
+    batch: int = volatile(1)  # episodes run in lock-step in one process, their calls batched (g2p.agent.run_episodes)
     progress: bool = volatile(True)
     qualitative: int = volatile(0)  # figures of this many episodes: frames with the predicted pixel, top-down map
     out: str = volatile("${runs}/eval/${dataset.name}-${scale.name}-${split}/${policy.name}-${model.name}-"
-                        "${paradigm.name}-${history.name}-${loss.name}-${embedding.name}-${horizon.name}")
+                        "${paradigm.name}-${history.name}-${loss.name}-${embedding.name}-${horizon.name}-${instructions}")
 
 
 def identity(obj):

@@ -4,8 +4,10 @@
     python -m g2p.evaluate policy=vlm                         # the model trained with the same groups
     python -m g2p.evaluate policy=oracle_action paradigm=one_action horizon=t1
     python -m g2p.evaluate shards=4 shard=2                   # one array task's share
+    python -m g2p.evaluate policy=vlm batch=8                 # 8 episodes in lock-step, their calls batched
 
-This runs this shard's missing episodes (a process pool for policies that allow it) and
+This runs this shard's missing episodes (a process pool for policies that allow it, or
+``batch`` episodes in lock-step in one process, each call of a tick answered together) and
 writes each episode's record as soon as it ends, so a killed or rerun job skips what is
 recorded and never duplicates it. What a record holds, how shards split the ids and how a
 whole split is merged and summarised is :mod:`g2p.records`; the policy comes from its config
@@ -13,6 +15,7 @@ whole split is merged and summarised is :mod:`g2p.records`; the policy comes fro
 """
 from __future__ import annotations
 
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from multiprocessing.util import Finalize
@@ -24,8 +27,9 @@ import pandas as pd
 from omegaconf import OmegaConf
 from tqdm import tqdm
 
-from g2p.agent import AgentConfig, run_episode
+from g2p.agent import AgentConfig, fork, run_episode, run_episodes
 from g2p.config import EvalConfig, register_configs, stage_key
+from g2p.controls import control_instructions
 from g2p.data.episodes import EpisodeSet
 from g2p.metrics import SUCCESS_DISTANCE_M
 from g2p.policies import build_policy, policy_class
@@ -44,25 +48,50 @@ def _worker_init(cfg: EvalConfig, episodes: EpisodeSet) -> None:
     _STATE.update(cfg=cfg, episodes=episodes, policy=build_policy(cfg), sims=sims)
 
 
+def _agent(cfg: EvalConfig) -> AgentConfig:
+    return AgentConfig(paradigm=cfg.paradigm.name, horizon=cfg.horizon.steps, max_steps=cfg.max_steps)
+
+
 def _run_one(episode_id: str) -> dict:
     cfg, episodes = _STATE["cfg"], _STATE["episodes"]
     e = episodes[episode_id]
     sim = _STATE["sims"].get(e.scene_id)
-    agent = AgentConfig(paradigm=cfg.paradigm.name, horizon=cfg.horizon.steps, max_steps=cfg.max_steps)
-    policy = _STATE["policy"]
-    rec = episode_record(run_episode(sim, e, policy, agent), e, episodes.reference(episode_id), sim, cfg.dtw)
+    return _record(cfg, episodes, e, sim, run_episode(sim, e, _STATE["policy"], _agent(cfg)), _STATE["policy"])
+
+
+def _record(cfg: EvalConfig, episodes: EpisodeSet, e, sim, result, policy) -> dict:
+    """Write an ended episode's record (as soon as it ends: a killed run loses no finished episode)."""
+    rec = episode_record(result, e, episodes.reference(e.episode_id), sim, cfg.dtw)
     rec.update(getattr(policy, "episode_stats", dict)())  # what a policy counts per episode (remote requests, tokens)
-    path = Path(cfg.out) / "records" / f"{episode_id}.parquet"
-    atomic_write(path, lambda p: pd.DataFrame([rec]).to_parquet(p, index=False))
+    atomic_write(Path(cfg.out) / "records" / f"{e.episode_id}.parquet", lambda p: pd.DataFrame([rec]).to_parquet(p, index=False))
     return rec
+
+
+def _run_batched(cfg: EvalConfig, episodes: EpisodeSet, ids: list[str]) -> Iterator[dict]:
+    """``cfg.batch`` episodes at a time in lock-step (:func:`g2p.agent.run_episodes`), each slot
+    with its own simulator and policy instance; a record as each episode ends."""
+    first = build_policy(cfg)
+    sims = [SceneSimulators(cfg.sim.name, cfg.dataset.scenes, cfg.sim.sim_config(cfg.dataset)) for _ in range(cfg.batch)]
+    policies = [first] + [fork(first) for _ in range(cfg.batch - 1)]
+    try:
+        slots = [(lambda e, s=s: s.get(e.scene_id), p) for s, p in zip(sims, policies)]
+        for k, e, sim, result in run_episodes((episodes[i] for i in ids), slots, _agent(cfg)):
+            yield _record(cfg, episodes, e, sim, result, policies[k])
+    finally:
+        for s in sims:
+            s.close()
 
 
 # --- the split ---------------------------------------------------------------------------------
 def evaluate(cfg: EvalConfig) -> dict:
     """Evaluate this shard's missing episodes; return the summary (complete or not)."""
+    if cfg.batch < 1 or (cfg.batch > 1 and cfg.workers > 1):
+        raise ValueError(f"batch={cfg.batch} workers={cfg.workers}: batch runs that many episodes in lock-step in one "
+                         f"process (batch >= 1), workers that many processes; choose one of them above 1")
     policy = policy_class(cfg.policy)
     policy.check(**cfg.policy.params)  # fail before anything is written
     split_file, episodes = open_split(cfg.dataset.root, cfg.split, cfg.dataset.role, cfg.languages)
+    episodes = control_instructions(episodes, cfg.instructions)
     out = Path(cfg.out)
     records = out / "records"
     records.mkdir(parents=True, exist_ok=True)
@@ -86,7 +115,10 @@ def evaluate(cfg: EvalConfig) -> dict:
         bar.update(1)
         bar.set_postfix(SR=f"{np.mean(success):.3f}", SPL=f"{np.mean(spl):.3f}")
 
-    if cfg.workers > 1 and policy.parallel and len(by_scene) > 1:
+    if cfg.batch > 1 and len(by_scene) > 1:
+        for rec in _run_batched(cfg, episodes, by_scene):
+            tick(rec)
+    elif cfg.workers > 1 and policy.parallel and len(by_scene) > 1:
         chunk = max(1, len(by_scene) // (cfg.workers * 8))
         with ProcessPoolExecutor(cfg.workers, mp_context=get_context("fork"), initializer=_worker_init,
                                  initargs=(cfg, episodes)) as pool:

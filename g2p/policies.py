@@ -23,6 +23,7 @@ new policy is one class with that classmethod and one yaml.
 """
 from __future__ import annotations
 
+import copy
 import zlib
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -228,7 +229,7 @@ class VLMPolicy:
     constrained: bool = True
     name = "vlm"
     needs_frames = True
-    parallel = False  # one model per process; batch episodes instead
+    parallel = False  # one model per process; batch episodes instead (batch=N)
 
     @classmethod
     def from_config(cls, cfg, checkpoint: str, constrained: bool = True) -> "VLMPolicy":
@@ -276,9 +277,25 @@ class VLMPolicy:
         self.episode = episode
 
     def answer(self, view: View) -> str:
-        c = self._chat(self.input_cfg, self.history, view.episode.instruction.text, view.obs.rgb, view.trajectory,
-                       view.answers)
-        return self.decide([self._encode(self.tok, self.input_cfg, c, generate=True)], view.round)[0]
+        return self.answer_all([self], [view])[0]
+
+    def fork(self) -> "VLMPolicy":
+        """An instance for a concurrent episode, sharing the model (nothing here is per episode)."""
+        return copy.copy(self)
+
+    @staticmethod
+    def answer_all(policies: list["VLMPolicy"], views: list[View]) -> list[str]:
+        """The views of concurrent episodes (:func:`g2p.agent.run_episodes`), one batched forward
+        pass and constrained decode per round; the answers in the views' order."""
+        self, out = policies[0], [""] * len(views)
+        for round_ in sorted({v.round for v in views}):
+            idx = [i for i, v in enumerate(views) if v.round == round_]
+            samples = [self._encode(self.tok, self.input_cfg, self._chat(
+                self.input_cfg, self.history, views[i].episode.instruction.text, views[i].obs.rgb,
+                views[i].trajectory, views[i].answers), generate=True) for i in idx]
+            for i, text in zip(idx, self.decide(samples, round_)):
+                out[i] = text
+        return out
 
     def decide(self, samples: list, round_: int) -> list[str]:
         """Greedy answers to encoded samples of one round, in one left-padded batch (also

@@ -22,6 +22,7 @@ hosted model, or the trained model itself behind :mod:`g2p.serve`.
 from __future__ import annotations
 
 import base64
+import copy
 import hashlib
 import io
 import json
@@ -31,6 +32,7 @@ import re
 import struct
 import time
 import zlib
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from urllib.parse import urlsplit, urlunsplit
 
@@ -206,6 +208,21 @@ class OpenAIPolicy:
         """What the episode's record adds (prefixed ``remote_``)."""
         return {**{f"remote_{k}": v for k, v in self.stats.items()},
                 "remote_tokens": self.stats["prompt_tokens"] + self.stats["completion_tokens"]}
+
+    def fork(self) -> "OpenAIPolicy":
+        """An instance for a concurrent episode: the client and the cache shared, its own counts."""
+        twin = copy.copy(self)
+        twin.stats = {}
+        return twin
+
+    @staticmethod
+    def answer_all(policies: list["OpenAIPolicy"], views: list) -> list[str]:
+        """Concurrent episodes' calls (:func:`g2p.agent.run_episodes`) as concurrent requests, one
+        in flight per episode (a batching server answers them in one forward pass)."""
+        if len(views) == 1:
+            return [policies[0].answer(views[0])]
+        with ThreadPoolExecutor(len(views)) as pool:
+            return list(pool.map(lambda pv: pv[0].answer(pv[1]), zip(policies, views)))
 
     def answer(self, view) -> str:
         from g2p.model.inputs import trajectory_chat

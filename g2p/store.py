@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import threading
 import subprocess
 from dataclasses import asdict, is_dataclass
 from pathlib import Path
@@ -16,10 +17,11 @@ TMP_MARK = ".tmp"  # temp names: ".{name}.{pid}.tmp{suffix}"
 
 def atomic_write(path: str | Path, write: Callable[[Path], Any]) -> None:
     """``write(tmp)`` then rename onto ``path``. The temp name keeps the suffix (np.savez
-    appends ``.npz`` to a name without it) and starts with a dot; see :func:`stale_temps`."""
+    appends ``.npz`` to a name without it), starts with a dot and names the process and thread
+    (two threads may write one path); see :func:`stale_temps`."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}{TMP_MARK}{path.suffix}")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}-{threading.get_ident()}{TMP_MARK}{path.suffix}")
     write(tmp)
     tmp.replace(path)
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 import fcntl
 import json
 import logging
+import math
 import os
 import time
 import traceback
@@ -39,6 +40,7 @@ from tqdm import tqdm
 
 from g2p.config import EMBEDDED, EvalConfig, TrainConfig, compose_config, hydra_context, route, stage_key
 from g2p.data.stage import DataJob, compose_data_job, run_data
+from g2p.estimate import format_duration
 from g2p.experiment import Experiment, manifest
 from g2p.provenance import job_identity
 from g2p.store import atomic_write, git_commit
@@ -254,10 +256,11 @@ class Outcome:
 
 
 def run(p: Plan, executor: submitit.Executor | None, parallel: int, threads: int = 1, progress: bool = True,
-        poll_s: float = 0.5) -> Outcome:
+        poll_s: float = 0.5, estimates: dict[str, float] | None = None) -> Outcome:
     """Launch every incomplete stage once its inputs are complete; ``executor=None`` runs the
     tasks in this process (debugging). A failed stage is reported with its reason and its
-    dependents are not launched; everything else still runs."""
+    dependents are not launched; everything else still runs. With ``estimates`` (stage key ->
+    seconds, :mod:`g2p.estimate`) the progress bar shows the ETA of what is left."""
     out = Outcome()
     todo = {}
     for key, s in p.stages.items():
@@ -268,6 +271,7 @@ def run(p: Plan, executor: submitit.Executor | None, parallel: int, threads: int
     total = sum(s.tasks for s in todo.values())
     bar = tqdm(total=total, desc="sweep", unit="task", disable=not progress or not total)
     running: dict[str, list] = {}  # key -> its jobs
+    started: dict[str, float] = {}
     shown = None
     while todo or running:
         for key, s in list(todo.items()):
@@ -285,6 +289,7 @@ def run(p: Plan, executor: submitit.Executor | None, parallel: int, threads: int
                     running[key] = executor.map_array(StageTask(), [s] * s.tasks, list(range(s.tasks)),
                                                       [threads] * s.tasks)
                 out.jobs += s.tasks
+                started[key] = time.time()
         for key, jobs in list(running.items()):
             if not all(j.done() for j in jobs):
                 continue
@@ -300,13 +305,23 @@ def run(p: Plan, executor: submitit.Executor | None, parallel: int, threads: int
             else:
                 out.ran.append(key)
                 bar.write(f"done    {s.label}")
-        if (state := (len(running), len(out.failed))) != shown:
-            bar.set_postfix(running=state[0], failed=state[1])
+        eta = _eta(todo, running, started, estimates, parallel) if estimates else None
+        if (state := (len(running), len(out.failed), eta)) != shown:
+            bar.set_postfix(running=state[0], failed=state[1], **({"eta": eta} if eta else {}))
             shown = state
         if running:
             time.sleep(poll_s)
     bar.close()
     return out
+
+
+def _eta(todo: dict, running: dict, started: dict, estimates: dict[str, float], parallel: int) -> str:
+    """The estimated time left: the stages not started and what the running ones have left,
+    spread over the task slots (minute resolution, so the bar is not redrawn every poll)."""
+    now = time.time()
+    left = sum(e for k in todo if not math.isnan(e := estimates.get(k, 0.0)))
+    left += sum(max(e - (now - started[k]), 0.0) for k in running if not math.isnan(e := estimates.get(k, 0.0)))
+    return format_duration(60 * round(left / max(parallel, 1) / 60))
 
 
 def _error(job) -> str | None:

@@ -28,12 +28,14 @@ from dataclasses import asdict
 from pathlib import Path
 
 import hydra
+import pandas as pd
 import torch
 from omegaconf import OmegaConf
 from transformers import Trainer, TrainerCallback, TrainingArguments
 from transformers.trainer_callback import ExportableState
 
 from g2p.config import TrainConfig, register_configs, stage_key
+from g2p.heldout import HeldOut, constant_baseline
 from g2p.model.dataset import CorpusDataset
 from g2p.model.inputs import collate
 from g2p.model.losses import goal2pixel_loss
@@ -43,6 +45,7 @@ from g2p.store import atomic_write, claim_folder
 
 log = logging.getLogger(__name__)
 RECORD = "train_record.json"
+HELDOUT = "heldout.jsonl"
 FINAL = "model"
 _CKPT = re.compile(r"^checkpoint-(\d+)$")
 
@@ -108,6 +111,38 @@ class Goal2PixelTrainer(Trainer):
         return {"ce": 0.0, "num": 0.0, "ang": 0.0, "batches": 0, "samples": 0, "images": 0, "t0": time.time()}
 
 
+class HeldOutCurve(TrainerCallback):
+    """The held-out curve (:mod:`g2p.heldout`): a point before the first step and ``points``
+    more spread over the run (the last at the last step), appended to ``heldout.jsonl`` (a
+    resumed run keeps its earlier points)."""
+
+    def __init__(self, heldout: HeldOut, tok, points: int, path: Path) -> None:
+        self.heldout, self.tok, self.points, self.path = heldout, tok, max(points, 1), path
+
+    def on_train_begin(self, args, state, control, model=None, **kwargs):
+        if not self.path.exists():
+            self._point(state.global_step, model)
+
+    def on_step_end(self, args, state, control, model=None, **kwargs):
+        every = max(1, -(-state.max_steps // self.points))
+        if state.global_step % every == 0 or state.global_step == state.max_steps:
+            self._point(state.global_step, model)
+
+    def _point(self, step: int, model) -> None:
+        t0 = time.perf_counter()
+        point = {"step": step, **self.heldout.evaluate(model, self.tok), "eval_s": time.perf_counter() - t0}
+        log.info("held-out at step %d: region_acc %.3f coord_err %s", step, point["region_acc"], point.get("coord_err"))
+        with self.path.open("a") as f:
+            f.write(json.dumps(point) + "\n")
+
+
+def read_curve(out: str | Path) -> list[dict]:
+    """The held-out points of a training run, one per step (the latest where a resume repeated one)."""
+    path = Path(out) / HELDOUT
+    points = {p["step"]: p for p in map(json.loads, path.read_text().splitlines())} if path.exists() else {}
+    return [points[k] for k in sorted(points)]
+
+
 def last_checkpoint(out: Path) -> Path | None:
     """Newest complete checkpoint; incomplete ones (killed mid-save) are removed, and said so."""
     found = sorted((int(m.group(1)), p) for p in out.glob("checkpoint-*") if (m := _CKPT.match(p.name)) and p.is_dir())
@@ -136,9 +171,11 @@ def train(cfg: TrainConfig) -> dict:
     icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=cfg.history.overlay,
                                   directive_embedding=cfg.embedding.directive,
                                   trajectory_embedding=cfg.embedding.trajectory)
-    data = CorpusDataset(cfg.corpus, tok, icfg, cfg.history.build(cfg.max_images))
+    strategy = cfg.history.build(cfg.max_images)
+    data = CorpusDataset(cfg.corpus, tok, icfg, strategy)
     model = load_model(cfg.model, s.seed)
-    model.configure(cfg.model.freeze_vision, cfg.embedding.directive, cfg.embedding.trajectory)
+    model.configure(cfg.model.freeze_vision, cfg.embedding.directive, cfg.embedding.trajectory,
+                    cfg.model.freeze_embeddings)
     out.mkdir(parents=True, exist_ok=True)
     claim_folder(out, "train.json", key, cfg)
     resume = last_checkpoint(out) if s.resume else None
@@ -157,8 +194,17 @@ def train(cfg: TrainConfig) -> dict:
         report_to=["wandb"] if s.wandb != "disabled" else "none", remove_unused_columns=False,
         restore_callback_states_from_checkpoint=True, disable_tqdm=not s.progress,
     )
+    callbacks, baseline = [Tally()], None
+    if s.heldout_samples > 0:
+        heldout = HeldOut.sample(cfg.heldout_corpus, s.heldout_samples, s.seed, paradigm=cfg.paradigm.name,
+                                 canvas=icfg.canvas,
+                                 make_dataset=lambda rows: CorpusDataset(cfg.heldout_corpus, tok, icfg, strategy, rows))
+        baseline = constant_baseline(pd.read_parquet(Path(cfg.corpus) / "index.parquet",
+                                                     columns=["region", "u", "v", "action"]),
+                                     heldout.table, cfg.paradigm.name)
+        callbacks.append(HeldOutCurve(heldout, tok, s.heldout_points, out / HELDOUT))
     trainer = Goal2PixelTrainer(
-        model=model, args=args, train_dataset=data, callbacks=[Tally()],
+        model=model, args=args, train_dataset=data, callbacks=callbacks,
         data_collator=lambda samples: collate(samples, tok.pad_token_id), loss_cfg=cfg.loss,
         digit_ids=digit_token_ids(tok), tokens_per_image=icfg.tokens_per_image,
     )
@@ -178,6 +224,8 @@ def train(cfg: TrainConfig) -> dict:
         "wall_s": t.elapsed(), "device": torch.cuda.get_device_name(0) if gpu else "cpu", "devices": devices,
         "device_hours": t.elapsed() * devices / 3600, "samples_seen": t.samples, "images_seen": t.images,
         "image_tokens_seen": t.image_tokens, "images_per_sample": t.images / max(t.samples, 1),
+        "loss_curve": [{k: h[k] for k in ("step", "loss", "loss_ce", "loss_num", "loss_ang") if k in h} for h in history],
+        "heldout": read_curve(out), "heldout_baseline": baseline,
     }
     atomic_write(record_file, lambda p: p.write_text(json.dumps(record, indent=1, default=str)))
     write_provenance(cfg, record)

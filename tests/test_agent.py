@@ -222,9 +222,10 @@ def test_shards_merge_and_reruns_skip(unseen, episodes, tmp_path):
         evaluate(_eval(unseen, tmp_path, max_steps=100))
 
 
-def test_killed_evaluation_resumes_without_duplicates(unseen, tmp_path):
+@pytest.mark.parametrize("batch", [1, 4])
+def test_killed_evaluation_resumes_without_duplicates(unseen, tmp_path, batch):
     cmd = [sys.executable, "-m", "g2p.evaluate", f"dataset.root={unseen}", f"out={tmp_path}", "progress=false",
-           "policy=oracle_action", "paradigm=one_action"]
+           "policy=oracle_action", "paradigm=one_action", f"batch={batch}"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             env={**os.environ, "OMP_NUM_THREADS": "1"})
     deadline = time.time() + 60
@@ -238,6 +239,32 @@ def test_killed_evaluation_resumes_without_duplicates(unseen, tmp_path):
     table = pd.read_parquet(tmp_path / "records.parquet")
     assert len(table) == table.episode_id.nunique() == 20
     assert json.loads((tmp_path / "summary.json").read_text())["complete"]
+
+
+@pytest.mark.parametrize("policy,paradigm", [("oracle_pixel", "pixel"), ("noisy_oracle", "action_pixel_seq"),
+                                             ("random", "four_actions"), ("vlm", "pixel")])
+def test_an_episode_record_is_the_same_whatever_the_batch(unseen, tmp_path, policy, paradigm):
+    """batch=N runs episodes in lock-step with their calls batched; each episode's record is
+    the one it gets alone (everything but timings)."""
+    if policy == "vlm":
+        from g2p.model.vlm import ModelConfig, load_model
+
+        load_model(ModelConfig()).save_pretrained(tmp_path / "model")
+    tables = []
+    for batch in (1, 3):
+        cfg = _eval(unseen, tmp_path / f"b{batch}", policy=policy, batch=batch, max_steps=12 if policy == "vlm" else 40)
+        cfg.paradigm.name = paradigm
+        if policy == "vlm":
+            cfg.policy.params["checkpoint"] = str(tmp_path / "model")
+        assert evaluate(cfg)["complete"]
+        tables.append(pd.read_parquet(tmp_path / f"b{batch}" / "records.parquet").sort_values("episode_id"))
+    one, three = (t.drop(columns=[c for c in t.columns if c.endswith("_s")]).reset_index(drop=True) for t in tables)
+    assert list(one.columns) == list(three.columns) and len(one) == 20
+    for c in one.columns:
+        assert one[c].astype(str).tolist() == three[c].astype(str).tolist(), c
+    assert (tables[1].calls > 0).all()
+    with pytest.raises(ValueError, match="choose one of them above 1"):
+        evaluate(_eval(unseen, tmp_path / "both", policy=policy, batch=2, workers=2))
 
 
 def test_vlm_policy_drives_episodes_end_to_end(unseen, tmp_path):
@@ -273,3 +300,38 @@ def test_rescoring_stored_trajectories_reproduces_the_stored_metrics(unseen, tmp
     pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "records.parquet"), before)
     assert json.loads((tmp_path / "summary.json").read_text())["spl"] == summary["spl"]
     assert json.loads((tmp_path / "rescored.json").read_text())["changed"]["spl"] == 1
+
+
+# --- instruction controls ----------------------------------------------------------------------
+def test_controls_replace_instructions_but_not_episodes(episodes):
+    from dataclasses import replace
+
+    from g2p.controls import control_instructions
+
+    two_per_path = replace(episodes, episodes=[replace(e, trajectory_id=i // 2) for i, e in enumerate(episodes.episodes)])
+    shuffled = control_instructions(two_per_path, "shuffled", seed=3)
+    path_texts = {}
+    for e in two_per_path.episodes:
+        path_texts.setdefault(e.trajectory_id, set()).add(e.instruction.text)
+    for before, after in zip(two_per_path.episodes, shuffled.episodes):
+        assert after.instruction.text not in path_texts[before.trajectory_id]  # never a valid description of its path
+        assert np.array_equal(after.goal, before.goal) and after.episode_id == before.episode_id
+    assert sorted(e.instruction.text for e in shuffled.episodes) == sorted(e.instruction.text for e in episodes.episodes)
+    assert [e.instruction.text for e in control_instructions(two_per_path, "shuffled", seed=3).episodes] == \
+        [e.instruction.text for e in shuffled.episodes]  # deterministic
+    assert {e.instruction.text for e in control_instructions(episodes, "blank").episodes} == {""}
+    assert control_instructions(episodes, "original") is episodes
+    with pytest.raises(ValueError, match="instructions='scrambled' is not a control"):
+        control_instructions(episodes, "scrambled")
+    with pytest.raises(ValueError, match="at least two trajectories"):
+        control_instructions(replace(episodes, episodes=episodes.episodes[:1]), "shuffled")
+
+
+def test_a_policy_blind_to_the_text_scores_the_same_under_the_controls(unseen, tmp_path):
+    """oracle_pixel never reads the instruction: its records are identical under shuffled."""
+    a = evaluate(_eval(unseen, tmp_path / "a", max_steps=60))
+    b = evaluate(_eval(unseen, tmp_path / "b", max_steps=60, instructions="shuffled"))
+    assert a["complete"] and b["complete"]
+    ra, rb = (pd.read_parquet(tmp_path / r / "records.parquet") for r in ("a", "b"))
+    assert ra.success.tolist() == rb.success.tolist() and ra.steps.tolist() == rb.steps.tolist()
+    assert json.loads((tmp_path / "b" / "provenance.json").read_text())["config"]["instructions"] == "shuffled"

@@ -96,7 +96,7 @@ def test_internvl3_2b_trains_one_step_through_the_entry_point(corpus, tmp_path):
     cfg = _preset("internvl3_2b", f"model.path={tmp_path / 'ckpt'}", "model.deepspeed=null", "model.dtype=float32",
                   f"corpus={_full_history_corpus(corpus.root, tmp_path / 'corpus')}", f"out={tmp_path / 'run'}",
                   "train.max_steps=1", "train.batch_size=1", "train.workers=0", "train.wandb=disabled",
-                  "train.progress=false", "train.save_steps=1000")
+                  "train.progress=false", "train.save_steps=1000", "train.heldout_samples=0")
     assert cfg.model.image_size == 448 and cfg.max_images == 8
     tok = load_tokenizer()
     data = _nine_image_sample(cfg, tok)

@@ -1,8 +1,6 @@
 """Episode files, the embedded dataset generator, oracle rollouts and the training corpus."""
 from __future__ import annotations
 
-import gzip
-import json
 import shutil
 from pathlib import Path
 

@@ -18,7 +18,7 @@ from omegaconf import OmegaConf
 from safetensors.torch import load_file
 from transformers import InternVLForConditionalGeneration
 
-from g2p.canvas import Canvas
+from g2p.canvas import Canvas, Region
 from g2p.history import build_history
 from g2p.model.dataset import CorpusDataset
 from g2p.model.decode import OutputGrammar, greedy
@@ -28,6 +28,7 @@ from g2p.model.losses import (LossConfig, angular_loss, coordinate_digits, goal2
                               soft_coordinate)
 from g2p.model.tokenizer import IMAGE_TOKEN_ID, VOCAB_SIZE, digit_token_ids, load_tokenizer
 from g2p.model.vlm import Goal2PixelVLM, ModelConfig, load_model, tiny_config
+from g2p.heldout import HeldOut, constant_baseline
 from g2p.paradigms import PARADIGMS, parse_output
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -303,6 +304,42 @@ def test_save_load_round_trip_and_plain_internvl_checkpoints(tok, tiny_input, tm
         load_model(ModelConfig(path=str(tmp_path / "missing")))
 
 
+# --- held-out curve ---------------------------------------------------------------------------
+REGION_NAMES = {r.name for r in Region}
+
+
+def test_constant_baseline_answers_the_training_mode_with_the_median_forward_pixel():
+    import pandas as pd
+
+    train = pd.DataFrame({"region": [0, 0, 0, 1, 3], "u": [400, 500, 900, 0, 500], "v": [600, 700, 800, 500, 999],
+                          "action": [1, 1, 1, 2, 0]})
+    held = pd.DataFrame({"region": [0, 0, 2, 3], "u": [500, 800, 999, 500], "v": [700, 300, 500, 999],
+                         "action": [1, 1, 3, 0]})
+    b = constant_baseline(train, held, "pixel")
+    assert b["region"] == "RGB" and b["coord"] == [500.0, 700.0] and b["region_acc"] == 0.5
+    assert b["coord_err"] == pytest.approx((0 + 500) / 2)  # |(500,700)-(500,700)| = 0, |(500,700)-(800,300)| = 500
+    a = constant_baseline(train, held, "one_action")  # decisions from the next action: Forward x3 of 5
+    assert a["region"] == "RGB" and a["region_acc"] == 0.5 and "coord_err" not in a
+
+
+def test_heldout_scores_the_greedy_answers_against_the_labels(corpus, tok):
+    """An untrained model answers something for every sample; the scores follow from its answers."""
+    icfg = InputConfig(paradigm="pixel")
+    h = HeldOut.sample(corpus.root, 6, 0, lambda rows: CorpusDataset(corpus.root, tok, icfg, rows=rows), "pixel",
+                       icfg.canvas)
+    assert len(h.table) == 6 and list(h.table.index) == list(range(6))
+    out = h.evaluate(load_model(ModelConfig()), tok)
+    assert out["samples"] == 6 and out["parse_fail"] == 0 and sum(out["answered"].values()) == 6
+    texts = [greedy(load_model(ModelConfig()), collate([h.dataset.prompt(i)], tok.pad_token_id, left_pad=True), tok,
+                    OutputGrammar(tok, "pixel")).texts[0] for i in range(6)]
+    coords = np.array([parse_output("pixel", t).coord for t in texts], dtype=float)
+    regions = icfg.canvas.region(coords.astype(int))
+    assert out["region_acc"] == pytest.approx(np.mean(regions == h.table["region"].to_numpy()))
+    fw = (h.table["region"] == Region.RGB).to_numpy()
+    want = np.linalg.norm(coords[fw] - h.table.loc[fw, ["u", "v"]].to_numpy(), axis=1).mean()
+    assert out["coord_err"] == pytest.approx(want)
+
+
 # --- training entry point ---------------------------------------------------------------------
 def test_config_typos_fail_at_composition():
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
@@ -333,7 +370,9 @@ def test_warmup_is_a_ratio_of_the_steps(tmp_path):
 
 
 def _train_cmd(corpus, out, **over):
-    args = {"corpus": str(corpus.root), "out": str(out), "train.max_steps": 8, "train.save_steps": 2,
+    args = {"corpus": str(corpus.root), "heldout_corpus": str(corpus.root), "train.heldout_samples": 4,
+            "train.heldout_points": 8,
+            "out": str(out), "train.max_steps": 8, "train.save_steps": 2,
             "train.batch_size": 2, "train.wandb": "disabled", "train.workers": 0, "train.progress": "false", **over}
     return [sys.executable, "-m", "g2p.train", *(f"{k}={v}" for k, v in args.items())]
 
@@ -347,6 +386,8 @@ def test_killed_training_resumes_to_the_same_weights(corpus, tmp_path):
     assert rec["image_tokens_seen"] == 16 * rec["images_seen"] and rec["device_hours"] > 0
     assert rec["last_log"] is None or {"loss_ce", "loss_num", "loss_ang"} <= set(rec["last_log"])
     assert list((tmp_path / "a" / "wandb").glob("offline-run-*"))  # offline wandb run, to sync later
+    assert [p["step"] for p in rec["heldout"]] == list(range(9))  # a point before step 1, then every step of 8
+    assert {p["samples"] for p in rec["heldout"]} == {4} and rec["heldout_baseline"]["region"] in REGION_NAMES
 
     proc = subprocess.Popen(_train_cmd(corpus, tmp_path / "b"), env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
@@ -362,6 +403,8 @@ def test_killed_training_resumes_to_the_same_weights(corpus, tmp_path):
     resumed = json.loads((tmp_path / "b" / "train_record.json").read_text())
     assert resumed["resumed_from"] is not None and resumed["samples_seen"] == 16
     a, b = (load_file(tmp_path / r / "model" / "model.safetensors") for r in ("a", "b"))
+    curve = [(p["step"], p["region_acc"], p["coord_err"]) for p in rec["heldout"]]
+    assert [(p["step"], p["region_acc"], p["coord_err"]) for p in resumed["heldout"]] == curve  # one point per step
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
     again = subprocess.run(_train_cmd(corpus, tmp_path / "b"), env=env, capture_output=True, text=True)
     assert "trained 8 steps" in again.stdout  # the finished record is returned, nothing retrained

@@ -2,7 +2,6 @@
 it can): the sweep's stages as SLURM jobs, evaluation shards as a job array, a preempted
 training job resuming to the same weights, and cancelled / failing jobs reported and rerun."""
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -86,7 +85,7 @@ def _train_cfg(corpus, out: Path):
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         return OmegaConf.to_object(compose("train", overrides=[
             f"corpus={corpus.root}", f"out={out}", "train.max_steps=24", "train.save_steps=4", "train.workers=0",
-            "train.progress=false", "train.wandb=disabled", "train.batch_size=2"]))
+            "train.progress=false", "train.wandb=disabled", "train.batch_size=2", "train.heldout_samples=0"]))
 
 
 def test_preempted_training_requeues_and_resumes_to_the_same_weights(cluster, corpus, tmp_path):

@@ -22,9 +22,10 @@ def test_plan_builds_shared_stages_once(tmp_path):
     p = sweep.plan([e for e in CATALOGUE if e.default], "smoke", str(tmp_path))
     kinds = [s.kind for s in p.stages.values()]
     # per dataset: 15 trained models (Table 2's 5, Table 3a's 6 more, Table 3b's 4 more; the full model is in all
-    # three and Table 1), 19 evaluations (those 15 plus 4 more horizons of the full model); on the RxR-like data
-    # Tables 2 and 3 evaluate the en-US subset, so the full model there has one more evaluation
-    assert (kinds.count("data"), kinds.count("train"), kinds.count("eval")) == (2, 30, 39)
+    # three and Table 1), 21 evaluations (those 15, 4 more horizons of the full model and Table 1's two
+    # instruction controls); on the RxR-like data Tables 2 and 3 evaluate the en-US subset, so the full model
+    # there has one more evaluation
+    assert (kinds.count("data"), kinds.count("train"), kinds.count("eval")) == (2, 30, 43)
     def subsets(experiment):
         langs = {(r["dataset"], tuple(p.stages[r["eval"]].cfg.languages or ())) for r in p.manifests[experiment]["rows"]}
         return sorted(langs)
@@ -141,6 +142,11 @@ def test_sweep_killed_midway_resumes_then_launches_nothing(tmp_path):
     assert "not run" not in "\n".join(md) and (reports / "horizon_smoke.tex").exists()
     index = (reports / "index.html").read_text()
     assert "horizon_smoke.md" in index and "scale <b>smoke</b>" in index
+    assert "estimated: 0 s for 0 stages to run" in log  # the plan is printed with its estimate
+    assert (reports / "learning_horizon_smoke.png").exists() and "Learning curves (held-out val_seen)" in index
+    assert "<h2 id='claims'>Claims</h2>" in index and "a pipeline check; no verdicts" in index
+    record = json.loads(next(runs.glob("train/*/*/train_record.json")).read_text())
+    assert [p["step"] for p in record["heldout"]] == [0, 1, 2] and record["heldout_baseline"]["region_acc"] > 0
 
 
 def test_status_rebuilt_from_disk_and_resume_relaunches_only_the_failed(tmp_path):
@@ -172,3 +178,32 @@ def test_status_rebuilt_from_disk_and_resume_relaunches_only_the_failed(tmp_path
     read = read_manifest(runs / "experiments" / "horizon-smoke.json")["rows"][0]
     assert Path(read["eval_out"], "summary.json").exists() and read["eval"] == stored["eval"]
     assert not list(Path(train.out).glob("jobs/*.failed.json"))  # the success cleared the failure record
+
+
+# --- the plan's estimates ------------------------------------------------------------------------
+def test_stage_estimates_follow_the_rates(tmp_path):
+    import json as _json
+    from types import SimpleNamespace
+
+    from g2p.config import EvalConfig, TrainConfig
+    from g2p.estimate import Rates, format_duration, plan_seconds, stage_seconds
+
+    rates = Rates(train_samples_per_s={"tiny": 4.0}, heldout_sample_s=0.5, sim_action_s=0.01, call_s={"vlm": 0.1})
+    t = TrainConfig(corpus=str(tmp_path / "none"))
+    t.train.max_steps, t.train.batch_size, t.train.heldout_samples, t.train.heldout_points = 100, 4, 10, 2
+    assert stage_seconds("train", t, rates) == pytest.approx(100 * 4 / 4.0 + 3 * 10 * 0.5)  # points at 0, 50, 100
+    e = EvalConfig(max_steps=40)
+    e.policy.name, e.paradigm.name = "vlm", "pixel"
+    episodes = e.scale.data.unseen_scenes * e.scale.data.unseen_episodes_per_scene
+    assert stage_seconds("eval", e, rates) == pytest.approx(episodes * (40 * 0.01 + 40 / 5 * 0.1))  # t5: a call per 5
+    stages = {"d": SimpleNamespace(needs=(), tasks=1), "t": SimpleNamespace(needs=("d",), tasks=1),
+              "e": SimpleNamespace(needs=("t",), tasks=2), "f": SimpleNamespace(needs=("d",), tasks=1)}
+    est = {"d": 10.0, "t": 100.0, "e": 40.0, "f": 20.0}
+    assert plan_seconds(stages, est, parallel=1) == 170.0  # all the work on one slot
+    assert plan_seconds(stages, est, parallel=8) == 10 + 100 + 20  # the longest chain (eval in 2 shards)
+    assert format_duration(float("nan")) == "?" and format_duration(7200) == "2.0 h"
+    run = tmp_path / "runs" / "train" / "embedded_r2r-cpu" / "x"
+    run.mkdir(parents=True)
+    (run / "train_record.json").write_text(_json.dumps({"config": {"model": {"name": "tiny"}}, "samples_seen": 600,
+                                                         "wall_s": 100.0}))
+    assert Rates.measured(tmp_path / "runs", rates).train_samples_per_s["tiny"] == 6.0  # this machine's, measured

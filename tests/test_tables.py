@@ -172,3 +172,39 @@ def test_seeds_pool_into_mean_and_ci_and_a_best_of_n_row_says_so(tmp_path):
     assert lo < 50.0 < hi and hi - lo > 20  # seeds disagree: the interval says so
     best = _table(tmp_path, best_of_seeds=True).blocks[1][1][0]
     assert best.label == "Full Model [tiny, best of 3 seeds]" and best.cells[0].value == pytest.approx(75.0)
+
+
+# --- the Claims section ------------------------------------------------------------------------
+def test_claim_verdicts_from_records(tmp_path):
+    """full beats no_angular on 30 of 30 R2R episodes (reproduced), ties on RxR (inconclusive);
+    a claim whose rows are missing says not run; ViKeyMem's images per sample are compared."""
+    from analysis.claims import Claim, verdict, verdicts
+
+    won = [(1, 0.8, 1.0, 1, 0.7)] * 30
+    lost = [(0, 0.0, 5.0, 0, 0.2)] * 30
+    write_runs(tmp_path, rows={"full": {"embedded_r2r": won, "embedded_rxr": won[:10]},
+                               "no_angular": {"embedded_r2r": lost, "embedded_rxr": won[:10]}})
+    m = read_manifest(tmp_path / "experiments" / "table3b_components-smoke.json")
+    claims = [Claim("table3b_components", "full", "no_angular", "success", "greater", "angular loss helps"),
+              Claim("table3b_components", "no_angular", "full", "success", "greater", "the reverse"),
+              Claim("table3b_components", "full", "no_numeric", "success", "greater", "numeric loss helps"),
+              Claim("horizon", "t5", "t1", "success", "greater", "t=5 beats t=1")]
+    v = verdicts({("table3b_components", "smoke"): m}, "smoke", claims)
+    got = {(r.claim, r.dataset): r for r in v.itertuples()}
+    assert got["angular loss helps", "r2r"].verdict == "reproduced" and got["angular loss helps", "r2r"].diff == 1.0
+    assert got["angular loss helps", "r2r"].p < 0.001 and got["angular loss helps", "r2r"].n == 30
+    assert got["angular loss helps", "rxr"].verdict == "inconclusive at this power"  # identical rows
+    assert got["the reverse", "r2r"].verdict == "contradicted"
+    assert got["numeric loss helps", "r2r"].verdict == "not run" and got["t=5 beats t=1", "-"].verdict == "not run"
+    assert verdict(0.2, 0.5, "equal") == "reproduced" and verdict(0.2, 0.01, "equal") == "contradicted"
+    assert verdict(-0.3, None, "less") == "as claimed (one number per run: no test)"
+    with pytest.raises(ValueError, match="relation 'bigger'"):
+        Claim("x", "a", "b", "success", "bigger", "typo")
+
+
+def test_every_claim_names_rows_its_experiment_has():
+    from analysis.claims import load_claims
+
+    rows = {e.name: set(e.rows) for e in CATALOGUE}
+    for c in load_claims():
+        assert {c.a, c.b} <= rows[c.experiment], c

@@ -1,8 +1,10 @@
 # Hours on one machine: one epoch over the cpu-scale corpus, full-length episodes.
 name: cpu
 # embedded datasets (g2p/data/generate.py Sizes): scenes and episodes per split
-data: {train_scenes: 24, episodes_per_scene: 20, val_seen_episodes: 60, unseen_scenes: 8, unseen_episodes_per_scene: 20}
+# 400 val_unseen episodes: a 95 % interval of about +-5 SR points (issue 14)
+data: {train_scenes: 24, episodes_per_scene: 20, val_seen_episodes: 60, unseen_scenes: 10, unseen_episodes_per_scene: 40}
 train_max_steps: -1
 eval_max_steps: 500
+eval_batch: 8  # episodes in lock-step per evaluation task, their VLM calls batched
 eval_shards: 2
 models: [tiny]

@@ -7,4 +7,6 @@ train_max_steps: 8
 eval_max_steps: 40
 eval_shards: 1
 models: [tiny]
+heldout_samples: 8  # a curve of 3 points (steps 0, 4, 8): it runs, it says nothing
+heldout_points: 2
 pipeline_check: true  # the report says so above every artefact: these numbers are not findings

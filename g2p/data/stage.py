@@ -29,12 +29,13 @@ class DataJob:
     backend: str  # the simulator (sim.name)
     sim: SimConfig  # its settings (sim.*, with the dataset's sliding rule)
     corpus: str
+    heldout: str  # the val_seen corpus of the held-out curve (g2p/heldout.py)
 
     @property
     def key(self) -> str:
         """The stage's identity: where an embedded dataset is written does not change it."""
         body = asdict(self)
-        return config_hash({**body, "root": None, "scenes": None, "corpus": None} if self.embedded else body)
+        return config_hash({**body, "root": None, "scenes": None, "corpus": None, "heldout": None} if self.embedded else body)
 
 
 def compose_data_job(dataset: str, overrides: list[str]) -> DataJob:
@@ -42,10 +43,10 @@ def compose_data_job(dataset: str, overrides: list[str]) -> DataJob:
     the dataset, scale and sim groups as evaluation composes them, the corpus where training reads it."""
     mine = [o for o in overrides if route([o], DataConfig)] + [f"dataset={dataset}"]  # not policy=..., train.*
     cfg = compose_config("evaluate", route(mine, EvalConfig))
-    corpus = compose_config("train", route(mine, TrainConfig)).corpus
+    train = compose_config("train", route(mine, TrainConfig))
     d = cfg.dataset
     return DataJob(d.name, d.embedded, cfg.scale.name, cfg.scale.data, d.root, d.scenes, d.role, cfg.sim.name,
-                   cfg.sim.sim_config(d), corpus)
+                   cfg.sim.sim_config(d), train.corpus, train.heldout_corpus)
 
 
 def run_data(job: DataJob, workers: int = 1, progress: bool = False) -> CorpusSummary:
@@ -55,8 +56,12 @@ def run_data(job: DataJob, workers: int = 1, progress: bool = False) -> CorpusSu
     elif not Path(job.root).exists():
         raise FileNotFoundError(f"dataset {job.dataset}: {job.root} does not exist; put the published episode files "
                                 f"there or set dataset.root=... (see conf/dataset/{job.dataset}.yaml)")
-    summary = build_corpus(find_split(Path(job.root), "train", job.role), job.scenes, job.corpus,
-                           CorpusConfig(backend=job.backend, sim=job.sim, workers=workers), progress=progress)
+    config = CorpusConfig(backend=job.backend, sim=job.sim, workers=workers)
+    summary = build_corpus(find_split(Path(job.root), "train", job.role), job.scenes, job.corpus, config,
+                           progress=progress)
+    # the held-out curve's corpus (g2p/heldout.py): oracle rollouts of val_seen, next to train's
+    build_corpus(find_split(Path(job.root), "val_seen", job.role), job.scenes, job.heldout, config,
+                 progress=progress)
     write_provenance(Path(job.corpus).parent.parent, "data", job,
                      corpus=json.loads((Path(job.corpus) / "corpus.json").read_text()))
     return summary

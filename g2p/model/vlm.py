@@ -46,12 +46,14 @@ class ModelConfig:
     image_size: int = 112
     patch_size: int = 14
     freeze_vision: bool = True
+    freeze_embeddings: bool = False  # the (tied) token embeddings: 19.4 M of tiny's 20 M parameters
+    prompt: str = "v1"  # the prompt templates' version (g2p/model/prompts/{paradigm}.{prompt}.txt; v1: App. A)
     dtype: str = "float32"
     lr: float = 1e-3
     deepspeed: str | None = None
 
     def input_config(self, **kw) -> InputConfig:
-        return InputConfig(image_size=self.image_size, patch_size=self.patch_size, **kw)
+        return InputConfig(image_size=self.image_size, patch_size=self.patch_size, prompt_version=self.prompt, **kw)
 
 
 # The published InternVL3 architectures (model cards: InternViT-300M-448px-V2.5 + Qwen2.5-1.5B /
@@ -133,10 +135,12 @@ class Goal2PixelVLM(InternVLForConditionalGeneration):
             init.zeros_(module.directive)
             init.zeros_(module.trajectory)
 
-    def configure(self, freeze_vision: bool, directive: bool, trajectory: bool) -> None:
-        """Which parameters train: the vision tower unless frozen (App. B freezes it), and each
-        semantic embedding only when its ablation switch is on."""
+    def configure(self, freeze_vision: bool, directive: bool, trajectory: bool, freeze_embeddings: bool = False) -> None:
+        """Which parameters train: the vision tower unless frozen (App. B freezes it), the token
+        embeddings (tied to the output head) unless frozen, and each semantic embedding only when
+        its ablation switch is on."""
         self.model.vision_tower.requires_grad_(not freeze_vision)
+        self.get_input_embeddings().requires_grad_(not freeze_embeddings)
         self.semantic.directive.requires_grad_(directive)
         self.semantic.trajectory.requires_grad_(trajectory)
 
@@ -171,7 +175,10 @@ def load_model(cfg: ModelConfig, seed: int = 0) -> Goal2PixelVLM:
     dtype = getattr(torch, cfg.dtype)
     if cfg.path is None:
         torch.manual_seed(seed)
-        return Goal2PixelVLM(tiny_config(cfg.image_size, cfg.patch_size)).to(dtype)
+        model = Goal2PixelVLM(tiny_config(cfg.image_size, cfg.patch_size)).to(dtype)
+        if cfg.freeze_embeddings:  # frozen random rows must separate the tokens at the tied output head by themselves
+            nn.init.normal_(model.get_input_embeddings().weight, std=model.config.text_config.hidden_size ** -0.5)
+        return model
     src = Path(cfg.path)
     if src.is_absolute() and not (src / "config.json").exists():
         raise FileNotFoundError(f"model.path={cfg.path} has no config.json; point it at an InternVL3 -hf checkpoint "

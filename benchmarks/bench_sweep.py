@@ -1,0 +1,28 @@
+"""What the cpu sweep is estimated to cost on this laptop (g2p/estimate.py), as the sweep prints it.
+
+  cpu_sweep_hours      `make ablations SCALE=cpu` (every default experiment, both embedded datasets) on
+                       2 task slots, from nothing: wall hours by the plan's estimate (goal <= 8)
+  cpu_table2_hours     `python -m experiments experiments=[table2_paradigm] scale=cpu`, likewise (goal <= 1.5)
+  cpu_table1_hours     `experiments=[table1_main] scale=cpu` (goal <= 1.5)
+"""
+from __future__ import annotations
+
+import tempfile
+
+from experiments.__main__ import select
+from g2p import sweep
+from g2p.estimate import Rates, plan_seconds, stage_seconds
+
+
+def hours(names: list[str], runs: str, rates: Rates) -> float:
+    p = sweep.plan(select(names), "cpu", runs)
+    estimates = {k: stage_seconds(s.kind, s.cfg, rates) for k, s in p.stages.items()}
+    return plan_seconds(p.stages, estimates, parallel=2) / 3600
+
+
+def run() -> dict[str, tuple[float, str]]:
+    rates = Rates()  # the rates measured on the reference laptop (not this runs folder's)
+    with tempfile.TemporaryDirectory() as runs:
+        return {"cpu_sweep_hours": (hours(["all"], runs, rates), "h"),
+                "cpu_table2_hours": (hours(["table2_paradigm"], runs, rates), "h"),
+                "cpu_table1_hours": (hours(["table1_main"], runs, rates), "h")}

@@ -1,0 +1,126 @@
+"""How long a sweep's stages will take, from measured rates (the plan's ETA).
+
+A stage's cost is its work times a rate:
+
+* data: episodes generated (embedded datasets) and episodes rolled out into the train and
+  val_seen corpora;
+* train: optimisation steps x samples per step / the model preset's training samples per
+  second, plus the held-out curve's greedy answers (:mod:`g2p.heldout`);
+* eval: episodes x (low-level actions x simulator seconds per action + VLM calls x seconds
+  per call), with actions and calls per episode from the policy's kind and the horizon.
+
+:class:`Rates` holds defaults measured on the reference laptop (2 cores, one task per core,
+``OMP_NUM_THREADS=1``; the numbers and commands are in ``docs/cpu_instrument.md``);
+:meth:`Rates.measured` replaces them with what the finished stages in a runs folder took on
+this machine, so a second sweep estimates from the first. The estimates are for planning (the
+sweep prints them before it starts and an ETA while it runs); nothing depends on them.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+STEPS_PER_EPISODE = 78.6  # oracle actions per embedded R2R-like train episode (cpu corpus stats)
+
+
+@dataclass(frozen=True)
+class Rates:
+    generate_episode_s: float = 0.16  # one embedded episode generated (cpu: 700 in 110 s)
+    corpus_episode_s: float = 0.38  # one episode rolled out into a corpus (cpu: 480 in 184 s)
+    train_samples_per_s: dict[str, float] = field(default_factory=lambda: {"tiny": 3.4})
+    heldout_sample_s: float = 0.05  # one greedy held-out answer (128 in 6.3 s)
+    sim_action_s: float = 0.004  # one low-level action with its RGB-D render
+    call_s: dict[str, float] = field(default_factory=lambda: {"vlm": 0.12, "openai": 0.2})  # other policies: ~0
+    batched_call_share: float = 0.52  # a call's time in a batch of 8 over alone (bench_eval: 1.93x at batch=8)
+    fallback_samples_per_s: float = 1.0  # a preset never measured (cluster models on a laptop: unknown)
+
+    @classmethod
+    def measured(cls, runs: str | Path, base: "Rates | None" = None) -> "Rates":
+        """``base`` with each model's training rate taken from the finished training runs under ``runs``."""
+        base = base or cls()
+        seen: dict[str, list[float]] = {}
+        for record in Path(runs).glob("train/*/*/train_record.json"):
+            try:
+                r = json.loads(record.read_text())
+                seen.setdefault(r["config"]["model"]["name"], []).append(r["samples_seen"] / max(r["wall_s"], 1e-9))
+            except (OSError, ValueError, KeyError):
+                continue  # an unreadable record: keep the default
+        rates = {**base.train_samples_per_s, **{m: sorted(v)[len(v) // 2] for m, v in seen.items()}}
+        return replace(base, train_samples_per_s=rates)
+
+
+def stage_seconds(kind: str, cfg, rates: Rates) -> float:
+    """Estimated seconds of one stage (a :class:`g2p.data.stage.DataJob`, ``TrainConfig`` or ``EvalConfig``)."""
+    if kind == "data":
+        return _data_s(cfg, rates)
+    if kind == "train":
+        return _train_s(cfg, rates)
+    return _eval_s(cfg, rates)
+
+
+def _data_s(job, rates: Rates) -> float:
+    if not job.embedded:
+        return math.nan  # a published dataset's size is in its files, read when the stage runs
+    z = job.sizes
+    train = z.train_scenes * z.episodes_per_scene
+    total = train + z.val_seen_episodes + z.unseen_scenes * z.unseen_episodes_per_scene
+    return total * rates.generate_episode_s + (train + z.val_seen_episodes) * rates.corpus_episode_s
+
+
+def _train_s(cfg, rates: Rates) -> float:
+    s = cfg.train
+    samples = _corpus_samples(cfg)
+    per_step = s.batch_size * s.grad_accum
+    steps = s.max_steps if s.max_steps > 0 else math.ceil(s.epochs * samples / per_step)
+    rate = rates.train_samples_per_s.get(cfg.model.name, rates.fallback_samples_per_s)
+    points = 0 if s.heldout_samples <= 0 else s.heldout_points + 1
+    return steps * per_step / rate + points * s.heldout_samples * rates.heldout_sample_s
+
+
+def _corpus_samples(cfg) -> float:
+    index = Path(cfg.corpus) / "index.parquet"
+    if index.exists():
+        import pyarrow.parquet as pq
+
+        return pq.read_metadata(index).num_rows
+    z = cfg.scale.data
+    return z.train_scenes * z.episodes_per_scene * STEPS_PER_EPISODE
+
+
+def _eval_s(cfg, rates: Rates) -> float:
+    z = cfg.scale.data
+    if cfg.dataset.embedded:
+        episodes = z.unseen_scenes * z.unseen_episodes_per_scene if cfg.split == "val_unseen" else z.val_seen_episodes
+    else:
+        episodes = cfg.dataset.episodes.get(cfg.split, math.nan)
+    actions = min(cfg.max_steps, 2 * STEPS_PER_EPISODE)  # a learned agent wanders; oracles take ~1x
+    paradigm, horizon = cfg.paradigm.name, cfg.horizon.steps
+    per_call = {"one_action": 1, "four_actions": 4}.get(paradigm, horizon or 20)
+    calls = actions / per_call * (2 if paradigm == "action_pixel_seq" else 1)
+    call = rates.call_s.get(cfg.policy.name, 0.0) * (rates.batched_call_share if cfg.batch > 1 else 1.0)
+    return episodes * (actions * rates.sim_action_s + calls * call)
+
+
+def plan_seconds(stages: dict, estimates: dict[str, float], parallel: int) -> float:
+    """Wall time of a plan's ``stages`` (key -> :class:`g2p.sweep.Stage`) on ``parallel`` task
+    slots: the work spread over the slots, or the longest chain of dependent stages if longer."""
+    known = {k: v for k, v in estimates.items() if not math.isnan(v)}  # unknown sizes count as 0 here
+    chain: dict[str, float] = {}
+    for key, s in stages.items():  # in dependency order
+        own = known.get(key, 0.0) / max(s.tasks, 1)
+        chain[key] = own + max((chain.get(n, 0.0) for n in s.needs), default=0.0)
+    work = sum(known.get(k, 0.0) for k in stages)
+    return max(work / max(parallel, 1), max(chain.values(), default=0.0))
+
+
+def format_duration(seconds: float) -> str:
+    if math.isnan(seconds):
+        return "?"
+    seconds = max(0.0, seconds)
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"

@@ -1,0 +1,135 @@
+"""The held-out learning curve: is the model learning the decision, or the marginal answer?
+
+Training loss alone cannot tell a model that reads the image and the instruction from one
+that has learnt the answer distribution (the failure the CPU benchmark showed: loss 11.6 ->
+1.1 while every answer was one constant code). So training measures, at the start and
+``train.heldout_points`` times over the run, the model's greedy answers on a fixed sample of
+the *val_seen* corpus (oracle rollouts of the val_seen episodes, built by the data stage;
+never val_unseen, the split results are reported on) against the best constant answer:
+
+* ``region_acc``: the decision's kind (forward pixel / turn left / turn right / stop; for the
+  action paradigms the first action, forward = move forward) agrees with the label's;
+* ``coord_err``: over samples whose label is a forward pixel, the distance in 000-999 units
+  between the answered coordinate and the label (paradigms that answer pixels);
+* ``parse_fail``: answers that do not parse (0 under constrained decoding).
+
+The constant baseline answers the training corpus' most frequent decision, with the
+per-axis median of its forward pixels: a model below it in ``coord_err`` (or above it in
+``region_acc``) uses its inputs. :func:`constant_baseline` and :meth:`HeldOut.evaluate`
+return plain dicts; training appends them to ``heldout.jsonl`` and the training record, and
+the report draws them next to the loss (:mod:`analysis`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from g2p.canvas import DIRECTIVE_COORDS, Canvas, Region
+from g2p.labels import Action
+from g2p.paradigms import PARADIGMS, SELECT_PIXEL, parse_output
+
+ACTION_REGION = {Action.MOVE_FORWARD: Region.RGB, Action.TURN_LEFT: Region.LEFT, Action.TURN_RIGHT: Region.RIGHT,
+                 Action.STOP: Region.STOP}
+
+
+def label_regions(table: pd.DataFrame, paradigm: str) -> np.ndarray:
+    """Each sample's decision kind as a ``Region`` code: the pixel label's region, or (action
+    paradigms) the next oracle action's."""
+    if PARADIGMS[paradigm][0] == "action":
+        return np.array([ACTION_REGION[Action(int(a))] for a in table["action"]], dtype=np.int8)
+    return table["region"].to_numpy().astype(np.int8)
+
+
+def constant_baseline(train: pd.DataFrame, heldout: pd.DataFrame, paradigm: str) -> dict:
+    """The best constant answer, fitted on the training corpus' index, scored on the held-out rows."""
+    regions = label_regions(train, paradigm)
+    mode = int(np.bincount(regions, minlength=4).argmax())
+    forward = train[train["region"] == Region.RGB]
+    coord = np.median(forward[["u", "v"]].to_numpy(), axis=0) if len(forward) else np.array([500.0, 500.0])
+    guess = coord if mode == Region.RGB else np.array(DIRECTIVE_COORDS[Region(mode)], dtype=float)
+    held = label_regions(heldout, paradigm)
+    out = {"region": Region(mode).name, "coord": [float(c) for c in coord], "region_acc": float(np.mean(held == mode))}
+    if PARADIGMS[paradigm][0] == "pixel":
+        fw = heldout[heldout["region"] == Region.RGB][["u", "v"]].to_numpy(dtype=float)
+        out["coord_err"] = float(np.linalg.norm(fw - guess, axis=1).mean()) if len(fw) else float("nan")
+    return out
+
+
+@dataclass
+class HeldOut:
+    """A fixed sample of a held-out corpus, asked the way evaluation asks (greedy, constrained).
+
+    ``dataset`` is a :class:`g2p.model.dataset.CorpusDataset` over those rows with the training
+    run's input config and history strategy; ``table`` its rows (with the label columns)."""
+
+    dataset: object
+    table: pd.DataFrame
+    paradigm: str
+    canvas: Canvas
+    batch_size: int = 16
+
+    @classmethod
+    def sample(cls, corpus: str | Path, n: int, seed: int, make_dataset, paradigm: str, canvas: Canvas) -> "HeldOut":
+        """``n`` rows of ``corpus`` drawn with ``seed`` (whole corpus if smaller), in index order."""
+        index = Path(corpus) / "index.parquet"
+        if not index.exists():
+            raise FileNotFoundError(f"{index} is missing: the held-out corpus is not built; the data stage builds it "
+                                    f"(python -m g2p.data), or set train.heldout_samples=0 to train without a curve")
+        table = pd.read_parquet(index, columns=["episode_id", "step", "region", "u", "v", "action"])
+        rows = np.sort(np.random.default_rng(seed).permutation(len(table))[:n])
+        return cls(make_dataset(rows), table.iloc[rows].reset_index(drop=True), paradigm, canvas)
+
+    @torch.no_grad()
+    def evaluate(self, model, tok) -> dict:
+        from g2p.model.decode import OutputGrammar
+
+        was_training = model.training
+        model.eval()
+        grammars = {r: OutputGrammar(tok, self.paradigm, r) for r in (1, 2)} if self.paradigm == "action_pixel_seq" \
+            else {1: OutputGrammar(tok, self.paradigm, 1)}
+        regions, coords, fails = [], [], 0
+        for start in range(0, len(self.table), self.batch_size):
+            idx = range(start, min(start + self.batch_size, len(self.table)))
+            texts = self._ask(model, tok, grammars[1], [self.dataset.prompt(i) for i in idx])
+            second = [i for i, t in zip(idx, texts) if t.strip() == SELECT_PIXEL]
+            if second:
+                pixel = dict(zip(second, self._ask(model, tok, grammars[2],
+                                                   [self.dataset.prompt(i, (SELECT_PIXEL,)) for i in second])))
+            for i, text in zip(idx, texts):
+                d = parse_output(self.paradigm, pixel[i], 2) if i in second else parse_output(self.paradigm, text)
+                fails += not d.ok
+                region, coord = self._decision(d)
+                regions.append(region)
+                coords.append(coord)
+        if was_training:
+            model.train()
+        labels = label_regions(self.table, self.paradigm)
+        out = {"samples": len(self.table), "region_acc": float(np.mean(np.array(regions) == labels)),
+               "parse_fail": fails / max(len(self.table), 1)}
+        if PARADIGMS[self.paradigm][0] == "pixel":
+            fw = (self.table["region"] == Region.RGB).to_numpy()
+            pred = np.array(coords, dtype=float)[fw]
+            gt = self.table.loc[fw, ["u", "v"]].to_numpy(dtype=float)
+            ok = ~np.isnan(pred[:, 0])
+            out["coord_err"] = float(np.linalg.norm(pred[ok] - gt[ok], axis=1).mean()) if ok.any() else float("nan")
+        out["answered"] = {r.name: int(np.sum(np.array(regions) == r)) for r in Region}
+        return out
+
+    def _ask(self, model, tok, grammar, samples) -> list[str]:
+        from g2p.model.decode import greedy
+        from g2p.model.inputs import collate
+
+        return greedy(model, collate(samples, tok.pad_token_id, left_pad=True), tok, grammar, scores=False).texts
+
+    def _decision(self, d) -> tuple[int, tuple[float, float]]:
+        """A parsed answer as (region code, coordinate; NaN where it names none)."""
+        if d.coord is not None:
+            return int(self.canvas.region(np.array(d.coord))), (float(d.coord[0]), float(d.coord[1]))
+        if d.actions:
+            region = ACTION_REGION[d.actions[0]]
+            return int(region), tuple(float(c) for c in DIRECTIVE_COORDS.get(region, (np.nan, np.nan)))
+        return -1, (np.nan, np.nan)
