@@ -84,6 +84,30 @@ def test_prompt_history_slots():
         assert render_prompt(load_template(p), "x", 3).count("<image>") == 4
 
 
+def test_the_short_prompt_keeps_every_input_and_drops_the_prose(tok):
+    """model.prompt=short: the instruction, every image slot and the output format, ~1/3 of the tokens."""
+    for p in PARADIGMS:
+        short = render_prompt(load_template(p, "short"), "walk past the sofa", 3)
+        assert short.count("<image>") == 4 and "walk past the sofa" in short
+        assert short.splitlines()[-1] == load_template(p).splitlines()[-1]  # the same output line as App. A's
+    assert load_template("action_pixel_seq", "short", round=2)
+    ids = {v: len(encode(tok, ModelConfig(prompt=v).input_config(), "go", _rgb(), [_rgb(1)],
+                         [np.array([[50.0, 60.0]])], generate=True).input_ids) for v in ("v1", "short")}
+    assert ids["short"] < ids["v1"] - 200
+
+
+def test_frozen_embeddings_take_no_gradient_and_start_at_unit_norm(tok):
+    m = load_model(ModelConfig(freeze_embeddings=True))
+    m.configure(freeze_vision=True, directive=True, trajectory=True, freeze_embeddings=True)
+    rows = m.get_input_embeddings().weight
+    assert not rows.requires_grad and abs(float(rows.norm(dim=1).mean()) - 1.0) < 0.02  # std hidden**-0.5
+    assert abs(float(load_model(ModelConfig()).get_input_embeddings().weight.norm(dim=1).mean()) - 0.02 * 128 ** 0.5) < 0.01
+    b = collate([encode(tok, InputConfig(image_size=112), "go", _rgb(), [], [], answers=("321, 654",))], tok.pad_token_id)
+    logits, targets, rows_ = m.answer_logits(b)
+    goal2pixel_loss(logits, targets, rows_, digit_token_ids(tok), LossConfig())["loss"].backward()
+    assert m.get_input_embeddings().weight.grad is None and m.semantic.directive.grad is not None
+
+
 # --- images and semantic-token flags ----------------------------------------------------------
 def test_directive_tokens_of_the_padded_canvas():
     canvas = Canvas()  # 320 x 262: pads x < 32, x >= 288, rows >= 256; squared with 29 rows above
