@@ -64,17 +64,20 @@ def table_section(m: dict, ctx: Context) -> str:
 
 def learning_section(m: dict, ctx: Context) -> str:
     """The held-out learning curve of every trained row of an experiment (one figure), if any has one."""
-    runs = {}
-    for r in m["rows"]:
-        record = Path(r["train_out"]) / "train_record.json" if r.get("train_out") else None
-        if record is not None and record.exists() and (rec := json.loads(record.read_text())).get("heldout"):
-            runs.setdefault(f"{m['exp'].rows[r['row']].label} [{r['dataset']}]", rec)
+    runs, seen = {}, set()
+    for r in m["rows"]:  # one curve per trained model (the horizon rows share one)
+        if not r.get("train_out") or r["train_out"] in seen:
+            continue
+        seen.add(r["train_out"])
+        record = Path(r["train_out"]) / "train_record.json"
+        if record.exists() and (rec := json.loads(record.read_text())).get("heldout"):
+            runs[f"{m['exp'].rows[r['row']].label} [{r['model']}, {r['dataset']}]"] = rec
     if not runs:
         return ""
     stem = ctx.out / f"learning_{m['exp'].name}_{m['scale']}"
     figures.learning_curves(runs, stem)
     worse = [label for label, rec in runs.items() if not _beats_baseline(rec)]
-    verdict = (f"<p><b>Below the constant answer at the end of training:</b> {html.escape(', '.join(worse))}.</p>"
+    verdict = (f"<p><b>No better than the constant answer at the end of training:</b> {html.escape(', '.join(worse))}.</p>"
                if worse else "<p>Every trained row ends better than the constant answer on val_seen.</p>")
     return (f"<h4>Learning curves (held-out val_seen)</h4><img src='{stem.name}.png' width='900'>"
             f"<p><a href='{stem.name}.pdf'>pdf</a></p>{verdict}")

@@ -208,3 +208,21 @@ def test_every_claim_names_rows_its_experiment_has():
     rows = {e.name: set(e.rows) for e in CATALOGUE}
     for c in load_claims():
         assert {c.a, c.b} <= rows[c.experiment], c
+
+
+def test_learning_curves_name_the_rows_that_end_no_better_than_the_constant(tmp_path):
+    from analysis.__main__ import Context, learning_section
+
+    write_runs(tmp_path)
+    base = {"region": "RGB", "coord": [490.0, 703.0], "region_acc": 0.71, "coord_err": 180.0}
+    for row, last in (("full", 150.0), ("no_angular", 190.0)):
+        for rec in tmp_path.glob(f"train/*-{row}/train_record.json"):
+            rec.write_text(json.dumps({"device_hours": 0.25, "heldout_baseline": base,
+                                       "loss_curve": [{"step": 10, "loss": 2.0}, {"step": 20, "loss": 1.5}],
+                                       "heldout": [{"step": 0, "region_acc": 0.1, "coord_err": 500.0},
+                                                   {"step": 20, "region_acc": 0.7, "coord_err": last}]}))
+    m = read_manifest(tmp_path / "experiments" / "table3b_components-smoke.json")
+    out = learning_section(m, Context(tmp_path, tmp_path / "reports", tables.paper_numbers()))
+    assert (tmp_path / "reports" / "learning_table3b_components_smoke.png").exists()
+    worse = out.split("No better than the constant answer at the end of training:</b>")[1].split("</p>")[0]
+    assert "w/o Angular Loss [tiny, embedded_r2r]" in worse and "Full Model" not in worse
