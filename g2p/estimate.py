@@ -27,6 +27,7 @@ STEPS_PER_EPISODE = 78.6  # oracle actions per embedded R2R-like train episode (
 
 @dataclass(frozen=True)
 class Rates:
+    stage_start_s: float = 40.0  # a stage's job start, imports, model load, provenance (smoke: 71 stages, 1,602 s, 2 slots)
     generate_episode_s: float = 0.16  # one embedded episode generated (cpu: 700 in 110 s)
     corpus_episode_s: float = 0.38  # one episode rolled out into a corpus (cpu: 480 in 184 s)
     train_samples_per_s: dict[str, float] = field(default_factory=lambda: {"tiny": 3.4})
@@ -53,11 +54,8 @@ class Rates:
 
 def stage_seconds(kind: str, cfg, rates: Rates) -> float:
     """Estimated seconds of one stage (a :class:`g2p.data.stage.DataJob`, ``TrainConfig`` or ``EvalConfig``)."""
-    if kind == "data":
-        return _data_s(cfg, rates)
-    if kind == "train":
-        return _train_s(cfg, rates)
-    return _eval_s(cfg, rates)
+    work = {"data": _data_s, "train": _train_s}.get(kind, _eval_s)(cfg, rates)
+    return rates.stage_start_s + work
 
 
 def _data_s(job, rates: Rates) -> float:

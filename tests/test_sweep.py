@@ -188,7 +188,8 @@ def test_stage_estimates_follow_the_rates(tmp_path):
     from g2p.config import EvalConfig, TrainConfig
     from g2p.estimate import Rates, format_duration, plan_seconds, stage_seconds
 
-    rates = Rates(train_samples_per_s={"tiny": 4.0}, heldout_sample_s=0.5, sim_action_s=0.01, call_s={"vlm": 0.1})
+    rates = Rates(train_samples_per_s={"tiny": 4.0}, heldout_sample_s=0.5, sim_action_s=0.01, call_s={"vlm": 0.1},
+                  stage_start_s=0.0)
     t = TrainConfig(corpus=str(tmp_path / "none"))
     t.train.max_steps, t.train.batch_size, t.train.heldout_samples, t.train.heldout_points = 100, 4, 10, 2
     assert stage_seconds("train", t, rates) == pytest.approx(100 * 4 / 4.0 + 3 * 10 * 0.5)  # points at 0, 50, 100
