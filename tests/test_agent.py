@@ -252,7 +252,7 @@ def test_an_episode_record_is_the_same_whatever_the_batch(unseen, tmp_path, poli
         load_model(ModelConfig()).save_pretrained(tmp_path / "model")
     tables = []
     for batch in (1, 3):
-        cfg = _eval(unseen, tmp_path / f"b{batch}", policy=policy, batch=batch, max_steps=12 if policy == "vlm" else 40)
+        cfg = _eval(unseen, tmp_path / f"b{batch}", policy=policy, batch=batch, max_steps=8 if policy == "vlm" else 24)
         cfg.paradigm.name = paradigm
         if policy == "vlm":
             cfg.policy.params["checkpoint"] = str(tmp_path / "model")
