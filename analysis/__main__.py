@@ -15,7 +15,7 @@ import json
 import shutil
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -47,12 +47,20 @@ class Context:
     paper: pd.DataFrame
     mixed: bool = False
     best_of_seeds: bool = False
+    loaded: dict = field(default_factory=dict)  # (experiment, scale) -> tables.load's frames, read once
+
+    def load(self, m: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
+        """An experiment's records (:func:`analysis.tables.load`), read once for its table and the Claims."""
+        key = (m["experiment"], m["scale"])
+        if key not in self.loaded:
+            self.loaded[key] = tables.load(m)
+        return self.loaded[key]
 
 
 def table_section(m: dict, ctx: Context) -> str:
     """An experiment with a ``table:``: Markdown, LaTeX and HTML files, the HTML inline."""
     scale, spec = m["scale"], m["exp"].table
-    episodes, rows = tables.load(m)
+    episodes, rows = ctx.load(m)
     t = tables.build(m["exp"], episodes, rows, ctx.paper, scale, allow_mixed=ctx.mixed,
                      best_of_seeds=ctx.best_of_seeds)
     stem = ctx.out / f"{spec.name}_{scale}"
@@ -94,7 +102,7 @@ def _beats_baseline(rec: dict) -> bool:
 
 def training_efficiency_section(m: dict, ctx: Context) -> str:
     scale = m["scale"]
-    episodes, rows = tables.load(m)
+    episodes, rows = ctx.load(m)
     points = []
     for _, r in rows.iterrows() if len(rows) else ():
         if r.dataset == "r2r" and r.complete and pd.notna(r.get("device_hours")):
@@ -174,7 +182,7 @@ RENDERERS = {"table": table_section, "training_efficiency": training_efficiency_
              "vikeymem_visualisation": vikeymem_section}
 
 
-def claims_section(found: list[dict], out: Path) -> str:
+def claims_section(found: list[dict], ctx: Context) -> str:
     """The Claims section (:mod:`analysis.claims`) of every scale that is not a pipeline check."""
     by_scale: dict[str, dict] = {}
     for m in found:
@@ -184,8 +192,8 @@ def claims_section(found: list[dict], out: Path) -> str:
         if any(m.get("pipeline_check") for m in manifests.values()):
             parts.append(f"<p>scale <b>{html.escape(scale)}</b>: a pipeline check; no verdicts.</p>")
             continue
-        lines = claims.verdicts(manifests, scale)
-        atomic_write(out / f"claims_{scale}.csv", lambda p: lines.to_csv(p, index=False))
+        lines = claims.verdicts(manifests, scale, load=ctx.load)
+        atomic_write(ctx.out / f"claims_{scale}.csv", lambda p: lines.to_csv(p, index=False))
         body = "".join(
             f"<tr><td>{html.escape(r.claim)}</td><td>{html.escape(r.dataset)} {html.escape(r.model)}</td>"
             f"<td>{html.escape(r.a)} vs {html.escape(r.b)}</td><td>{html.escape(r.metric)}</td>"
@@ -222,7 +230,7 @@ def artefacts(runs: Path, out: Path, mixed: bool = False, best_of_seeds: bool = 
         sections.append(f"<h2 id='{exp.name}-{scale}'>{html.escape(exp.artefact)} ({html.escape(scale)})</h2>{body}")
         print(f"wrote {exp.name} ({scale})")
     if found:
-        sections.append(f"<h2 id='claims'>Claims</h2>{claims_section(found, out)}")
+        sections.append(f"<h2 id='claims'>Claims</h2>{claims_section(found, ctx)}")
     return sections, refused
 
 

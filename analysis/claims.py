@@ -67,19 +67,20 @@ def _claimed_way(diff: float, relation: str) -> bool:
     return diff > 0 if relation == "greater" else diff < 0
 
 
-def verdicts(manifests: dict[tuple[str, str], dict], scale: str, claims: list[Claim] | None = None) -> pd.DataFrame:
+def verdicts(manifests: dict[tuple[str, str], dict], scale: str, claims: list[Claim] | None = None,
+             load=tables.load) -> pd.DataFrame:
     """One line per claim and benchmark (and model): the rows' means, the difference, p and
-    the verdict. ``manifests``: ``(experiment, scale) -> manifest`` (:func:`g2p.experiment.read_manifest`)."""
-    lines = []
-    loaded: dict[str, tuple[pd.DataFrame, pd.DataFrame]] = {}
+    the verdict. ``manifests``: ``(experiment, scale) -> manifest`` (:func:`g2p.experiment.read_manifest`);
+    ``load`` reads a manifest's records (the report passes its own cache: its tables read them already)."""
+    lines, read = [], {}
     for c in claims if claims is not None else load_claims():
         m = manifests.get((c.experiment, scale))
         if m is None:
             lines.append(_line(c, "-", "-", verdict="not run", n=0))
             continue
-        if c.experiment not in loaded:
-            loaded[c.experiment] = tables.load(m)
-        episodes, rows = loaded[c.experiment]
+        if c.experiment not in read:  # several claims per experiment: its records read once
+            read[c.experiment] = load(m)
+        episodes, rows = read[c.experiment]
         keys = sorted({(r["dataset"], r["model"]) for r in rows.to_dict("records")}) if len(rows) else []
         for dataset, model in keys:
             lines.append(_compare(c, episodes, rows, dataset, model))

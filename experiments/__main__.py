@@ -10,6 +10,7 @@ rerun after a kill) launches only what is missing. The last line is ``ablations_
 """
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -45,8 +46,9 @@ def print_plan(p: sweep.Plan, rates: Rates, parallel: int) -> dict[str, float]:
     estimates = {k: stage_seconds(s.kind, s.cfg, rates) for k, s in todo.items()}
     for k, s in todo.items():
         print(f"  {s.label:<96} ~{format_duration(estimates[k])}")
-    by_kind = {kind: sum(v for k, v in estimates.items() if todo[k].kind == kind and v == v) for kind in ("data", "train", "eval")}
-    unknown = sum(v != v for v in estimates.values())
+    known = {k: v for k, v in estimates.items() if not math.isnan(v)}  # published datasets' sizes are unknown here
+    by_kind = {kind: sum(v for k, v in known.items() if todo[k].kind == kind) for kind in ("data", "train", "eval")}
+    unknown = len(estimates) - len(known)
     print(f"estimated: {format_duration(plan_seconds(todo, estimates, parallel))} for {len(todo)} stages to run on "
           f"{parallel} task slot(s) (work: data {format_duration(by_kind['data'])}, train "
           f"{format_duration(by_kind['train'])}, eval {format_duration(by_kind['eval'])}"

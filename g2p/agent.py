@@ -222,18 +222,17 @@ def episode_steps(sim: Simulator, episode: Episode, policy: Policy,
     traj = Trajectory(sim.config.camera, obs, policy.needs_frames)
     res = EpisodeResult(episode.episode_id, np.empty((0, 3)), [], [], False)
 
-    clock = {"active": 0.0, "since": t_start, "answering": 0.0}  # wall_s: this episode's own time, not its batch's
+    active, since, answering = 0.0, t_start, 0.0  # wall_s: this episode's own time, not its batch's
 
-    def timed(answer: tuple[str, float], sim_before: float) -> str:
-        """Simulator queries of privileged policies while answering count as simulator time."""
-        text, seconds = answer
-        clock["since"], clock["answering"] = time.perf_counter(), clock["answering"] + seconds
-        res.policy_s += max(seconds - (tsim.seconds - sim_before), 0.0)
+    def ask(round_: int, answers: tuple[str, ...]) -> Generator[View, tuple[str, float], str]:
+        """One policy call. Simulator queries of privileged policies while answering count as
+        simulator time; the time other episodes of a batch take is nobody's here."""
+        nonlocal active, since, answering
+        s0, active = tsim.seconds, active + time.perf_counter() - since
+        text, seconds = yield View(episode, obs, traj, cfg.paradigm, round_, answers)
+        since, answering = time.perf_counter(), answering + seconds
+        res.policy_s += max(seconds - (tsim.seconds - s0), 0.0)
         return text
-
-    def asking(view: View) -> View:
-        clock["active"] += time.perf_counter() - clock["since"]
-        return view
 
     def execute(action: Action) -> bool:
         """One low-level action; True when the episode is over."""
@@ -280,14 +279,12 @@ def episode_steps(sim: Simulator, episode: Episode, policy: Policy,
     done, since_override = False, 0
     while not done and res.decisions < cfg.max_steps:
         res.decisions += 1
-        s0 = tsim.seconds
-        text = timed((yield asking(View(episode, obs, traj, cfg.paradigm, 1, ()))), s0)
+        text = yield from ask(1, ())
         res.answers.append((res.steps, text))
         decision = parse_output(cfg.paradigm, text)
         if decision.select_pixel:
             res.calls["select"] += 1
-            s0 = tsim.seconds
-            text2 = timed((yield asking(View(episode, obs, traj, cfg.paradigm, 2, (text,)))), s0)
+            text2 = yield from ask(2, (text,))
             res.answers.append((res.steps, text2))
             decision = parse_output(cfg.paradigm, text2, round=2)
         res.calls[_kind(decision, cfg)] += 1
@@ -302,7 +299,7 @@ def episode_steps(sim: Simulator, episode: Episode, policy: Policy,
         done = run(decision)
     res.positions, res.headings = np.stack(traj.positions), [float(h) for h in traj.headings]
     res.sim_s = tsim.seconds
-    res.wall_s = clock["active"] + time.perf_counter() - clock["since"] + clock["answering"]
+    res.wall_s = active + time.perf_counter() - since + answering
     return res
 
 

@@ -21,16 +21,17 @@ the report draws them next to the loss (:mod:`analysis`).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import torch
 
-from g2p.canvas import DIRECTIVE_COORDS, Canvas, Region
+from g2p.canvas import DIRECTIVE_COORDS, Region
 from g2p.labels import Action
 from g2p.paradigms import PARADIGMS, SELECT_PIXEL, parse_output
+from g2p.policies import VLMPolicy
 
 ACTION_REGION = {Action.MOVE_FORWARD: Region.RGB, Action.TURN_LEFT: Region.LEFT, Action.TURN_RIGHT: Region.RIGHT,
                  Action.STOP: Region.STOP}
@@ -61,19 +62,19 @@ def constant_baseline(train: pd.DataFrame, heldout: pd.DataFrame, paradigm: str)
 
 @dataclass
 class HeldOut:
-    """A fixed sample of a held-out corpus, asked the way evaluation asks (greedy, constrained).
+    """A fixed sample of a held-out corpus, asked the way evaluation asks: the samples as
+    :class:`g2p.policies.VLMPolicy` sees them, answered by its batched greedy ``decide``.
 
     ``dataset`` is a :class:`g2p.model.dataset.CorpusDataset` over those rows with the training
     run's input config and history strategy; ``table`` its rows (with the label columns)."""
 
     dataset: object
     table: pd.DataFrame
-    paradigm: str
-    canvas: Canvas
     batch_size: int = 16
+    _policy: VLMPolicy | None = field(default=None, repr=False)  # built once per model (its grammars kept)
 
     @classmethod
-    def sample(cls, corpus: str | Path, n: int, seed: int, make_dataset, paradigm: str, canvas: Canvas) -> "HeldOut":
+    def sample(cls, corpus: str | Path, n: int, seed: int, make_dataset) -> "HeldOut":
         """``n`` rows of ``corpus`` drawn with ``seed`` (whole corpus if smaller), in index order."""
         index = Path(corpus) / "index.parquet"
         if not index.exists():
@@ -81,26 +82,28 @@ class HeldOut:
                                     f"(python -m g2p.data), or set train.heldout_samples=0 to train without a curve")
         table = pd.read_parquet(index, columns=["episode_id", "step", "region", "u", "v", "action"])
         rows = np.sort(np.random.default_rng(seed).permutation(len(table))[:n])
-        return cls(make_dataset(rows), table.iloc[rows].reset_index(drop=True), paradigm, canvas)
+        return cls(make_dataset(rows), table.iloc[rows].reset_index(drop=True))
+
+    @property
+    def paradigm(self) -> str:
+        return self.dataset.cfg.paradigm
 
     @torch.no_grad()
     def evaluate(self, model, tok) -> dict:
-        from g2p.model.decode import OutputGrammar
-
         was_training = model.training
         model.eval()
-        grammars = {r: OutputGrammar(tok, self.paradigm, r) for r in (1, 2)} if self.paradigm == "action_pixel_seq" \
-            else {1: OutputGrammar(tok, self.paradigm, 1)}
+        if self._policy is None or self._policy.model is not model:
+            self._policy = VLMPolicy(model, tok, self.dataset.cfg, self.dataset.strategy)
+        policy = self._policy
         regions, coords, fails = [], [], 0
         for start in range(0, len(self.table), self.batch_size):
             idx = range(start, min(start + self.batch_size, len(self.table)))
-            texts = self._ask(model, tok, grammars[1], [self.dataset.prompt(i) for i in idx])
+            texts = policy.decide([self.dataset.prompt(i) for i in idx], 1)
             second = [i for i, t in zip(idx, texts) if t.strip() == SELECT_PIXEL]
-            if second:
-                pixel = dict(zip(second, self._ask(model, tok, grammars[2],
-                                                   [self.dataset.prompt(i, (SELECT_PIXEL,)) for i in second])))
+            pixel = dict(zip(second, policy.decide([self.dataset.prompt(i, (SELECT_PIXEL,)) for i in second], 2))) \
+                if second else {}
             for i, text in zip(idx, texts):
-                d = parse_output(self.paradigm, pixel[i], 2) if i in second else parse_output(self.paradigm, text)
+                d = parse_output(self.paradigm, pixel[i], 2) if i in pixel else parse_output(self.paradigm, text)
                 fails += not d.ok
                 region, coord = self._decision(d)
                 regions.append(region)
@@ -119,16 +122,10 @@ class HeldOut:
         out["answered"] = {r.name: int(np.sum(np.array(regions) == r)) for r in Region}
         return out
 
-    def _ask(self, model, tok, grammar, samples) -> list[str]:
-        from g2p.model.decode import greedy
-        from g2p.model.inputs import collate
-
-        return greedy(model, collate(samples, tok.pad_token_id, left_pad=True), tok, grammar, scores=False).texts
-
     def _decision(self, d) -> tuple[int, tuple[float, float]]:
         """A parsed answer as (region code, coordinate; NaN where it names none)."""
         if d.coord is not None:
-            return int(self.canvas.region(np.array(d.coord))), (float(d.coord[0]), float(d.coord[1]))
+            return int(self.dataset.cfg.canvas.region(np.array(d.coord))), (float(d.coord[0]), float(d.coord[1]))
         if d.actions:
             region = ACTION_REGION[d.actions[0]]
             return int(region), tuple(float(c) for c in DIRECTIVE_COORDS.get(region, (np.nan, np.nan)))

@@ -196,9 +196,8 @@ def train(cfg: TrainConfig) -> dict:
     )
     callbacks, baseline = [Tally()], None
     if s.heldout_samples > 0:
-        heldout = HeldOut.sample(cfg.heldout_corpus, s.heldout_samples, s.seed, paradigm=cfg.paradigm.name,
-                                 canvas=icfg.canvas,
-                                 make_dataset=lambda rows: CorpusDataset(cfg.heldout_corpus, tok, icfg, strategy, rows))
+        heldout = HeldOut.sample(cfg.heldout_corpus, s.heldout_samples, s.seed,
+                                 lambda rows: CorpusDataset(cfg.heldout_corpus, tok, icfg, strategy, rows))
         baseline = constant_baseline(pd.read_parquet(Path(cfg.corpus) / "index.parquet",
                                                      columns=["region", "u", "v", "action"]),
                                      heldout.table, cfg.paradigm.name)

@@ -349,8 +349,7 @@ def test_constant_baseline_answers_the_training_mode_with_the_median_forward_pix
 def test_heldout_scores_the_greedy_answers_against_the_labels(corpus, tok):
     """An untrained model answers something for every sample; the scores follow from its answers."""
     icfg = InputConfig(paradigm="pixel")
-    h = HeldOut.sample(corpus.root, 6, 0, lambda rows: CorpusDataset(corpus.root, tok, icfg, rows=rows), "pixel",
-                       icfg.canvas)
+    h = HeldOut.sample(corpus.root, 6, 0, lambda rows: CorpusDataset(corpus.root, tok, icfg, rows=rows))
     assert len(h.table) == 6 and list(h.table.index) == list(range(6))
     out = h.evaluate(load_model(ModelConfig()), tok)
     assert out["samples"] == 6 and out["parse_fail"] == 0 and sum(out["answered"].values()) == 6
