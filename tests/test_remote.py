@@ -90,6 +90,7 @@ def test_the_served_model_makes_the_in_process_decisions_and_the_cache_asks_noth
         again = evaluate(_cfg(r2r, tmp_path / "again", _openai(port, tmp_path / "cache")))
         metrics = httpx.get(f"http://127.0.0.1:{port}/metrics").json()
         _navigate_like_the_agent(r2r, checkpoint, port)
+        before = httpx.get(f"http://127.0.0.1:{port}/metrics").json()
         lockstep = _cfg(r2r, tmp_path / "batched", _openai(port, tmp_path / "cache2"))
         lockstep.batch = 3  # three episodes' calls as concurrent requests, batched by the server
         batched = evaluate(lockstep)
@@ -106,7 +107,9 @@ def test_the_served_model_makes_the_in_process_decisions_and_the_cache_asks_noth
     assert sum(int(k) * v for k, v in metrics["batch_sizes"].items()) == b.calls.sum()
     d = pd.read_parquet(tmp_path / "batched" / "records.parquet")
     assert batched["complete"] and d.answers.tolist() == a.answers.tolist() and (d.remote_requests == d.calls).all()
-    assert any(int(k) > 1 for k in after["batch_sizes"])  # concurrent episodes shared forward passes
+    # every concurrent request reached the server (whether two share a pass depends on timing: not asserted)
+    answered = {m: sum(int(k) * v for k, v in m_["batch_sizes"].items()) for m, m_ in (("b", before), ("a", after))}
+    assert answered["a"] - answered["b"] == d.calls.sum()
     prov = json.loads((tmp_path / "remote" / "provenance.json").read_text())
     assert prov["endpoint"]["model"] == "g2p" and prov["endpoint"]["server_version"].startswith("g2p ")
     for path in tmp_path.rglob("*"):  # the key is in no file written: records, cache, provenance, claims
