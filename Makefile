@@ -6,6 +6,8 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 SCALE ?= smoke
 ARGS ?=
+# test processes (pytest-xdist; a test file stays in one, so its module fixtures are built once)
+TEST_JOBS ?= 2
 # per-core figures: one BLAS / OpenMP thread
 ONE_THREAD := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 NUMBA_NUM_THREADS=1
 
@@ -23,7 +25,7 @@ venv: $(STAMP)
 # brought up here (root with apt-get; G2P_SLURM=0 opts out) and skip with the reason otherwise
 test: venv
 	@scripts/slurm-up --if-possible
-	$(BIN)/python -m pytest
+	$(ONE_THREAD) $(BIN)/python -m pytest -n $(TEST_JOBS) --dist loadfile
 
 slurm-up:
 	scripts/slurm-up

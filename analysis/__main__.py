@@ -25,6 +25,7 @@ from analysis import claims, figures, tables
 from analysis.heatmaps import write_heatmaps
 from g2p.store import atomic_write, git_commit
 from g2p.experiment import read_manifest
+from g2p.watch import curve as watch_curve
 
 ROOT = Path(__file__).resolve().parent.parent
 REPORTS = ROOT / "reports"
@@ -67,28 +68,71 @@ def table_section(m: dict, ctx: Context) -> str:
     for ext, render in (("md", tables.markdown), ("tex", tables.latex), ("html", tables.html)):
         atomic_write(stem.with_suffix(f".{ext}"), lambda p, r=render: p.write_text(r(t)))
     links = " · ".join(f"<a href='{stem.name}.{e}'>{e}</a>" for e in ("md", "tex", "html"))
-    return tables.html(t) + f"<p>{links}</p>" + learning_section(m, ctx) + _provenance(t.provenance, scale, ctx.runs)
+    return (tables.html(t) + f"<p>{links}</p>" + learning_section(m, ctx) + videos_section(m, ctx)
+            + _provenance(t.provenance, scale, ctx.runs))
+
+
+def videos_section(m: dict, ctx: Context) -> str:
+    """Each table row's episode videos (:mod:`g2p.video`), the first frame as a thumbnail linking
+    to the MP4; both copied next to the report."""
+    lines, seen = [], set()
+    for r in m["rows"]:
+        if r["eval_out"] in seen:
+            continue
+        seen.add(r["eval_out"])
+        found = sorted((Path(r["eval_out"]) / "videos").glob("*.mp4"))
+        if not found:
+            continue
+        cells = []
+        for mp4 in found:
+            if not mp4.with_suffix(".png").exists():
+                continue
+            dest = ctx.out / "videos" / f"{m['exp'].name}_{m['scale']}_{r['dataset']}_{r['row']}_{r['model']}_{mp4.stem}.mp4"
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            for twin in (mp4, mp4.with_suffix(".png")):
+                shutil.copyfile(twin, dest.with_suffix(twin.suffix))
+            cells.append(f"<a href='videos/{dest.name}'><img src='videos/{dest.stem}.png' width='320' "
+                         f"title='episode {html.escape(mp4.stem)}'></a>")
+        label = m["exp"].rows[r["row"]].label
+        lines.append(f"<p>{html.escape(label)} [{html.escape(r['model'])}, {html.escape(r['dataset'])}]: "
+                     f"{len(cells)} episode video(s)<br>{''.join(cells)}</p>")
+    return f"<h4>Episode videos (click a frame)</h4>{''.join(lines)}" if lines else ""
 
 
 def learning_section(m: dict, ctx: Context) -> str:
-    """The held-out learning curve of every trained row of an experiment (one figure), if any has one."""
-    runs, seen = {}, set()
+    """Every trained row's held-out learning curve (one figure) and, where ``watch=true``
+    evaluated its checkpoints (:mod:`g2p.watch`), SR / SPL / parse failures against step."""
+    runs, watched, seen = {}, {}, set()
     for r in m["rows"]:  # one curve per trained model (the horizon rows share one)
         if not r.get("train_out") or r["train_out"] in seen:
             continue
         seen.add(r["train_out"])
+        label = f"{m['exp'].rows[r['row']].label} [{r['model']}, {r['dataset']}]"
         record = Path(r["train_out"]) / "train_record.json"
-        if record.exists() and (rec := json.loads(record.read_text())).get("heldout"):
-            runs[f"{m['exp'].rows[r['row']].label} [{r['model']}, {r['dataset']}]"] = rec
-    if not runs:
-        return ""
-    stem = ctx.out / f"learning_{m['exp'].name}_{m['scale']}"
-    figures.learning_curves(runs, stem)
-    worse = [label for label, rec in runs.items() if not _beats_baseline(rec)]
-    verdict = (f"<p><b>No better than the constant answer at the end of training:</b> {html.escape(', '.join(worse))}.</p>"
-               if worse else "<p>Every trained row ends better than the constant answer on val_seen.</p>")
-    return (f"<h4>Learning curves (held-out val_seen)</h4><img src='{stem.name}.png' width='900'>"
-            f"<p><a href='{stem.name}.pdf'>pdf</a></p>{verdict}")
+        rec = json.loads(record.read_text()) if record.exists() else {}
+        if rec.get("heldout"):
+            runs[label] = rec
+        for folder in sorted((Path(r["train_out"]) / "watch").glob("*")):
+            if points := watch_curve(folder):
+                watched[f"{label} {folder.name}"] = {"loss_curve": rec.get("loss_curve"), "points": points}
+    parts = []
+    if runs:
+        stem = ctx.out / f"learning_{m['exp'].name}_{m['scale']}"
+        figures.learning_curves(runs, stem)
+        worse = [label for label, rec in runs.items() if not _beats_baseline(rec)]
+        verdict = (f"<p><b>No better than the constant answer at the end of training:</b> "
+                   f"{html.escape(', '.join(worse))}.</p>" if worse
+                   else "<p>Every trained row ends better than the constant answer on val_seen.</p>")
+        parts.append(f"<h4>Learning curves (held-out val_seen)</h4><img src='{stem.name}.png' width='900'>"
+                     f"<p><a href='{stem.name}.pdf'>pdf</a></p>{verdict}")
+    if watched:
+        stem = ctx.out / f"checkpoints_{m['exp'].name}_{m['scale']}"
+        figures.checkpoint_curves(watched, stem)
+        sizes = sorted({p["episodes"] for run in watched.values() for p in run["points"]})
+        parts.append(f"<h4>Checkpoint curves (watch=true)</h4><img src='{stem.name}.png' width='1000'>"
+                     f"<p><a href='{stem.name}.pdf'>pdf</a>; each checkpoint on a fixed subset of "
+                     f"{'/'.join(map(str, sizes))} episodes (not the table's split).</p>")
+    return "".join(parts)
 
 
 def _beats_baseline(rec: dict) -> bool:

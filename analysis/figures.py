@@ -86,6 +86,29 @@ def learning_curves(runs: dict[str, dict], stem: Path) -> dict:
     return {label: {"steps": [p["step"] for p in rec.get("heldout") or []]} for label, rec in runs.items()}
 
 
+def checkpoint_curves(runs: dict[str, dict], stem: Path) -> dict:
+    """``runs``: row label -> ``{"loss_curve": [...], "points": [...]}`` (the training record's
+    loss and :func:`g2p.watch.curve`'s checkpoint evaluations). Four panels against step:
+    training loss, SR, SPL, parse-failure rate."""
+    fig, axes = plt.subplots(1, 4, figsize=(14, 3.4))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, (label, run) in enumerate(runs.items()):
+        c = colours[k % len(colours)]
+        loss = run.get("loss_curve") or []
+        axes[0].plot([p["step"] for p in loss], [p["loss"] for p in loss], c=c, label=label)
+        for ax, key in zip(axes[1:], ("success", "spl", "parse_failure_rate")):
+            ax.plot([p["step"] for p in run["points"]], [p[key] for p in run["points"]], c=c, marker="o", label=label)
+    for ax, title in zip(axes, ("training loss", "SR (checkpoint subset)", "SPL (checkpoint subset)",
+                                "parse-failure rate")):
+        ax.set_xlabel("step")
+        ax.set_title(title, fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    _save(fig, stem)
+    return {label: [p["step"] for p in run["points"]] for label, run in runs.items()}
+
+
 def vikeymem_rows(corpus: Path, scenes: str | Path, stem: Path, episodes: int = 3, backend: str = "embedded") -> dict:
     """Rows of keyframes (ViKeyMem's history at each episode's last step) and a BEV map."""
     index = pd.read_parquet(corpus / "index.parquet", columns=["episode_id", "scene_id", "step"])

@@ -15,6 +15,7 @@ defaults:
 
 max_steps: ${scale.eval_max_steps}
 batch: ${scale.eval_batch}
+videos: ${scale.videos}
 
 hydra:
   run:

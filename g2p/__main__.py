@@ -1,9 +1,10 @@
-"""``python -m g2p {status,resume,rescore}``: the state of the stored runs, relaunching what is
-missing or failed, recomputing metrics from stored trajectories.
+"""``python -m g2p {status,resume,rescore,video}``: the state of the stored runs, relaunching what
+is missing or failed, recomputing metrics from stored trajectories, episode videos.
 
     python -m g2p status [--runs runs]
     python -m g2p resume [--runs runs] [-- hydra/launcher=submitit_slurm ...]
     python -m g2p rescore [--runs runs | EVAL_FOLDER ...]
+    python -m g2p video EVAL_FOLDER [EPISODE ...] [--videos N|failures|all] [--out FILE.mp4]
 """
 from __future__ import annotations
 
@@ -27,7 +28,24 @@ def main(argv: list[str] | None = None) -> int:
             p.add_argument("folders", nargs="*", type=Path, help="evaluation folders (default: every one under runs/eval)")
         if name == "resume":
             p.add_argument("extra", nargs=argparse.REMAINDER, help="e.g. -- hydra/launcher=submitit_slurm")
+    p = sub.add_parser("video", help="an MP4 per episode of an evaluation folder, re-rendered from its records")
+    p.add_argument("run", type=Path, help="an evaluation folder (runs/eval/...)")
+    p.add_argument("episodes", nargs="*", help="episode ids (default: --videos)")
+    p.add_argument("--videos", default="failures", help="without episode ids: N (the first N), failures or all")
+    p.add_argument("--out", type=Path, help="the MP4's path (one episode only; default: RUN/videos/EPISODE.mp4)")
     args = ap.parse_args(argv)
+    if args.command == "video":
+        from g2p.video import episode_video, evaluation_videos
+
+        if args.out and len(args.episodes) != 1:
+            ap.error("--out names one video: give exactly one episode id")
+        made = [episode_video(args.run, e, args.out) for e in args.episodes] if args.episodes \
+            else evaluation_videos(args.run, args.videos)
+        for path in made:
+            print(path)
+        if not made:
+            print(f"no episode of {args.run} matches --videos {args.videos}")
+        return 0
     if args.command == "status":
         from g2p.status import status
 

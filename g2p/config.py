@@ -6,6 +6,7 @@ files; the dataclasses here give their fields and types, so a misspelt option
 """
 from __future__ import annotations
 
+import json
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
@@ -89,6 +90,7 @@ class ScaleConfig:
     pipeline_check: bool = False  # the scale only checks that the pipeline runs: reports say its numbers are no findings
     heldout_samples: int = volatile(128)  # training's held-out curve (train.heldout_samples)
     heldout_points: int = volatile(10)  # (train.heldout_points)
+    videos: str = volatile("none")  # evaluation's videos= (g2p/video.py): which episodes get an MP4
 
 
 @dataclass
@@ -200,14 +202,31 @@ class EvalConfig(Groups):
     instructions: str = "original"  # original | shuffled | blank: the controls of g2p/controls.py
     sim: SimSettings = field(default_factory=SimSettings)
     max_steps: int = 500
+    episodes_subset: int = 0  # > 0: only the first N episode ids of the split (sorted), e.g. watch's fixed subset
     shard: int = volatile(0)
     shards: int = volatile(1)
     workers: int = volatile(1)
     batch: int = volatile(1)  # episodes run in lock-step in one process, their calls batched (g2p.agent.run_episodes)
     progress: bool = volatile(True)
     qualitative: int = volatile(0)  # figures of this many episodes: frames with the predicted pixel, top-down map
+    videos: str = volatile("none")  # none | N | failures | failures:N | all: an MP4 per chosen episode (g2p/video.py)
+    # watch=true (g2p/watch.py): evaluate each checkpoint of the training run as it appears
+    watch: bool = volatile(False)
+    watch_episodes: int = volatile(50)  # the fixed subset each checkpoint is evaluated on
+    watch_poll_s: float = volatile(30.0)
+    watch_idle_s: float = volatile(7200.0)  # give up after this long without a new checkpoint
     out: str = volatile("${runs}/eval/${dataset.name}-${scale.name}-${split}/${policy.name}-${model.name}-"
                         "${paradigm.name}-${history.name}-${loss.name}-${embedding.name}-${horizon.name}-${instructions}")
+
+
+def stored_eval_config(out: str | Path) -> EvalConfig:
+    """The :class:`EvalConfig` an evaluation folder was made with (its ``eval.json`` claim)."""
+    claim = Path(out) / "eval.json"
+    if not claim.exists():
+        raise FileNotFoundError(f"{claim} does not exist: {out} is not an evaluation folder (python -m g2p.evaluate "
+                                f"writes one)")
+    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(EvalConfig),
+                                               json.loads(claim.read_text())["config"]))
 
 
 def identity(obj):

@@ -5,6 +5,8 @@
     python -m g2p.evaluate policy=oracle_action paradigm=one_action horizon=t1
     python -m g2p.evaluate shards=4 shard=2                   # one array task's share
     python -m g2p.evaluate policy=vlm batch=8                 # 8 episodes in lock-step, their calls batched
+    python -m g2p.evaluate policy=vlm watch=true              # each checkpoint of the training run (g2p/watch.py)
+    python -m g2p.evaluate policy=vlm videos=failures:3       # an MP4 of the first 3 failures (g2p/video.py)
 
 This runs this shard's missing episodes (a process pool for policies that allow it, or
 ``batch`` episodes in lock-step in one process, each call of a tick answered together) and
@@ -33,7 +35,7 @@ from g2p.controls import control_instructions
 from g2p.data.episodes import EpisodeSet
 from g2p.metrics import SUCCESS_DISTANCE_M
 from g2p.policies import build_policy, policy_class
-from g2p.records import episode_record, merge, open_split, shard_ids
+from g2p.records import episode_record, first_episodes, merge, open_split, shard_ids
 from g2p.sim import SceneSimulators, make_simulator
 from g2p.store import atomic_write, claim_folder, stale_temps
 
@@ -88,10 +90,15 @@ def evaluate(cfg: EvalConfig) -> dict:
     if cfg.batch < 1 or (cfg.batch > 1 and cfg.workers > 1):
         raise ValueError(f"batch={cfg.batch} workers={cfg.workers}: batch runs that many episodes in lock-step in one "
                          f"process (batch >= 1), workers that many processes; choose one of them above 1")
+    if cfg.videos != "none":  # a bad value fails before anything runs (g2p.video imports matplotlib: only then)
+        from g2p.video import check_spec
+
+        check_spec(cfg.videos)
     policy = policy_class(cfg.policy)
     policy.check(**cfg.policy.params)  # fail before anything is written
     split_file, episodes = open_split(cfg.dataset.root, cfg.split, cfg.dataset.role, cfg.languages)
     episodes = control_instructions(episodes, cfg.instructions)
+    episodes, published = first_episodes(episodes, cfg.episodes_subset, cfg.dataset.episodes)
     out = Path(cfg.out)
     records = out / "records"
     records.mkdir(parents=True, exist_ok=True)
@@ -132,11 +139,15 @@ def evaluate(cfg: EvalConfig) -> dict:
         finally:
             _STATE["sims"].close()
     bar.close()
-    summary = merge(out, episodes, cfg.dataset.episodes, cfg.split)
+    summary = merge(out, episodes, published, cfg.split)
     if summary["complete"]:
         write_provenance(cfg, split_file, episodes)
         if cfg.qualitative:
             _qualitative(cfg, episodes, out)
+        if cfg.videos != "none":
+            from g2p.video import evaluation_videos
+
+            evaluation_videos(out, cfg.videos)
     return summary
 
 
@@ -173,7 +184,13 @@ register_configs()
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
 def main(cfg) -> None:
-    summary = evaluate(OmegaConf.to_object(cfg))
+    cfg = OmegaConf.to_object(cfg)
+    if cfg.watch:
+        from g2p.watch import watch
+
+        watch(cfg, evaluate)
+        return
+    summary = evaluate(cfg)
     if not summary["complete"]:
         print(f"recorded {summary['episodes']} of {summary['expected']} episodes (this shard is done)")
         return

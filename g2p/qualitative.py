@@ -49,13 +49,8 @@ def episode_figure(record, sim, reference: np.ndarray, goal: np.ndarray, paradig
 def top_down(ax, sim, path: np.ndarray, reference: np.ndarray | None, goal: np.ndarray) -> None:
     """The navigable area around a path (sampled through `is_navigable`), the reference path
     (when given) and the executed one, start and goal."""
-    pts = np.vstack([path, goal[None]] + ([reference] if reference is not None else []))
-    lo, hi = pts[:, [0, 2]].min(0) - 1.5, pts[:, [0, 2]].max(0) + 1.5
-    xs, zs = np.arange(lo[0], hi[0], MAP_CELL_M), np.arange(lo[1], hi[1], MAP_CELL_M)
-    gx, gz = np.meshgrid(xs, zs)
-    grid = np.stack([gx.ravel(), np.full(gx.size, path[0, 1]), gz.ravel()], axis=1)
-    free = np.asarray(sim.is_navigable(grid)).reshape(gx.shape)
-    ax.imshow(free, cmap="Greys_r", origin="lower", extent=(lo[0], hi[0], lo[1], hi[1]), alpha=0.6)
+    free, extent = floor_map(sim, np.vstack([path, goal[None]] + ([reference] if reference is not None else [])))
+    ax.imshow(free, cmap="Greys_r", origin="lower", extent=extent, alpha=0.6)
     if reference is not None:
         ax.plot(reference[:, 0], reference[:, 2], "--", color="tab:green", lw=1.5, label="reference")
     ax.plot(path[:, 0], path[:, 2], "-", color="tab:blue", lw=1.5, label="executed")
@@ -64,6 +59,17 @@ def top_down(ax, sim, path: np.ndarray, reference: np.ndarray | None, goal: np.n
     ax.set_aspect("equal")
     ax.legend(fontsize=6, loc="best")
     ax.set_xticks([]), ax.set_yticks([])
+
+
+def floor_map(sim, points: np.ndarray, margin_m: float = 1.5) -> tuple[np.ndarray, tuple[float, ...]]:
+    """The navigable floor around ``points (N, 3)`` at their first point's height, sampled every
+    ``MAP_CELL_M`` through ``is_navigable``: a boolean ``(rows, cols)`` image (rows along z)
+    and its ``imshow`` extent ``(x0, x1, z0, z1)``."""
+    lo, hi = points[:, [0, 2]].min(0) - margin_m, points[:, [0, 2]].max(0) + margin_m
+    xs, zs = np.arange(lo[0], hi[0], MAP_CELL_M), np.arange(lo[1], hi[1], MAP_CELL_M)
+    gx, gz = np.meshgrid(xs, zs)
+    grid = np.stack([gx.ravel(), np.full(gx.size, points[0, 1]), gz.ravel()], axis=1)
+    return np.asarray(sim.is_navigable(grid)).reshape(gx.shape), (lo[0], hi[0], lo[1], hi[1])
 
 
 def save_figure(fig, out: Path) -> None:

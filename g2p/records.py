@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +45,18 @@ def open_split(root: str | Path, split: str, role: str | None = None,
         raise FileNotFoundError(f"{split_file}: no _gt file next to it ({gt_path_of(split_file).name}); "
                                 f"nDTW is scored against its locations, so evaluation needs it")
     return split_file, episodes
+
+
+def first_episodes(episodes: EpisodeSet, n: int, published: dict[str, int]) -> tuple[EpisodeSet, dict[str, int]]:
+    """``episodes_subset=n``: the split's first ``n`` episode ids (sorted), and the published
+    counts that make it whole (none: a subset is whole when its episodes are recorded);
+    ``n == 0``: the split and ``published`` unchanged."""
+    if n < 0:
+        raise ValueError(f"episodes_subset={n}: 0 (the whole split) or a number of episodes")
+    if n == 0:
+        return episodes, published
+    keep = set(sorted(episodes.ids)[:n])
+    return replace(episodes, episodes=[e for e in episodes.episodes if e.episode_id in keep]), {}
 
 
 def required_episodes(published: dict[str, int], split: str, episodes: EpisodeSet) -> tuple[int, str | None]:

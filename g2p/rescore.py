@@ -17,7 +17,7 @@ import pandas as pd
 
 from g2p.config import DatasetConfig, SimSettings
 from g2p.metrics import EpisodeMetrics, episode_metrics
-from g2p.records import merge, open_split
+from g2p.records import first_episodes, merge, open_split
 from g2p.sim import make_simulator
 from g2p.store import atomic_write, git_commit
 
@@ -32,6 +32,7 @@ def rescore(out: str | Path) -> dict:
     cfg = json.loads((out / "eval.json").read_text())["config"]
     ds, sim_cfg = cfg["dataset"], cfg["sim"]
     _, split = open_split(ds["root"], cfg["split"], ds.get("role"), cfg.get("languages"))
+    split, published = first_episodes(split, cfg.get("episodes_subset", 0), ds.get("episodes", {}))
     settings = SimSettings(**sim_cfg).sim_config(DatasetConfig(**ds))
     sims: dict[str, object] = {}
     changed = dict.fromkeys(METRIC_FIELDS, 0)
@@ -51,7 +52,7 @@ def rescore(out: str | Path) -> dict:
             row.loc[row.index[0], k] = m[k]
         if diff:
             atomic_write(f, lambda p: row.to_parquet(p, index=False))
-    summary = merge(out, split, ds.get("episodes", {}), cfg["split"])
+    summary = merge(out, split, published, cfg["split"])
     record = {"rescored_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "commit": git_commit(),
               "episodes": summary["episodes"], "changed": changed}
     atomic_write(out / "rescored.json", lambda p: p.write_text(json.dumps(record, indent=1)))

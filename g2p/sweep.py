@@ -147,8 +147,14 @@ def complete(stage: Stage) -> bool:
     if not (claim.exists() and summary.exists() and json.loads(claim.read_text())["config_hash"] == stage.key):
         return False
     figures = len(list((out / "qualitative").glob("*.png"))) if stage.cfg.qualitative else 0
-    return json.loads(summary.read_text()).get("complete", False) and figures >= stage.cfg.qualitative and \
-        (out / "provenance.json").exists()
+    if not (json.loads(summary.read_text()).get("complete", False) and figures >= stage.cfg.qualitative and
+            (out / "provenance.json").exists()):
+        return False
+    if stage.cfg.videos == "none":
+        return True
+    from g2p.video import missing_videos
+
+    return not missing_videos(out, stage.cfg.videos)
 
 
 # --- one task of a stage (what a submitit job runs) ------------------------------------------------

@@ -9,11 +9,16 @@ import benchmarks.run as bench_run
 ROOT = Path(__file__).resolve().parent.parent
 
 
+SMALL_DATA = ('+overrides=["scale.data.train_scenes=1","scale.data.episodes_per_scene=2","scale.data.val_seen_episodes=1",'
+              '"scale.data.unseen_scenes=1","scale.data.unseen_episodes_per_scene=1"]')
+
+
 def test_data_only_experiments_run_and_report_with_provenance(tmp_path):
     """The figures that need only the data stage, through the same entry point as make ablations."""
     runs, reports = tmp_path / "runs", tmp_path / "reports"
     out = subprocess.run([sys.executable, "-m", "experiments", "experiments=[gt_pixel_heatmaps,vikeymem_visualisation]",
-                          f"runs={runs}", "report=false", "progress=false"], cwd=ROOT, capture_output=True, text=True)
+                          f"runs={runs}", "report=false", "progress=false", SMALL_DATA], cwd=ROOT, capture_output=True,
+                         text=True)
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
     lines = out.stdout.strip().splitlines()
     assert "2 experiments -> 2 stages (2 data, 0 train, 0 eval)" in lines[0]

@@ -20,7 +20,8 @@ from g2p.config import register_configs, stage_key
 
 pytestmark = pytest.mark.slurm
 ROOT = Path(__file__).resolve().parent.parent
-QUICK = ["scale.train_max_steps=2", "scale.eval_max_steps=10"]
+QUICK = ["scale.train_max_steps=2", "scale.eval_max_steps=10", "scale.data.train_scenes=1",  # short runs, a small
+         "scale.data.episodes_per_scene=2", "scale.data.val_seen_episodes=2"]  # training split; smoke's val_unseen
 LAUNCHER = ["hydra/launcher=submitit_slurm", "hydra.launcher.partition=debug", "hydra.launcher.cpus_per_task=1",
             "hydra.launcher.mem_gb=4", "hydra.launcher.timeout_min=30"]
 HORIZON = next(e for e in CATALOGUE if e.name == "horizon")

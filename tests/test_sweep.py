@@ -15,7 +15,9 @@ from g2p.experiment import load_experiment, read_manifest, write_manifests
 from g2p import sweep
 
 ROOT = Path(__file__).resolve().parent.parent
-QUICK = '+overrides=["scale.train_max_steps=2","scale.eval_max_steps=10"]'
+# short runs on a smaller training split (the 8 val_unseen episodes of smoke stay)
+QUICK = ('+overrides=["scale.train_max_steps=2","scale.eval_max_steps=10","scale.data.train_scenes=1",'
+         '"scale.data.episodes_per_scene=2","scale.data.val_seen_episodes=2"]')
 
 
 def test_plan_builds_shared_stages_once(tmp_path):
@@ -145,6 +147,8 @@ def test_sweep_killed_midway_resumes_then_launches_nothing(tmp_path):
     assert "estimated: 0 s for 0 stages to run" in log  # the plan is printed with its estimate
     assert (reports / "learning_horizon_smoke.png").exists() and "Learning curves (held-out val_seen)" in index
     assert "<h2 id='claims'>Claims</h2>" in index and "a pipeline check; no verdicts" in index
+    videos = sorted((reports / "videos").glob("*.mp4"))  # scale.videos=1: each evaluation's first episode
+    assert len(videos) == 10 and all(v.with_suffix(".png").exists() and f"videos/{v.name}" in index for v in videos)
     record = json.loads(next(runs.glob("train/*/*/train_record.json")).read_text())
     assert [p["step"] for p in record["heldout"]] == [0, 1, 2] and record["heldout_baseline"]["region_acc"] > 0
 

@@ -226,3 +226,14 @@ def test_learning_curves_name_the_rows_that_end_no_better_than_the_constant(tmp_
     assert (tmp_path / "reports" / "learning_table3b_components_smoke.png").exists()
     worse = out.split("No better than the constant answer at the end of training:</b>")[1].split("</p>")[0]
     assert "w/o Angular Loss [tiny, embedded_r2r]" in worse and "Full Model" not in worse
+    assert "Checkpoint curves" not in out  # no watch=true evaluations yet
+    folder = next(tmp_path.glob("train/*-full")) / "watch" / "val_unseen-t5-original"
+    for step, sr in ((10, 0.0), (20, 0.5)):  # two watched checkpoints (g2p.watch.curve reads complete summaries)
+        (folder / f"step-{step:07d}").mkdir(parents=True)
+        (folder / f"step-{step:07d}" / "summary.json").write_text(json.dumps(
+            {"complete": True, "episodes": 2, "success": {"mean": sr}, "spl": {"mean": sr / 2},
+             "parse_failure_rate": 0.0}))
+    (folder / "step-0000030").mkdir()  # a point still running: not drawn
+    out = learning_section(m, Context(tmp_path, tmp_path / "reports", tables.paper_numbers()))
+    assert (tmp_path / "reports" / "checkpoints_table3b_components_smoke.png").exists()
+    assert "Checkpoint curves (watch=true)" in out and "fixed subset of 2 episodes" in out

@@ -8,3 +8,4 @@ eval_max_steps: 500
 eval_batch: 8  # episodes in lock-step per evaluation task, their VLM calls batched
 eval_shards: 2
 models: [tiny]
+videos: failures:3  # the first three failed episodes of each evaluation get a video

@@ -7,3 +7,4 @@ eval_max_steps: 500
 eval_batch: 8  # episodes in lock-step per evaluation task, their VLM calls batched
 eval_shards: 8
 models: [internvl3_2b, internvl3_8b]
+videos: failures:5

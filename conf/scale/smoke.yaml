@@ -10,3 +10,4 @@ models: [tiny]
 heldout_samples: 8  # a curve of 3 points (steps 0, 4, 8): it runs, it says nothing
 heldout_points: 2
 pipeline_check: true  # the report says so above every artefact: these numbers are not findings
+videos: "1"  # one episode video per evaluation (g2p/video.py)
