@@ -5,6 +5,9 @@
                           decided in-process (goal <= 5 ms)
   serve_batched_speedup   decisions/s with 8 concurrent clients over 1 (dynamic batching;
                           goal >= 3x on the tiny model)
+  serve_http_floor_ms     the same request (messages built, sent, answer parsed) to an endpoint
+                          that answers a constant: what the HTTP stack and the openai client
+                          cost before the server does any work, a floor under serve_overhead_ms
 """
 from __future__ import annotations
 
@@ -35,6 +38,34 @@ def _frames(n: int) -> list[np.ndarray]:
         obs = [sim.reset(e.start_position, e.start_heading)]
         obs += [sim.step(Action.TURN_LEFT) for _ in range(n - 1)]
     return [o.rgb for o in obs]
+
+
+def _constant_endpoint() -> int:
+    """A FastAPI chat-completions endpoint on loopback that reads the body and answers a constant."""
+    import httpx
+    import uvicorn
+    from fastapi import FastAPI
+
+    app = FastAPI()
+
+    @app.post("/v1/chat/completions")
+    async def completions(body: dict) -> dict:  # the JSON body parsed, as g2p.serve parses it
+        return {"id": "c", "object": "chat.completion", "created": 0, "model": "g2p",
+                "choices": [{"index": 0, "message": {"role": "assistant", "content": "500, 500"},
+                             "finish_reason": "stop"}],
+                "usage": {"prompt_tokens": 1, "completion_tokens": 1, "total_tokens": 2}}
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="error"))
+    threading.Thread(target=server.run, daemon=True).start()
+    while True:
+        try:
+            httpx.post(f"http://127.0.0.1:{port}/v1/chat/completions", json={}, timeout=1)
+            return port
+        except httpx.HTTPError:
+            time.sleep(0.05)
 
 
 def run() -> dict[str, tuple[float, str]]:
@@ -82,7 +113,20 @@ def run() -> dict[str, tuple[float, str]]:
     def in_process() -> str:  # what policy=vlm does per call: the chat encoded, then decided
         return policy.decide([encode_chat(policy.tok, icfg, c, generate=True)], 1)[0]
 
+    floor_port = _constant_endpoint()
+    floor_client = OpenAI(base_url=f"http://127.0.0.1:{floor_port}/v1", api_key="EMPTY", max_retries=0)
+
+    def ask_floor() -> str:
+        msgs = messages(c.users, c.answers, c.images)
+        return floor_client.chat.completions.create(model="g2p", messages=msgs, temperature=0.0, max_tokens=10) \
+            .choices[0].message.content
+
     try:
+        ask_floor()
+        t0 = time.perf_counter()
+        for _ in range(N):
+            ask_floor()
+        floor = (time.perf_counter() - t0) / N
         assert ask() == in_process()  # warm both paths; the same answer
         t0 = time.perf_counter()
         for _ in range(N):
@@ -99,5 +143,5 @@ def run() -> dict[str, tuple[float, str]]:
     finally:
         server.should_exit = True
         thread.join(10)
-    return {"serve_overhead_ms": (1000 * (served - local), "ms/decision"),
+    return {"serve_overhead_ms": (1000 * (served - local), "ms/decision"), "serve_http_floor_ms": (1000 * floor, "ms"),
             "serve_batched_speedup": (concurrent * served, "x")}

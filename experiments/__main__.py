@@ -26,6 +26,7 @@ from g2p import sweep
 from g2p.config import SweepConfig, register_configs
 from g2p.estimate import Rates, format_duration, plan_seconds, stage_seconds
 from g2p.experiment import write_manifests
+from g2p.warm import WarmPool
 
 register_configs()
 
@@ -69,11 +70,21 @@ def main(raw) -> int:
     parallel = cfg.parallel or parallel
     threads = cfg.threads or launcher.get("cpus_per_task") or max((os.cpu_count() or 1) // parallel, 1)
     kinds = {k: sum(s.kind == k for s in p.stages.values()) for k in ("data", "train", "eval")}
+    warm = cfg.warm and not cfg.inline and launcher["_target_"].endswith("LocalLauncher")
     print(f"scale={cfg.scale.name}: {len(chosen)} experiments -> {len(p.stages)} stages "
           f"({kinds['data']} data, {kinds['train']} train, {kinds['eval']} eval); "
-          f"{'inline' if cfg.inline else launcher['_target_'].rsplit('.', 1)[-1]}, {parallel} at a time")
+          f"{'inline' if cfg.inline else launcher['_target_'].rsplit('.', 1)[-1]}{' (warm workers)' if warm else ''}, "
+          f"{parallel} at a time")
     estimates = print_plan(p, Rates.measured(cfg.runs), parallel)
-    out = sweep.run(p, None if cfg.inline else executor, parallel, threads, cfg.progress, estimates=estimates)
+    if cfg.inline:
+        executor = None
+    elif warm:  # one long-lived worker per task slot instead of a new process per task (g2p/warm.py)
+        executor = WarmPool(parallel, Path(cfg.runs) / "submitit", preload=sweep.STAGE_MODULES)
+    try:
+        out = sweep.run(p, executor, parallel, threads, cfg.progress, estimates=estimates)
+    finally:
+        if isinstance(executor, WarmPool):
+            executor.shutdown()
     print(f"stages: {len(out.skipped)} already complete, {len(out.ran)} ran ({out.jobs} tasks), "
           f"{len(out.failed)} failed, {len(out.blocked)} not run (needed a failed stage)")
     for key, reason in out.failed.items():

@@ -267,6 +267,7 @@ class SweepConfig:
     parallel: int | None = None  # concurrent tasks; default: the cores (local), array_parallelism (slurm)
     threads: int | None = None  # torch threads per task; default: the cores / parallel
     inline: bool = False  # run the tasks in this process instead of submitit jobs (debugging)
+    warm: bool = True  # submitit_local: tasks in long-lived workers that import the stack once (g2p/warm.py)
     progress: bool = True
     report: bool = True  # regenerate reports/ when the sweep ends
 

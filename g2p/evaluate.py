@@ -141,14 +141,20 @@ def evaluate(cfg: EvalConfig) -> dict:
     bar.close()
     summary = merge(out, episodes, published, cfg.split)
     if summary["complete"]:
-        write_provenance(cfg, split_file, episodes)
-        if cfg.qualitative:
-            _qualitative(cfg, episodes, out)
-        if cfg.videos != "none":
-            from g2p.video import evaluation_videos
-
-            evaluation_videos(out, cfg.videos)
+        finish(cfg, split_file, episodes)
     return summary
+
+
+def finish(cfg: EvalConfig, split_file: Path, episodes: EpisodeSet) -> None:
+    """What a complete evaluation writes after its records: provenance, then the figures and
+    videos it asks for (each kept when it exists)."""
+    write_provenance(cfg, split_file, episodes)
+    if cfg.qualitative:
+        _qualitative(cfg, episodes, Path(cfg.out))
+    if cfg.videos != "none":
+        from g2p.video import evaluation_videos
+
+        evaluation_videos(cfg.out, cfg.videos)
 
 
 def write_provenance(cfg: EvalConfig, split_file: Path, episodes: EpisodeSet) -> dict:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import platform
 import socket
 import sys
@@ -37,10 +38,15 @@ def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
     return h.hexdigest()
 
 
+WARM_JOB_ENV = "G2P_WARM_JOB"  # set by g2p.warm while a warm worker runs a task: its job id
+
+
 def job_identity() -> dict:
     """The submitit job running this process (launcher, job id, host), or ``inline``."""
     import submitit
 
+    if warm := os.environ.get(WARM_JOB_ENV):  # a task in a warm local worker (g2p.warm)
+        return {"job_id": warm, "launcher": "local", "host": socket.gethostname(), "worker_pid": os.getpid()}
     try:
         env = submitit.JobEnvironment()
         return {"job_id": env.job_id, "launcher": type(env).__name__.replace("JobEnvironment", "").lower() or "local",

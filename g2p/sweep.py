@@ -158,6 +158,10 @@ def complete(stage: Stage) -> bool:
 
 
 # --- one task of a stage (what a submitit job runs) ------------------------------------------------
+# what a task imports before it works: a warm worker (g2p/warm.py) imports them once
+STAGE_MODULES = ("torch", "transformers", "g2p.data.stage", "g2p.train", "g2p.evaluate")
+
+
 @contextmanager
 def _lock(path: Path) -> Iterator[None]:
     """An exclusive lock for the task's lifetime (released by the kernel if the process dies)."""
@@ -346,13 +350,14 @@ def _error(job) -> str | None:
 
 
 def _finish_eval(s: Stage) -> None:
-    from g2p.evaluate import write_provenance
-    from g2p.records import merge, open_split
+    from g2p.evaluate import finish
+    from g2p.records import first_episodes, merge, open_split
 
     c = s.cfg
     split_file, episodes = open_split(c.dataset.root, c.split, c.dataset.role, c.languages)
-    if merge(Path(s.out), episodes, c.dataset.episodes, c.split)["complete"]:
-        write_provenance(c, split_file, episodes)
+    episodes, published = first_episodes(episodes, c.episodes_subset, c.dataset.episodes)
+    if merge(Path(s.out), episodes, published, c.split)["complete"]:
+        finish(c, split_file, episodes)
 
 
 class _Inline:

@@ -60,3 +60,14 @@ def r2r(tmp_path_factory) -> Path:
 def corpus(r2r, tmp_path_factory):
     out = tmp_path_factory.mktemp("corpus")
     return build_corpus(split_path(r2r, "train"), scenes_dir(r2r), out, progress=False)
+
+
+# The longest files first: `make test` runs the files in two processes (pytest-xdist, one file
+# per process at a time), so starting the long ones early keeps both processes busy to the end.
+LONGEST_FIRST = ("test_slurm.py", "test_sweep.py", "test_cluster_presets.py", "test_model.py", "test_agent.py",
+                 "test_entrypoints.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each file keeps its order

@@ -212,3 +212,36 @@ def test_stage_estimates_follow_the_rates(tmp_path):
     (run / "train_record.json").write_text(_json.dumps({"config": {"model": {"name": "tiny"}}, "samples_seen": 600,
                                                          "wall_s": 100.0}))
     assert Rates.measured(tmp_path / "runs", rates).train_samples_per_s["tiny"] == 6.0  # this machine's, measured
+
+
+def _warm_task(x):
+    """A task for the warm pool: output on both streams (Python and the raw descriptor), then its identity."""
+    from g2p.provenance import job_identity
+
+    print(f"task {x} says hello", flush=True)
+    os.write(2, b"written to descriptor 2\n")
+    if x == 2:
+        raise ValueError("task 2 fails")
+    return job_identity()
+
+
+def test_warm_workers_run_tasks_in_long_lived_processes_each_with_its_log(tmp_path):
+    from g2p.warm import WarmPool
+
+    pool = WarmPool(2, tmp_path, preload=("g2p.store",))
+    try:
+        jobs = pool.map_array(_warm_task, [0, 1, 2, 3])
+        deadline = time.time() + 120
+        while not all(j.done() for j in jobs) and time.time() < deadline:
+            time.sleep(0.05)
+        ok = [jobs[k].result() for k in (0, 1, 3)]
+        assert [r["job_id"] for r in ok] == [jobs[k].job_id for k in (0, 1, 3)] and {r["launcher"] for r in ok} == {"local"}
+        assert len({r["worker_pid"] for r in ok}) <= 2 and os.getpid() not in {r["worker_pid"] for r in ok}
+        for k, job in enumerate(jobs):
+            log = job.paths.stderr.read_text()
+            assert f"task {k} says hello" in log and "written to descriptor 2" in log and log.count("hello") == 1
+        reason = sweep._error(jobs[2])  # what the sweep prints for a failed task: the error and where its log is
+        assert "task 2 fails" in reason and str(jobs[2].paths.stderr) in reason and jobs[2].job_id in reason
+        assert sweep._error(jobs[0]) is None
+    finally:
+        pool.shutdown()
