@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import tempfile
+from dataclasses import replace
 
 from experiments.__main__ import select
 from g2p import sweep
@@ -22,6 +23,7 @@ def hours(names: list[str], runs: str, rates: Rates) -> float:
 
 def run() -> dict[str, tuple[float, str]]:
     rates = Rates()  # the rates measured on the reference laptop (not this runs folder's)
+    rates = replace(rates, stage_start_s=rates.warm_stage_start_s)  # the default local sweep: warm workers
     with tempfile.TemporaryDirectory() as runs:
         return {"cpu_sweep_hours": (hours(["all"], runs, rates), "h"),
                 "cpu_table2_hours": (hours(["table2_paradigm"], runs, rates), "h"),

@@ -15,6 +15,7 @@ import os
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import hydra
@@ -75,7 +76,10 @@ def main(raw) -> int:
           f"({kinds['data']} data, {kinds['train']} train, {kinds['eval']} eval); "
           f"{'inline' if cfg.inline else launcher['_target_'].rsplit('.', 1)[-1]}{' (warm workers)' if warm else ''}, "
           f"{parallel} at a time")
-    estimates = print_plan(p, Rates.measured(cfg.runs), parallel)
+    rates = Rates.measured(cfg.runs)
+    if warm:
+        rates = replace(rates, stage_start_s=rates.warm_stage_start_s)
+    estimates = print_plan(p, rates, parallel)
     if cfg.inline:
         executor = None
     elif warm:  # one long-lived worker per task slot instead of a new process per task (g2p/warm.py)

@@ -28,6 +28,8 @@ STEPS_PER_EPISODE = 78.6  # oracle actions per embedded R2R-like train episode (
 @dataclass(frozen=True)
 class Rates:
     stage_start_s: float = 40.0  # a stage's job start, imports, model load, provenance (smoke: 71 stages, 1,602 s, 2 slots)
+    # the same in a warm worker (g2p/warm.py: no interpreter start, no imports; smoke: 75 stages, 1,852 s of task time)
+    warm_stage_start_s: float = 13.0
     generate_episode_s: float = 0.16  # one embedded episode generated (cpu: 700 in 110 s)
     corpus_episode_s: float = 0.38  # one episode rolled out into a corpus (cpu: 480 in 184 s)
     train_samples_per_s: dict[str, float] = field(default_factory=lambda: {"tiny": 3.4})

@@ -6,6 +6,7 @@ data: {train_scenes: 3, episodes_per_scene: 4, val_seen_episodes: 6, unseen_scen
 train_max_steps: 8
 eval_max_steps: 40
 eval_shards: 1
+eval_batch: 8  # the 8 val_unseen episodes of an evaluation in lock-step, their VLM calls batched
 models: [tiny]
 heldout_samples: 8  # a curve of 3 points (steps 0, 4, 8): it runs, it says nothing
 heldout_points: 2
