@@ -1,5 +1,6 @@
-"""The served model on loopback (``python -m g2p.serve``'s app in this process, uvicorn on
-127.0.0.1, the real ``openai`` client), the tiny model at random weights:
+"""The served model on loopback (``python -m g2p.serve``'s app under uvicorn in a process of
+its own, as deployed, on 127.0.0.1; the real ``openai`` client here), the tiny model at random
+weights:
 
   serve_overhead_ms       per decision, a request through the server over the same sample
                           decided in-process (goal <= 5 ms)
@@ -12,9 +13,9 @@
 from __future__ import annotations
 
 import socket
-import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from multiprocessing import get_context
 
 import numpy as np
 
@@ -40,69 +41,77 @@ def _frames(n: int) -> list[np.ndarray]:
     return [o.rgb for o in obs]
 
 
-def _constant_endpoint() -> int:
-    """A FastAPI chat-completions endpoint on loopback that reads the body and answers a constant."""
-    import httpx
+def _policy():
+    from g2p.history import build_history
+    from g2p.model.tokenizer import load_tokenizer
+    from g2p.model.vlm import ModelConfig, load_model
+    from g2p.policies import VLMPolicy
+
+    mc = ModelConfig()
+    return VLMPolicy(load_model(mc).eval(), load_tokenizer(), mc.input_config(), build_history("vikeymem"))
+
+
+def _serve(port: int, constant: bool) -> None:
+    """The server in its own process, as deployed: ``g2p.serve``'s app around the tiny model
+    (the same seed as the in-process one), or an endpoint that parses the body and answers a
+    constant (the HTTP stack's floor)."""
+    import torch
     import uvicorn
     from fastapi import FastAPI
 
-    app = FastAPI()
+    from g2p.config import ServeConfig
+    from g2p.serve import make_app
 
-    @app.post("/v1/chat/completions")
-    async def completions(body: dict) -> dict:  # the JSON body parsed, as g2p.serve parses it
-        return {"id": "c", "object": "chat.completion", "created": 0, "model": "g2p",
-                "choices": [{"index": 0, "message": {"role": "assistant", "content": "500, 500"},
-                             "finish_reason": "stop"}],
-                "usage": {"prompt_tokens": 1, "completion_tokens": 1, "total_tokens": 2}}
+    torch.set_num_threads(1)
+    if constant:
+        app = FastAPI()
+
+        @app.post("/v1/chat/completions")
+        async def completions(body: dict) -> dict:  # the JSON body parsed, as g2p.serve parses it
+            return {"id": "c", "object": "chat.completion", "created": 0, "model": "g2p",
+                    "choices": [{"index": 0, "message": {"role": "assistant", "content": "500, 500"},
+                                 "finish_reason": "stop"}],
+                    "usage": {"prompt_tokens": 1, "completion_tokens": 1, "total_tokens": 2}}
+    else:
+        app = make_app(_policy(), ServeConfig(port=port, max_batch=8, batch_wait_ms=5.0))
+    uvicorn.run(app, host="127.0.0.1", port=port, log_level="error")
+
+
+def _start(constant: bool):
+    import httpx
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="error"))
-    threading.Thread(target=server.run, daemon=True).start()
-    while True:
+    proc = get_context("spawn").Process(target=_serve, args=(port, constant), daemon=True)
+    proc.start()
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.is_alive():
         try:
-            httpx.post(f"http://127.0.0.1:{port}/v1/chat/completions", json={}, timeout=1)
-            return port
+            httpx.post(f"http://127.0.0.1:{port}/v1/chat/completions", json={"model": "g2p", "messages": []}, timeout=1)
+            return proc, port
         except httpx.HTTPError:
-            time.sleep(0.05)
+            time.sleep(0.1)
+    proc.kill()
+    raise RuntimeError(f"the benchmark's server on port {port} did not start")
 
 
 def run() -> dict[str, tuple[float, str]]:
     import httpx
     import torch
-    import uvicorn
     from openai import OpenAI
 
-    from g2p.config import ServeConfig
-    from g2p.history import build_history
     from g2p.model.inputs import chat, encode_chat
-    from g2p.model.tokenizer import load_tokenizer
-    from g2p.model.vlm import ModelConfig, load_model
-    from g2p.policies import VLMPolicy
     from g2p.remote import messages
-    from g2p.serve import make_app
 
     torch.set_num_threads(1)
-    mc = ModelConfig()
-    icfg = mc.input_config()
-    policy = VLMPolicy(load_model(mc).eval(), load_tokenizer(), icfg, build_history("vikeymem"))
+    policy = _policy()
+    icfg = policy.input_cfg
     frames = _frames(4)  # rendered by the embedded simulator: what an evaluation sends
     c = chat(icfg, "walk to the kitchen and stop by the table", frames[0], frames[1:], [np.zeros((0, 2))] * 3,
              generate=True)
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    cfg = ServeConfig(port=port, max_batch=8, batch_wait_ms=5.0)
-    server = uvicorn.Server(uvicorn.Config(make_app(policy, cfg), host="127.0.0.1", port=port, log_level="error"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    while True:
-        try:
-            httpx.get(f"http://127.0.0.1:{port}/v1/models", timeout=1)
-            break
-        except httpx.HTTPError:
-            time.sleep(0.1)
+    server, port = _start(constant=False)
+    floor_server, floor_port = _start(constant=True)
     client = OpenAI(base_url=f"http://127.0.0.1:{port}/v1", api_key="EMPTY", max_retries=0)
 
     def ask() -> str:  # what policy=openai does per call: the request built from the chat, then sent
@@ -113,7 +122,6 @@ def run() -> dict[str, tuple[float, str]]:
     def in_process() -> str:  # what policy=vlm does per call: the chat encoded, then decided
         return policy.decide([encode_chat(policy.tok, icfg, c, generate=True)], 1)[0]
 
-    floor_port = _constant_endpoint()
     floor_client = OpenAI(base_url=f"http://127.0.0.1:{floor_port}/v1", api_key="EMPTY", max_retries=0)
 
     def ask_floor() -> str:
@@ -136,12 +144,16 @@ def run() -> dict[str, tuple[float, str]]:
         for _ in range(N):
             ask()
         served = (time.perf_counter() - t0) / N
+        phases = httpx.get(f"http://127.0.0.1:{port}/metrics", timeout=10).json()["mean_ms"]
         with ThreadPoolExecutor(8) as pool:
             t0 = time.perf_counter()
             list(pool.map(lambda _: ask(), range(8 * N)))
             concurrent = 8 * N / (time.perf_counter() - t0)
     finally:
-        server.should_exit = True
-        thread.join(10)
+        for proc in (server, floor_server):
+            proc.kill()
+            proc.join(10)
+    print("# server-side mean ms per request: " + ", ".join(f"{k} {v:.1f}" for k, v in phases.items()) +
+          f"; in-process decision {1000 * local:.1f}, served {1000 * served:.1f}")
     return {"serve_overhead_ms": (1000 * (served - local), "ms/decision"), "serve_http_floor_ms": (1000 * floor, "ms"),
             "serve_batched_speedup": (concurrent * served, "x")}

@@ -15,7 +15,9 @@ output language (``policy.params.constrained``).
 
 Concurrent requests are batched: the first request opens a window of ``batch_wait_ms``;
 everything that arrives in it (up to ``max_batch``) runs in one left-padded forward pass and
-constrained decode. ``GET /metrics`` reports the queue depth and the batch sizes so far;
+constrained decode. ``GET /metrics`` reports the queue depth, the batch sizes so far and the mean time of each
+phase of a chat request (reading the body, decoding and encoding it, queueing and deciding,
+building the answer);
 ``GET /v1/models`` and ``GET /version`` say what is served.
 
 ``POST /v1/navigate`` is the deployment (robot) interface: an RGB frame (PNG data URL), its
@@ -98,6 +100,8 @@ class Batcher:
         self.queue: asyncio.Queue = asyncio.Queue()
         self.sizes: Counter = Counter()
         self.inflight = 0  # requests received and not yet answered (parsing, queued or deciding)
+        self.seconds: Counter = Counter()  # per phase of a chat request, summed (GET /metrics: mean ms)
+        self.requests = 0
 
     async def submit(self, sample, round_: int) -> str:
         future = asyncio.get_running_loop().create_future()
@@ -151,7 +155,9 @@ def make_app(policy, cfg: ServeConfig):
 
     @app.get("/metrics")
     async def metrics() -> dict:
-        return {"queue_depth": batcher.queue.qsize(), "batch_sizes": dict(batcher.sizes)}
+        n = max(batcher.requests, 1)
+        return {"queue_depth": batcher.queue.qsize(), "batch_sizes": dict(batcher.sizes), "requests": batcher.requests,
+                "mean_ms": {k: 1000 * v / n for k, v in batcher.seconds.items()}}
 
     @app.post("/v1/navigate")
     async def navigate(request: Request):
@@ -191,6 +197,7 @@ def make_app(policy, cfg: ServeConfig):
 
     @app.post("/v1/chat/completions")
     async def completions(request: Request):
+        t = [time.perf_counter()]
         try:
             body = json.loads(await request.body())  # plain JSON: no model validation of megabytes of images
         except ValueError as e:
@@ -203,15 +210,22 @@ def make_app(policy, cfg: ServeConfig):
             return encode_chat(policy.tok, icfg, Chat(users, answers, images, masks), generate=True), len(users)
 
         batcher.inflight += 1
+        t.append(time.perf_counter())
         try:
             sample, round_ = await asyncio.to_thread(parse)
+            t.append(time.perf_counter())
             text = await batcher.submit(sample, round_)
+            t.append(time.perf_counter())
         except (ValueError, KeyError, TypeError) as e:
             raise HTTPException(400, f"malformed request: {e}") from None
         finally:
             batcher.inflight -= 1
         text = text[: max(int(body.get("max_tokens") or 64), 1) * 8]
         completion = len(policy.tok(text, add_special_tokens=False)["input_ids"])
+        t.append(time.perf_counter())
+        batcher.requests += 1
+        for phase, a, b in zip(("read_body", "parse_images_encode", "queue_and_decide", "respond"), t, t[1:]):
+            batcher.seconds[phase] += b - a
         return JSONResponse({
             "id": f"chatcmpl-{uuid.uuid4().hex[:16]}", "object": "chat.completion", "created": int(time.time()),
             "model": cfg.served_model,

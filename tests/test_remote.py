@@ -105,6 +105,8 @@ def test_the_served_model_makes_the_in_process_decisions_and_the_cache_asks_noth
     assert (b.remote_requests == b.calls).all() and (b.remote_prompt_tokens > 0).all()
     assert (c.remote_requests == 0).all() and (c.remote_cache_hits == c.calls).all()  # the second run asks nothing
     assert sum(int(k) * v for k, v in metrics["batch_sizes"].items()) == b.calls.sum()
+    assert metrics["requests"] == b.calls.sum() and set(metrics["mean_ms"]) == {
+        "read_body", "parse_images_encode", "queue_and_decide", "respond"} and metrics["mean_ms"]["queue_and_decide"] > 0
     d = pd.read_parquet(tmp_path / "batched" / "records.parquet")
     assert batched["complete"] and d.answers.tolist() == a.answers.tolist() and (d.remote_requests == d.calls).all()
     # every concurrent request reached the server (whether two share a pass depends on timing: not asserted)
