@@ -58,28 +58,38 @@ def training_efficiency(points: pd.DataFrame, published: pd.DataFrame, stem: Pat
     return {"points": points.to_dict("records"), "published": published.to_dict("records")}
 
 
+def _against_step(runs: dict[str, dict], titles: tuple[str, ...], figsize, draw):
+    """One panel per title against training step: the first the training loss of each run
+    (``loss_curve``), the others whatever ``draw(axes, run, colour, label)`` puts there."""
+    fig, axes = plt.subplots(1, len(titles), figsize=figsize)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, (label, run) in enumerate(runs.items()):
+        c = colours[k % len(colours)]
+        loss = run.get("loss_curve") or []
+        axes[0].plot([p["step"] for p in loss], [p["loss"] for p in loss], c=c, label=label)
+        draw(axes[1:], run, c, label)
+    for ax, title in zip(axes, titles):
+        ax.set_xlabel("step")
+        ax.set_title(title, fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    return fig
+
+
 def learning_curves(runs: dict[str, dict], stem: Path) -> dict:
     """``runs``: row label -> its training record (``loss_curve``, ``heldout``,
     ``heldout_baseline``). Three panels against step: loss, coordinate error, region accuracy."""
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for k, (label, rec) in enumerate(runs.items()):
-        c = colours[k % len(colours)]
-        loss = rec.get("loss_curve") or []
-        axes[0].plot([p["step"] for p in loss], [p["loss"] for p in loss], c=c, label=label)
+    def draw(axes, rec, c, label):
         held, base = rec.get("heldout") or [], rec.get("heldout_baseline") or {}
-        for ax, key in ((axes[1], "coord_err"), (axes[2], "region_acc")):
+        for ax, key in zip(axes, ("coord_err", "region_acc")):
             pts = [(p["step"], p[key]) for p in held if p.get(key) is not None]
             if pts:
                 ax.plot(*zip(*pts), c=c, marker=".", label=label)
             if base.get(key) is not None:
                 ax.axhline(base[key], c=c, ls="--", lw=0.8)
-    for ax, title in zip(axes, ("training loss", "val_seen coordinate error (000-999 units; lower is better)",
-                                "val_seen region accuracy (higher is better)")):
-        ax.set_xlabel("step")
-        ax.set_title(title, fontsize=8)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
+
+    fig = _against_step(runs, ("training loss", "val_seen coordinate error (000-999 units; lower is better)",
+                               "val_seen region accuracy (higher is better)"), (12, 3.6), draw)
     fig.suptitle("dashed: the constant answer (the training corpus' most frequent decision)", fontsize=8)
     fig.tight_layout()
     _save(fig, stem)
@@ -90,20 +100,12 @@ def checkpoint_curves(runs: dict[str, dict], stem: Path) -> dict:
     """``runs``: row label -> ``{"loss_curve": [...], "points": [...]}`` (the training record's
     loss and :func:`g2p.watch.curve`'s checkpoint evaluations). Four panels against step:
     training loss, SR, SPL, parse-failure rate."""
-    fig, axes = plt.subplots(1, 4, figsize=(14, 3.4))
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for k, (label, run) in enumerate(runs.items()):
-        c = colours[k % len(colours)]
-        loss = run.get("loss_curve") or []
-        axes[0].plot([p["step"] for p in loss], [p["loss"] for p in loss], c=c, label=label)
-        for ax, key in zip(axes[1:], ("success", "spl", "parse_failure_rate")):
+    def draw(axes, run, c, label):
+        for ax, key in zip(axes, ("success", "spl", "parse_failure_rate")):
             ax.plot([p["step"] for p in run["points"]], [p[key] for p in run["points"]], c=c, marker="o", label=label)
-    for ax, title in zip(axes, ("training loss", "SR (checkpoint subset)", "SPL (checkpoint subset)",
-                                "parse-failure rate")):
-        ax.set_xlabel("step")
-        ax.set_title(title, fontsize=8)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
+
+    fig = _against_step(runs, ("training loss", "SR (checkpoint subset)", "SPL (checkpoint subset)",
+                               "parse-failure rate"), (14, 3.4), draw)
     fig.tight_layout()
     _save(fig, stem)
     return {label: [p["step"] for p in run["points"]] for label, run in runs.items()}

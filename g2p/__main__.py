@@ -35,11 +35,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, help="the MP4's path (one episode only; default: RUN/videos/EPISODE.mp4)")
     args = ap.parse_args(argv)
     if args.command == "video":
-        from g2p.video import episode_video, evaluation_videos
+        from g2p.video import episode_videos, evaluation_videos
 
         if args.out and len(args.episodes) != 1:
             ap.error("--out names one video: give exactly one episode id")
-        made = [episode_video(args.run, e, args.out) for e in args.episodes] if args.episodes \
+        made = episode_videos(args.run, args.episodes, args.out) if args.episodes \
             else evaluation_videos(args.run, args.videos)
         for path in made:
             print(path)

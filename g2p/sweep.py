@@ -152,9 +152,9 @@ def complete(stage: Stage) -> bool:
         return False
     if stage.cfg.videos == "none":
         return True
-    from g2p.video import missing_videos
+    from g2p.video import chosen_videos
 
-    return not missing_videos(out, stage.cfg.videos)
+    return not chosen_videos(out, stage.cfg.videos)[1]
 
 
 # --- one task of a stage (what a submitit job runs) ------------------------------------------------

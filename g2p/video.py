@@ -65,15 +65,6 @@ def choose(table: pd.DataFrame, spec) -> list[str]:
     return ids if spec == "all" else ids[: int(spec)]
 
 
-def missing_videos(eval_out: str | Path, spec) -> list[str]:
-    """The episodes ``videos=spec`` asks of a complete evaluation that have no video yet."""
-    eval_out = Path(eval_out)
-    if check_spec(spec) == "none":
-        return []
-    table = pd.read_parquet(eval_out / "records.parquet", columns=["episode_id", "success"])
-    return [i for i in choose(table, spec) if not (eval_out / "videos" / f"{i}.png").exists()]
-
-
 def decisions(record) -> list[tuple[int, list[str]]]:
     """The record's policy calls grouped by decision: ``(step, [answer of each round])``."""
     out: list[tuple[int, list[str]]] = []
@@ -94,12 +85,13 @@ def episode_video_frames(record, episode, sim, reference: np.ndarray, icfg: Inpu
     oracle = OraclePixel("pixel", icfg.canvas)
     oracle.reset(episode, sim)
     top = TopDown(*floor_map(sim, np.vstack([path, reference, episode.goal[None]])), MAP)
-    traj = Trajectory(sim.config.camera, sim.reset(path[0], headings[0]), keep_frames=True)
+    obs = sim.reset(path[0], headings[0])
+    traj = Trajectory(sim.config.camera, obs, keep_frames=True)
     frames = []
     for i, (step, texts) in enumerate(calls):  # calls come in step order: the trajectory grows to each
-        while len(traj.positions) <= step:
-            traj.add(sim.reset(path[len(traj.positions)], headings[len(traj.positions)]))
-        obs = sim.reset(path[step], headings[step])  # the pose of the call: the oracle's follower starts here
+        while len(traj.positions) <= step:  # the last reset is the call's pose, where the oracle's follower starts
+            obs = sim.reset(path[len(traj.positions)], headings[len(traj.positions)])
+            traj.add(obs)
         track = traj.track()
         picked = [int(k) for k in strategy.select(track, step)]
         c = chat(icfg, episode.instruction.text, obs.rgb, [traj.rgb[k] for k in picked],
@@ -199,7 +191,6 @@ def _font(size: int):
 def write_video(frames: list[np.ndarray], out: Path, fps: int = FPS) -> Path:
     """``out`` (MP4, H.264 by imageio's ffmpeg) and its first frame as ``out.png``, both atomically."""
     import imageio.v2 as imageio
-    from PIL import Image
 
     if not frames:
         raise ValueError(f"{out}: no frames (the record has no policy call)")
@@ -209,39 +200,55 @@ def write_video(frames: list[np.ndarray], out: Path, fps: int = FPS) -> Path:
     return out
 
 
-def episode_video(eval_out: str | Path, episode_id: str, out: str | Path | None = None) -> Path:
-    """Render the video of one episode of a finished (or partly finished) evaluation folder."""
+def episode_videos(eval_out: str | Path, episode_ids: list[str], out: str | Path | None = None) -> list[Path]:
+    """Render the videos of these episodes of a finished (or partly finished) evaluation folder
+    (``out``: the path of the one video when there is one episode); the split, its controls
+    and the simulator are loaded once for all of them."""
     from g2p.config import stored_eval_config
     from g2p.controls import control_instructions
     from g2p.records import open_split
-    from g2p.sim import make_simulator
+    from g2p.sim import SceneSimulators
 
     eval_out = Path(eval_out)
-    record_file = eval_out / "records" / f"{episode_id}.parquet"
-    if not record_file.exists():
-        have = sorted(p.stem for p in (eval_out / "records").glob("*.parquet"))[:5]
-        raise FileNotFoundError(f"{record_file} does not exist: episode {episode_id!r} is not recorded in {eval_out} "
-                                f"(recorded: {', '.join(have) or 'none'}{', ...' if len(have) == 5 else ''})")
+    for episode_id in episode_ids:
+        if not (eval_out / "records" / f"{episode_id}.parquet").exists():
+            have = sorted(p.stem for p in (eval_out / "records").glob("*.parquet"))[:5]
+            raise FileNotFoundError(f"{eval_out}/records/{episode_id}.parquet does not exist: episode {episode_id!r} "
+                                    f"is not recorded in {eval_out} (recorded: {', '.join(have) or 'none'}"
+                                    f"{', ...' if len(have) == 5 else ''})")
+    if out is not None and len(episode_ids) != 1:
+        raise ValueError(f"out={out} names one video, for {len(episode_ids)} episodes")
     cfg = stored_eval_config(eval_out)
     _, episodes = open_split(cfg.dataset.root, cfg.split, cfg.dataset.role, cfg.languages)
     episodes = control_instructions(episodes, cfg.instructions)  # the instruction the policy was given
-    record = pd.read_parquet(record_file).iloc[0]
-    e = episodes[episode_id]
-    sim = make_simulator(cfg.sim.name, e.scene_id, cfg.dataset.scenes, cfg.sim.sim_config(cfg.dataset))
+    icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=cfg.history.overlay)
+    strategy = cfg.history.build(cfg.max_images)
+    sims = SceneSimulators(cfg.sim.name, cfg.dataset.scenes, cfg.sim.sim_config(cfg.dataset))
+    made = []
     try:
-        icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=cfg.history.overlay)
-        frames = episode_video_frames(record, e, sim, np.asarray(episodes.reference(episode_id), dtype=np.float64),
-                                      icfg, cfg.history.build(cfg.max_images), cfg.history.name)
+        for episode_id in sorted(episode_ids, key=lambda i: (episodes[i].scene_id, i)):  # one scene after another
+            record = pd.read_parquet(eval_out / "records" / f"{episode_id}.parquet").iloc[0]
+            e = episodes[episode_id]
+            frames = episode_video_frames(record, e, sims.get(e.scene_id), np.asarray(episodes.reference(episode_id),
+                                          dtype=np.float64), icfg, strategy, cfg.history.name)
+            made.append(write_video(frames, Path(out) if out else eval_out / "videos" / f"{episode_id}.mp4"))
     finally:
-        sim.close()
-    return write_video(frames, Path(out) if out else eval_out / "videos" / f"{episode_id}.mp4")
+        sims.close()
+    return made
+
+
+def chosen_videos(eval_out: str | Path, spec) -> tuple[list[str], list[str]]:
+    """The episodes ``videos=spec`` asks of a complete evaluation, and those of them without a video yet."""
+    eval_out = Path(eval_out)
+    if check_spec(spec) == "none":
+        return [], []
+    ids = choose(pd.read_parquet(eval_out / "records.parquet", columns=["episode_id", "success"]), spec)
+    return ids, [i for i in ids if not (eval_out / "videos" / f"{i}.png").exists()]
 
 
 def evaluation_videos(eval_out: str | Path, spec) -> list[Path]:
     """Make the videos ``videos=spec`` asks of a complete evaluation that do not exist yet; return
     every chosen one."""
-    eval_out = Path(eval_out)
-    for episode_id in missing_videos(eval_out, spec):
-        episode_video(eval_out, episode_id)
-    table = pd.read_parquet(eval_out / "records.parquet", columns=["episode_id", "success"])
-    return [eval_out / "videos" / f"{i}.mp4" for i in choose(table, spec)]
+    ids, missing = chosen_videos(eval_out, spec)
+    episode_videos(eval_out, missing)
+    return [Path(eval_out) / "videos" / f"{i}.mp4" for i in ids]
