@@ -24,7 +24,8 @@ QUICK = ["scale.train_max_steps=2", "scale.eval_max_steps=10", "scale.data.train
          "scale.data.episodes_per_scene=2", "scale.data.val_seen_episodes=2"]  # training split; smoke's val_unseen
 LAUNCHER = ["hydra/launcher=submitit_slurm", "hydra.launcher.partition=debug", "hydra.launcher.cpus_per_task=1",
             "hydra.launcher.mem_gb=4", "hydra.launcher.timeout_min=30"]
-HORIZON = next(e for e in CATALOGUE if e.name == "horizon")
+# the smallest experiment with a trained row: one evaluation of the full model per dataset
+QUALITATIVE = next(e for e in CATALOGUE if e.name == "qualitative")
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +46,7 @@ def cluster():
 
 
 def _sweep(runs: Path, *args: str, overrides=QUICK, **popen) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "experiments", "experiments=[horizon]", f"runs={runs}", "report=false",
+    cmd = [sys.executable, "-m", "experiments", "experiments=[qualitative]", f"runs={runs}", "report=false",
            "progress=false", "+overrides=[" + ",".join(f'"{o}"' for o in overrides) + "]", *LAUNCHER, *args]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **popen)
 
@@ -60,25 +61,25 @@ def test_sweep_runs_every_stage_as_a_slurm_job_and_merges_array_shards(cluster, 
     proc = _sweep(runs, "datasets=[embedded_r2r]", overrides=QUICK + ["scale.eval_shards=2"])
     log = proc.communicate(timeout=900)[0]
     assert proc.returncode == 0, log[-3000:]
-    assert "1 data, 1 train, 5 eval" in log and "7 ran (12 tasks)" in log
+    assert "1 data, 1 train, 1 eval" in log and "3 ran (4 tasks)" in log
     data_job = json.loads((runs / "data" / "embedded_r2r" / "smoke" / "jobs" / "data-0.json").read_text())
     train_job = json.loads(next(runs.glob("train/*/*/jobs/train-0.json")).read_text())
     assert data_job["launcher"] == train_job["launcher"] == "slurm" and _sacct(train_job["job_id"]) == ["COMPLETED"]
-    evals = sorted(runs.glob("eval/*/*/summary.json"))
-    assert len(evals) == 5
-    for summary in evals:
-        out = summary.parent
-        shards = [json.loads((out / "jobs" / f"eval-{i}.json").read_text()) for i in (0, 1)]
-        array = {s["job_id"].split("_")[0] for s in shards}
-        assert len(array) == 1 and [s["job_id"].split("_")[1] for s in shards] == ["0", "1"]  # one job array
-        assert [s["result"]["episodes"] for s in shards] == [8, 8] or shards[0]["result"]["complete"] or \
-            shards[1]["result"]["complete"]
-        assert json.loads(summary.read_text())["complete"] and len(list((out / "records").glob("*.parquet"))) == 8
+    (summary,) = runs.glob("eval/*/*/summary.json")
+    out = summary.parent
+    shards = [json.loads((out / "jobs" / f"eval-{i}.json").read_text()) for i in (0, 1)]
+    array = {s["job_id"].split("_")[0] for s in shards}
+    assert len(array) == 1 and [s["job_id"].split("_")[1] for s in shards] == ["0", "1"]  # one job array
+    assert _sacct(next(iter(array))) == ["COMPLETED", "COMPLETED"]
+    assert [s["result"]["episodes"] for s in shards] == [8, 8] or shards[0]["result"]["complete"] or \
+        shards[1]["result"]["complete"]
+    assert json.loads(summary.read_text())["complete"] and len(list((out / "records").glob("*.parquet"))) == 8
+    assert len(list((out / "qualitative").glob("*.png"))) == 3  # the merge's finishing steps ran once, after both
     reports = tmp_path / "reports"
     subprocess.run([sys.executable, "-m", "analysis", "--runs", str(runs), "--out", str(reports)], cwd=ROOT, check=True,
                    capture_output=True)
-    md = (reports / "horizon_smoke.md").read_text()
-    assert "| t=1 [tiny] | " in md and "not run" in md  # R2R from the runs; RxR was not in this sweep
+    figures = sorted(reports.glob("qualitative_embedded_r2r_smoke_*.png"))
+    assert len(figures) == 3 and all(f.name in (reports / "index.html").read_text() for f in figures)
 
 
 def _train_cfg(corpus, out: Path):
@@ -122,7 +123,7 @@ def test_preempted_training_requeues_and_resumes_to_the_same_weights(cluster, co
 
 def test_cancelled_and_failing_jobs_are_reported_kept_apart_and_rerun(cluster, tmp_path):
     runs = tmp_path / "runs"
-    p = sweep.plan([HORIZON], "smoke", str(runs), QUICK)
+    p = sweep.plan([QUALITATIVE], "smoke", str(runs), QUICK)
     trains = {s.cfg.dataset.name: s for s in p.stages.values() if s.kind == "train"}
     blocker = Path(trains["embedded_r2r"].out) / "train.json"  # another configuration's claim: this training fails
     blocker.parent.mkdir(parents=True)
@@ -138,7 +139,7 @@ def test_cancelled_and_failing_jobs_are_reported_kept_apart_and_rerun(cluster, t
         time.sleep(0.2)
     log = proc.communicate(timeout=600)[0]
     assert cancelled and proc.returncode == 1, log[-3000:]
-    assert "2 failed, 10 not run" in log
+    assert "2 failed, 2 not run" in log
     r2r_line = next(line for line in log.splitlines() if line.startswith("  FAILED") and "embedded_r2r" in line)
     rxr_line = next(line for line in log.splitlines() if line.startswith("  FAILED") and "embedded_rxr" in line)
     assert "another configuration" in r2r_line and "CANCELLED" in rxr_line.upper() and cancelled in rxr_line
@@ -148,5 +149,5 @@ def test_cancelled_and_failing_jobs_are_reported_kept_apart_and_rerun(cluster, t
     again = _sweep(runs)
     log = again.communicate(timeout=900)[0]
     assert again.returncode == 0, log[-3000:]
-    assert "2 already complete, 12 ran (12 tasks), 0 failed" in log
+    assert "2 already complete, 4 ran (4 tasks), 0 failed" in log
     assert {f: f.stat().st_mtime_ns for f in runs.glob("data/*/smoke/jobs/*.json")} == kept  # not redone

@@ -99,8 +99,8 @@ def test_bad_values_fail_at_composition_naming_them(tmp_path):
 
 
 def _sweep(runs: Path, reports: Path, **popen):
-    cmd = [sys.executable, "-m", "experiments", "experiments=[horizon]", f"runs={runs}", QUICK, "parallel=2",
-           "report=false", "progress=false"]
+    cmd = [sys.executable, "-m", "experiments", "experiments=[horizon]", "datasets=[embedded_r2r]", f"runs={runs}",
+           QUICK, "parallel=2", "report=false", "progress=false"]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env={**os.environ, "OMP_NUM_THREADS": "1"}, **popen)
 
@@ -114,13 +114,13 @@ def test_sweep_killed_midway_resumes_then_launches_nothing(tmp_path):
         time.sleep(0.2)
     os.killpg(first.pid, signal.SIGKILL)  # the sweep and whatever it started in its session
     first.wait()
-    assert not list(runs.glob("eval/*/*/summary.json")) or len(list(runs.glob("eval/*/*/summary.json"))) < 10
+    assert len(list(runs.glob("eval/*/*/summary.json"))) < 5
     second = _sweep(runs, reports)
     log = second.communicate(timeout=600)[0]
     assert second.returncode == 0, log[-3000:]
     assert "0 failed" in log and log.strip().splitlines()[-1].startswith("ablations_wall_s: ")
     evals = sorted(runs.glob("eval/*/*/summary.json"))
-    assert len(evals) == 10  # 5 horizons x 2 datasets, each complete, records unique, nothing partial
+    assert len(evals) == 5  # 5 horizons, each complete, records unique, nothing partial
     for summary in evals:
         out = summary.parent
         table = pd.read_parquet(out / "records.parquet")
@@ -128,10 +128,10 @@ def test_sweep_killed_midway_resumes_then_launches_nothing(tmp_path):
         assert len(list((out / "records").glob("*.parquet"))) == 8 and not list((out / "records").glob(".*"))
         job = json.loads((out / "jobs" / "eval-0.json").read_text())
         assert job["launcher"] == "local" and job["job_id"] and job["commit"]
-    assert len(list(runs.glob("train/*/*/train_record.json"))) == 2  # one checkpoint per dataset serves 5 horizons
+    assert len(list(runs.glob("train/*/*/train_record.json"))) == 1  # one checkpoint serves 5 horizons
     third = _sweep(runs, reports)
     log = third.communicate(timeout=300)[0]
-    assert third.returncode == 0 and "0 ran (0 tasks)" in log and "14 already complete" in log
+    assert third.returncode == 0 and "0 ran (0 tasks)" in log and "7 already complete" in log
     # the report: the horizon table with the paper's rows and ours, in all three formats
     subprocess.run([sys.executable, "-m", "analysis", "--runs", str(runs), "--out", str(reports)], cwd=ROOT, check=True,
                    capture_output=True)
@@ -141,14 +141,16 @@ def test_sweep_killed_midway_resumes_then_launches_nothing(tmp_path):
     labels = [line.split(" | ")[0].lstrip("| ") for line in md[5:]]
     assert labels[:12] == ["t=1", "t=2", "t=5", "t=10", "Unlimited", "*ours (scale=smoke)*", "t=1 [tiny]", "t=2 [tiny]",
                            "t=5 [tiny]", "t=10 [tiny]", "Unlimited [tiny]", ""]
-    assert "not run" not in "\n".join(md) and (reports / "horizon_smoke.tex").exists()
+    ours = md[11:16]  # the R2R columns from the runs; RxR was not in this sweep
+    assert all("not run" not in line.split(" | ")[1] and line.count("not run") == 5 for line in ours), ours
+    assert (reports / "horizon_smoke.tex").exists()
     index = (reports / "index.html").read_text()
     assert "horizon_smoke.md" in index and "scale <b>smoke</b>" in index
     assert "estimated: 0 s for 0 stages to run" in log  # the plan is printed with its estimate
     assert (reports / "learning_horizon_smoke.png").exists() and "Learning curves (held-out val_seen)" in index
     assert "<h2 id='claims'>Claims</h2>" in index and "a pipeline check; no verdicts" in index
     videos = sorted((reports / "videos").glob("*.mp4"))  # scale.videos=1: each evaluation's first episode
-    assert len(videos) == 10 and all(v.with_suffix(".png").exists() and f"videos/{v.name}" in index for v in videos)
+    assert len(videos) == 5 and all(v.with_suffix(".png").exists() and f"videos/{v.name}" in index for v in videos)
     record = json.loads(next(runs.glob("train/*/*/train_record.json")).read_text())
     assert [p["step"] for p in record["heldout"]] == [0, 1, 2] and record["heldout_baseline"]["region_acc"] > 0
 
@@ -158,28 +160,28 @@ def test_status_rebuilt_from_disk_and_resume_relaunches_only_the_failed(tmp_path
     from g2p.status import status, to_resume
 
     runs = tmp_path / "runs"
-    horizon = next(e for e in CATALOGUE if e.name == "horizon")
-    quick = ["scale.train_max_steps=2", "scale.eval_max_steps=6"]
-    p = sweep.plan([horizon], "smoke", str(runs), quick, ("embedded_r2r",))
+    qualitative = next(e for e in CATALOGUE if e.name == "qualitative")  # one trained row, one evaluation
+    quick = ["scale.train_max_steps=2", "scale.eval_max_steps=6", "scale.data.train_scenes=1"]
+    p = sweep.plan([qualitative], "smoke", str(runs), quick, ("embedded_r2r",))
     train = next(s for s in p.stages.values() if s.kind == "train")
     blocker = Path(train.out) / "train.json"  # another configuration's claim: this training fails
     blocker.parent.mkdir(parents=True)
     blocker.write_text(json.dumps({"config_hash": "0" * 16, "config": {}}))
     write_manifests(p.manifests, runs)
     out = sweep.run(p, None, parallel=1, progress=False)
-    assert list(out.failed) == [train.key] and len(out.blocked) == 5 and len(out.ran) == 1
+    assert list(out.failed) == [train.key] and len(out.blocked) == 1 and len(out.ran) == 1
     states = {s.label: s for s in status(runs)}
     assert [s.state for s in states.values()].count("complete") == 1  # the data stage
     assert states[train.label].state == "failed" and "another configuration" in states[train.label].detail
-    assert sum(s.state == "missing" for s in states.values()) == 5
-    assert to_resume(runs) == [["experiments=[horizon]", "scale=smoke", f"runs={runs}", "datasets=[embedded_r2r]",
-                                "seeds=[0]", 'overrides=["scale.train_max_steps=2","scale.eval_max_steps=6"]']]
+    assert sum(s.state == "missing" for s in states.values()) == 1
+    assert to_resume(runs) == [["experiments=[qualitative]", "scale=smoke", f"runs={runs}", "datasets=[embedded_r2r]",
+                                "seeds=[0]", 'overrides=["scale.train_max_steps=2","scale.eval_max_steps=6","scale.data.train_scenes=1"]']]
     blocker.unlink()
     assert g2p_main(["resume", "--runs", str(runs), "--", "inline=true", "progress=false", "report=false"]) == 0
     assert {s.state for s in status(runs)} == {"complete"} and to_resume(runs) == []
-    stored = json.loads((runs / "experiments" / "horizon-smoke.json").read_text())["rows"][0]
+    stored = json.loads((runs / "experiments" / "qualitative-smoke.json").read_text())["rows"][0]
     assert not Path(stored["eval_out"]).is_absolute()  # the manifest moves with runs/
-    read = read_manifest(runs / "experiments" / "horizon-smoke.json")["rows"][0]
+    read = read_manifest(runs / "experiments" / "qualitative-smoke.json")["rows"][0]
     assert Path(read["eval_out"], "summary.json").exists() and read["eval"] == stored["eval"]
     assert not list(Path(train.out).glob("jobs/*.failed.json"))  # the success cleared the failure record
 
