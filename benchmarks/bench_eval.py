@@ -46,10 +46,12 @@ def run() -> dict[str, tuple[float, str]]:
     }
 
 
-def vlm_decisions_per_s(batch: int, episodes: int = 16, max_steps: int = 20) -> float:
+def vlm_decisions_per_s(batch: int, episodes: int = 48, max_steps: int = 20) -> float:
     """Decisions per second of policy time (the records' ``policy_s``: the model's share, no
     simulator, no start-up) of ``policy=vlm`` (the tiny preset, random weights) on ``episodes``
-    embedded episodes cut at ``max_steps`` actions, ``batch`` of them in lock-step."""
+    embedded episodes cut at ``max_steps`` actions, ``batch`` of them in lock-step (48 episodes:
+    six per slot at batch 8, so the last episodes running alone weigh little, as in a shard of
+    hundreds)."""
     import torch
 
     from g2p.model.vlm import ModelConfig, load_model

@@ -266,12 +266,14 @@ class VLMPolicy:
         return ckpt
 
     def __post_init__(self) -> None:
-        from g2p.model.decode import OutputGrammar, greedy
-        from g2p.model.inputs import collate, encode_chat, trajectory_chat
+        from g2p.model.decode import OutputGrammar, PromptPrefix, greedy
+        from g2p.model.inputs import collate, encode_chat, prompt_prefix, trajectory_chat
 
         self._grammar, self._greedy, self._collate = OutputGrammar, greedy, collate
         self._encode, self._chat = encode_chat, trajectory_chat
         self.grammars: dict[int, object] = {}
+        self._prefix, self._prefix_of = PromptPrefix, prompt_prefix(self.tok, self.input_cfg)
+        self.prefix, self.weights = None, None  # the prompt prefix's cached states, and the weights they are of
 
     def reset(self, episode: Episode, sim: Simulator) -> None:
         self.episode = episode
@@ -304,7 +306,10 @@ class VLMPolicy:
             self.grammars[round_] = self._grammar(self.tok, self.input_cfg.paradigm, round_)
         batch = self._collate(samples, self.tok.pad_token_id, left_pad=True)
         grammar = self.grammars.get(round_) if self.constrained else None
-        return self._greedy(self.model, batch, self.tok, grammar, scores=False).texts
+        weights = tuple(p._version for p in self.model.parameters())  # bumped by every in-place update (training)
+        if weights != self.weights:
+            self.prefix, self.weights = self._prefix(self.model, self._prefix_of), weights
+        return self._greedy(self.model, batch, self.tok, grammar, scores=False, prefix=self.prefix).texts
 
 
 def policy_class(cfg) -> type:

@@ -21,7 +21,7 @@ from transformers import InternVLForConditionalGeneration
 from g2p.canvas import Canvas, Region
 from g2p.history import build_history
 from g2p.model.dataset import CorpusDataset
-from g2p.model.decode import OutputGrammar, greedy
+from g2p.model.decode import OutputGrammar, PromptPrefix, greedy, prefill
 from g2p.model.inputs import (DIRECTIVE, IGNORE, TRAJECTORY, InputConfig, collate, encode, load_template, preprocess,
                               render_prompt, token_flags)
 from g2p.model.losses import (LossConfig, angular_loss, coordinate_digits, goal2pixel_loss, numeric_loss,
@@ -263,6 +263,47 @@ def test_constrained_decoding_always_parses(tok, paradigm, round):
     assert fast.tokens == gen.tokens and fast.logprobs == [[]] * 3 and all(len(x) for x in gen.logprobs)
     free = greedy(m, b, tok, None, max_new_tokens=6)  # an untrained model's free text: parsed, never raised
     assert all(parse_output(paradigm, t, round).failure in (None, "empty", "malformed") for t in free.texts)
+
+
+def test_the_cached_prompt_prefix_and_forced_tokens_change_no_answer_and_save_passes(tok, tiny_input):
+    from g2p.model.inputs import preprocessed, prompt_prefix
+    from g2p.policies import VLMPolicy
+
+    m = load_model(ModelConfig(), seed=1).eval()
+    ids = prompt_prefix(tok, tiny_input)
+    text = tok.decode(ids)  # the chat header and App. A's text up to the instruction
+    assert text.startswith("<|im_start|>user\nYou are an indoor navigation agent") and text.endswith("Instruction:")
+    samples = [encode(tok, tiny_input, f"go {w} now", _rgb(i), [_rgb(i + 9)] * (i % 3), [np.zeros((0, 2))] * (i % 3),
+                      generate=True) for i, w in enumerate(["left", "right past the sofa and stop", "up"])]
+    b = collate(samples, tok.pad_token_id, left_pad=True)  # three lengths: the rows start at three columns
+    prefix = PromptPrefix(m, ids)
+    mask, pos, _, hidden = prefill(m, b)
+    pmask, ppos, _, phidden = prefill(m, b, prefix)
+    assert ppos.shape[1] == mask.shape[1] - int(mask.argmax(-1).min()) - len(ids)  # only what follows the prefix ran
+    assert torch.equal(pmask.sum(-1), mask.sum(-1))  # and attended to the same tokens
+    assert torch.equal(ppos[:, -1], pos[:, -1]) and torch.allclose(phidden, hidden, atol=1e-5)
+    other = collate([encode(tok, InputConfig(image_size=112, paradigm="one_action"), "go", _rgb(0), [], [],
+                            generate=True)], tok.pad_token_id, left_pad=True)
+    assert prefix.starts(other["input_ids"], other["attention_mask"]) is None  # another prompt: the full prefill
+    calls = []
+    lm = m.model.language_model
+    lm.register_forward_hook(lambda *_: calls.append(1))
+    reference = greedy(m, b, tok, OutputGrammar(tok, "pixel"))  # every token scored, one pass per token
+    assert len(calls) == 9  # the prefill and "XXX, YYY" token by token (the <|im_end|> is chosen, not fed)
+    calls.clear()
+    fast = greedy(m, b, tok, OutputGrammar(tok, "pixel"), scores=False, prefix=prefix)
+    assert fast.tokens == reference.tokens and len(calls) == 6  # ", " rides with the third digit, <|im_end|> is forced
+    policy = VLMPolicy(m, tok, tiny_input, build_history("none"))
+    answers = policy.decide(samples, 1)
+    first = policy.prefix
+    assert answers == reference.texts and policy.decide(samples, 1) == answers and policy.prefix is first
+    with torch.no_grad():  # what an optimizer step does: the weights change in place
+        lm.layers[0].self_attn.k_proj.weight.mul_(3.0)
+    changed = greedy(m, b, tok, OutputGrammar(tok, "pixel"))
+    assert policy.decide(samples, 1) == changed.texts and policy.prefix is not first  # the states of the new weights
+    assert torch.allclose(policy.prefix.states[0][0], PromptPrefix(m, ids).states[0][0])
+    x = preprocessed(samples[0].pixel_values[0].transpose(1, 2, 0).astype(np.uint8), 112)
+    assert preprocessed(samples[0].pixel_values[0].transpose(1, 2, 0).astype(np.uint8), 112)[0] is x[0]  # by content
 
 
 def test_grammar_allows_only_the_next_legal_tokens(tok):

@@ -27,6 +27,8 @@ a trajectory dot touched on a history frame. Flags of a disabled embedding are a
 from __future__ import annotations
 
 import functools
+import hashlib
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -118,6 +120,30 @@ def preprocess(img: np.ndarray, image_size: int) -> tuple[np.ndarray, tuple[int,
         sq = np.asarray(Image.fromarray(sq).resize((image_size, image_size), Image.BICUBIC))
     x = (sq.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
     return x.transpose(2, 0, 1), (side, dx, dy)
+
+
+class _Preprocessed:
+    """:func:`preprocess` by image content, the most recent up to ``max_bytes`` of results: an
+    agent sends the same history keyframes decision after decision (three in four repeat in
+    an evaluation)."""
+
+    def __init__(self, max_bytes: int = 64 << 20) -> None:
+        self.max_bytes, self.bytes, self.items = max_bytes, 0, OrderedDict()
+
+    def __call__(self, img: np.ndarray, image_size: int) -> tuple[np.ndarray, tuple[int, int, int]]:
+        key = (hashlib.blake2b(np.ascontiguousarray(img).data, digest_size=16).digest(), img.shape, image_size)
+        if key in self.items:
+            self.items.move_to_end(key)
+            return self.items[key]
+        out = self.items[key] = preprocess(img, image_size)
+        out[0].setflags(write=False)
+        self.bytes += out[0].nbytes
+        while self.bytes > self.max_bytes and len(self.items) > 1:
+            self.bytes -= self.items.popitem(last=False)[1][0].nbytes
+        return out
+
+
+preprocessed = _Preprocessed()
 
 
 def square_placement(height: int, width: int) -> tuple[int, int, int]:
@@ -226,7 +252,7 @@ def encode_chat(tok, cfg: InputConfig, c: Chat, generate: bool = False) -> Encod
                          f"{c.images[0].shape[:2] if c.images else 'none'}")
     images, flags = [], []
     for i, (img, touched) in enumerate(zip(c.images, c.trajectory)):
-        x, placement = preprocess(img, cfg.image_size)
+        x, placement = preprocessed(img, cfg.image_size)
         f = np.zeros((g * g, 2), dtype=bool)
         if i == 0 and cfg.directive_embedding:
             f[:, DIRECTIVE] = directive_flags(cfg.canvas, g)
@@ -255,12 +281,22 @@ def encode_chat(tok, cfg: InputConfig, c: Chat, generate: bool = False) -> Encod
     return Encoded(input_ids, lab, np.stack(images), np.stack(flags))
 
 
+def prompt_prefix(tok, cfg: InputConfig) -> list[int]:
+    """The tokens every prompt of ``cfg`` starts with: the chat header and the prompt text
+    before the instruction (two prompts that differ only in their instruction agree up to there)."""
+    rgb = np.zeros((cfg.canvas.rgb_height, cfg.canvas.rgb_width, 3), dtype=np.uint8)
+    a, b = (encode(tok, cfg, words, rgb, [], [], generate=True).input_ids for words in ("left", "right"))
+    n = min(len(a), len(b))
+    return a[:int(np.argmax(a[:n] != b[:n]))].tolist()
+
+
 def _expand_images(text: str) -> str:
     return text.replace("<image>", f"{IMG_START}{IMG_END}")
 
 
-def _tokens(tok, text: str) -> list[int]:
-    return tok(text, add_special_tokens=False)["input_ids"]
+@functools.lru_cache(maxsize=4096)  # an episode asks with the same prompt text decision after decision
+def _tokens(tok, text: str) -> tuple[int, ...]:
+    return tuple(tok(text, add_special_tokens=False)["input_ids"])
 
 
 def _insert_image_tokens(ids: np.ndarray, tok, per_image: int, n_images: int) -> np.ndarray:
