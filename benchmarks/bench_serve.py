@@ -1,6 +1,7 @@
 """The served model on loopback (``python -m g2p.serve``'s app under uvicorn in a process of
 its own, as deployed, on 127.0.0.1; the real ``openai`` client here), the tiny model at random
-weights:
+weights; every request carries a new current frame and the same three history frames, as an
+evaluation's do:
 
   serve_overhead_ms       per decision, a request through the server over the same sample
                           decided in-process (goal <= 5 ms)
@@ -12,6 +13,7 @@ weights:
 """
 from __future__ import annotations
 
+import itertools
 import socket
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -108,23 +110,32 @@ def run() -> dict[str, tuple[float, str]]:
     policy = _policy()
     icfg = policy.input_cfg
     frames = _frames(4)  # rendered by the embedded simulator: what an evaluation sends
-    c = chat(icfg, "walk to the kitchen and stop by the table", frames[0], frames[1:], [np.zeros((0, 2))] * 3,
-             generate=True)
+    rng = np.random.default_rng(0)
+    currents = [np.clip(frames[0].astype(np.int16) + rng.integers(-2, 3, frames[0].shape), 0, 255).astype(np.uint8)
+                for _ in range(12 * N + 8)]  # every request a new current frame; the history frames repeat
+    taken = itertools.count()  # atomic under the GIL: the concurrent clients take frames from it too
+
+    def fresh():
+        return chat(icfg, "walk to the kitchen and stop by the table", currents[next(taken)], frames[1:],
+                    [np.zeros((0, 2))] * 3, generate=True)
+    c = fresh()
     server, port = _start(constant=False)
     floor_server, floor_port = _start(constant=True)
     client = OpenAI(base_url=f"http://127.0.0.1:{port}/v1", api_key="EMPTY", max_retries=0)
 
-    def ask() -> str:  # what policy=openai does per call: the request built from the chat, then sent
+    def ask(c=None) -> str:  # what policy=openai does per call: the request built from the chat, then sent
+        c = c or fresh()
         msgs = messages(c.users, c.answers, c.images)
         return client.chat.completions.create(model="g2p", messages=msgs, temperature=0.0, max_tokens=10) \
             .choices[0].message.content
 
-    def in_process() -> str:  # what policy=vlm does per call: the chat encoded, then decided
-        return policy.decide([encode_chat(policy.tok, icfg, c, generate=True)], 1)[0]
+    def in_process(c=None) -> str:  # what policy=vlm does per call: the chat encoded, then decided
+        return policy.decide([encode_chat(policy.tok, icfg, c or fresh(), generate=True)], 1)[0]
 
     floor_client = OpenAI(base_url=f"http://127.0.0.1:{floor_port}/v1", api_key="EMPTY", max_retries=0)
 
     def ask_floor() -> str:
+        c = fresh()
         msgs = messages(c.users, c.answers, c.images)
         return floor_client.chat.completions.create(model="g2p", messages=msgs, temperature=0.0, max_tokens=10) \
             .choices[0].message.content
@@ -135,7 +146,7 @@ def run() -> dict[str, tuple[float, str]]:
         for _ in range(N):
             ask_floor()
         floor = (time.perf_counter() - t0) / N
-        assert ask() == in_process()  # warm both paths; the same answer
+        assert ask(c) == in_process(c)  # warm both paths; the same answer
         t0 = time.perf_counter()
         for _ in range(N):
             in_process()

@@ -39,6 +39,7 @@ from urllib.parse import urlsplit, urlunsplit
 import numpy as np
 from PIL import Image
 
+from g2p.memo import ByContent, digest
 from g2p.paradigms import output_forms
 from g2p.store import atomic_write
 
@@ -50,9 +51,18 @@ class EndpointUnavailable(RuntimeError):
     """The endpoint did not answer within the retries: the evaluation stops, the episode unrecorded."""
 
 
+_PNGS = ByContent(len, 32 << 20)  # history frames go out again and again
+_DECODED = ByContent(lambda a: a.nbytes, 64 << 20)  # ... and come in again and again (g2p.serve)
+
+
 def png_data_url(img: np.ndarray) -> str:
-    """An RGB frame as a lossless PNG data URL. Written directly (unfiltered rows, zlib level 1):
-    3-4x faster than PIL's adaptive filtering for about the same size on rendered frames."""
+    """An RGB frame as a lossless PNG data URL, by content (:class:`g2p.memo.ByContent`)."""
+    return _PNGS(digest(img, img.shape, str(img.dtype)), lambda: _png_data_url(img))
+
+
+def _png_data_url(img: np.ndarray) -> str:
+    """Written directly (unfiltered rows, zlib level 1): 3-4x faster than PIL's adaptive
+    filtering for about the same size on rendered frames."""
     a = np.ascontiguousarray(img, dtype=np.uint8)
     if a.ndim != 3 or a.shape[2] != 3:
         raise ValueError(f"an image must be (H, W, 3) uint8 RGB, got {a.shape}")
@@ -68,10 +78,17 @@ def png_data_url(img: np.ndarray) -> str:
 
 
 def image_from_data_url(url: str) -> np.ndarray:
+    """The RGB array of a base64 image data URL, by content (read-only)."""
     head, _, data = url.partition(",")
     if not head.startswith("data:image/") or ";base64" not in head:
         raise ValueError(f"an image must be a base64 data URL (data:image/png;base64,...), got {url[:40]!r}")
-    return np.asarray(Image.open(io.BytesIO(base64.b64decode(data))).convert("RGB"))
+
+    def decode() -> np.ndarray:
+        a = np.asarray(Image.open(io.BytesIO(base64.b64decode(data))).convert("RGB"))
+        a.setflags(write=False)
+        return a
+
+    return _DECODED(digest(url), decode)
 
 
 def messages(users: list[str], answers: tuple[str, ...], images: list[np.ndarray]) -> list[dict]:

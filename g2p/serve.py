@@ -44,7 +44,7 @@ from omegaconf import OmegaConf
 from g2p.agent import Trajectory, waypoint_from_pixel
 from g2p.canvas import Region
 from g2p.config import ServeConfig, register_configs
-from g2p.history.overlay import DOT_COLOR
+from g2p.history.overlay import dot_mask
 from g2p.paradigms import ACTION_WORDS, parse_output
 from g2p.remote import image_from_data_url
 from g2p.sim.protocol import Obs
@@ -206,7 +206,7 @@ def make_app(policy, cfg: ServeConfig):
             raise HTTPException(404, f"model {body.get('model')!r} is not served here; this serves {cfg.served_model!r}")
         def parse():  # image decoding and preprocessing, off the event loop so requests overlap
             users, answers, images = parse_messages(body.get("messages") or [])
-            masks = [None] + [np.all(img == DOT_COLOR, axis=-1) if icfg.overlay else None for img in images[1:]]
+            masks = [None] + [dot_mask(img) if icfg.overlay else None for img in images[1:]]
             return encode_chat(policy.tok, icfg, Chat(users, answers, images, masks), generate=True), len(users)
 
         batcher.inflight += 1

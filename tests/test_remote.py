@@ -287,3 +287,26 @@ def test_requests_carry_the_prompt_and_images_in_order_and_keys_ignore_image_byt
     assert re.fullmatch(output_regex("pixel"), "012, 999") and not re.fullmatch(output_regex("pixel"), "12, 999")
     assert re.fullmatch(output_regex("action_pixel_par"), "Forward,120,030")
     assert public_url("http://user:pw@host:8000/v1?key=1") == "http://host:8000/v1"
+
+
+def test_images_are_encoded_and_decoded_once_per_content_within_a_byte_budget():
+    from g2p.history.overlay import DOT_COLOR, dot_mask, draw_dots
+    from g2p.memo import ByContent, digest
+    from g2p.remote import image_from_data_url, png_data_url
+
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 255, (20, 30, 3), dtype=np.uint8)
+    url = png_data_url(img)
+    assert png_data_url(img.copy()) is url and png_data_url(img[::-1]) != url  # by content, not by object
+    back = image_from_data_url(url)
+    assert np.array_equal(back, img) and not back.flags.writeable and image_from_data_url(str(url)) is back
+    flat = img.reshape(30, 20, 3)  # the same bytes in another shape
+    assert digest(img) == digest(flat) and digest(img, img.shape) != digest(flat, flat.shape)
+    drawn, touched = draw_dots(img, np.array([[10.0, 5.0], [25.0, 15.0]]))
+    assert np.array_equal(dot_mask(drawn), np.all(drawn == DOT_COLOR, axis=-1)) and dot_mask(drawn)[touched].all()
+    memo = ByContent(len, max_bytes=10)
+    calls = []
+    for key in (b"a", b"b", b"a", b"c"):  # 4 bytes each: a and b fit, c evicts the least recently used (b)
+        memo(key, lambda k=key: calls.append(k) or k * 4)
+    assert calls == [b"a", b"b", b"c"] and list(memo.items) == [b"a", b"c"] and memo.bytes == 8
+    assert (memo.hits, memo.misses) == (1, 3)

@@ -15,6 +15,12 @@ DOT_COLOR = (0, 0, 255)  # blue, RGB
 DOT_RADIUS = 2
 
 
+def dot_mask(rgb: np.ndarray, color=DOT_COLOR) -> np.ndarray:
+    """``(H, W)`` True where ``rgb`` has the dot colour: the touched-pixel mask read back from a
+    drawn frame (what :mod:`g2p.serve` gets: the image, not the dots)."""
+    return (rgb[..., 0] == color[0]) & (rgb[..., 1] == color[1]) & (rgb[..., 2] == color[2])
+
+
 def trajectory_dots(track: Track, frame: int, until: int) -> np.ndarray:
     """``(N, 2)`` continuous pixels in ``frame`` of the positions ``0 .. until`` visible there."""
     n = len(track)

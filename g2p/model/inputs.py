@@ -27,8 +27,6 @@ a trajectory dot touched on a history frame. Flags of a disabled embedding are a
 from __future__ import annotations
 
 import functools
-import hashlib
-from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,6 +36,7 @@ from PIL import Image
 
 from g2p.canvas import Canvas
 from g2p.history.overlay import DOT_RADIUS, draw_dots, trajectory_dots
+from g2p.memo import ByContent, digest
 from g2p.model.tokenizer import IM_END, IM_START, IMAGE_TOKEN_ID, IMG_END, IMG_START
 from g2p.paradigms import PARADIGMS, SELECT_PIXEL
 
@@ -122,28 +121,17 @@ def preprocess(img: np.ndarray, image_size: int) -> tuple[np.ndarray, tuple[int,
     return x.transpose(2, 0, 1), (side, dx, dy)
 
 
-class _Preprocessed:
-    """:func:`preprocess` by image content, the most recent up to ``max_bytes`` of results: an
-    agent sends the same history keyframes decision after decision (three in four repeat in
-    an evaluation)."""
-
-    def __init__(self, max_bytes: int = 64 << 20) -> None:
-        self.max_bytes, self.bytes, self.items = max_bytes, 0, OrderedDict()
-
-    def __call__(self, img: np.ndarray, image_size: int) -> tuple[np.ndarray, tuple[int, int, int]]:
-        key = (hashlib.blake2b(np.ascontiguousarray(img).data, digest_size=16).digest(), img.shape, image_size)
-        if key in self.items:
-            self.items.move_to_end(key)
-            return self.items[key]
-        out = self.items[key] = preprocess(img, image_size)
-        out[0].setflags(write=False)
-        self.bytes += out[0].nbytes
-        while self.bytes > self.max_bytes and len(self.items) > 1:
-            self.bytes -= self.items.popitem(last=False)[1][0].nbytes
-        return out
+_PREPROCESSED = ByContent(lambda out: out[0].nbytes)
 
 
-preprocessed = _Preprocessed()
+def preprocessed(img: np.ndarray, image_size: int) -> tuple[np.ndarray, tuple[int, int, int]]:
+    """:func:`preprocess` by image content (:class:`g2p.memo.ByContent`); the array is read-only."""
+    def compute():
+        x, placement = preprocess(img, image_size)
+        x.setflags(write=False)
+        return x, placement
+
+    return _PREPROCESSED(digest(img, img.shape, image_size), compute)
 
 
 def square_placement(height: int, width: int) -> tuple[int, int, int]:

@@ -1,0 +1,48 @@
+"""Results by content: a bounded, least-recently-used map from a digest of the input's bytes.
+
+An agent asks with the same history keyframes decision after decision (three in four repeat
+in an evaluation), so what is computed from an image (its preprocessing for the model, its
+PNG for an endpoint, the array a server decodes from that PNG) is computed once per image.
+"""
+from __future__ import annotations
+
+import hashlib
+from collections import OrderedDict
+from typing import Callable
+
+import numpy as np
+
+
+def digest(*parts) -> bytes:
+    """A 128-bit digest of arrays, bytes and strings (by content) and small values (by repr)."""
+    h = hashlib.blake2b(digest_size=16)
+    for p in parts:
+        if isinstance(p, np.ndarray):
+            h.update(np.ascontiguousarray(p).data)
+        elif isinstance(p, (bytes, str)):
+            h.update(p.encode() if isinstance(p, str) else p)
+        else:
+            h.update(repr(p).encode())
+        h.update(b"\0")
+    return h.digest()
+
+
+class ByContent:
+    """``memo(key, compute)``: ``compute()``'s result for ``key`` (a :func:`digest`), kept while
+    the results held stay within ``max_bytes`` (as ``size(result)`` counts them)."""
+
+    def __init__(self, size: Callable[[object], int], max_bytes: int = 64 << 20) -> None:
+        self.size, self.max_bytes, self.bytes, self.items = size, max_bytes, 0, OrderedDict()
+        self.hits = self.misses = 0
+
+    def __call__(self, key: bytes, compute: Callable[[], object]):
+        if key in self.items:
+            self.hits += 1
+            self.items.move_to_end(key)
+            return self.items[key]
+        self.misses += 1
+        out = self.items[key] = compute()
+        self.bytes += self.size(out)
+        while self.bytes > self.max_bytes and len(self.items) > 1:
+            self.bytes -= self.size(self.items.popitem(last=False)[1])
+        return out
