@@ -41,7 +41,8 @@ class NavGrid:
         iz, ix = self.scene.cell_of(points)
         nz, nx = self.navigable.shape
         inside = (iz >= 0) & (iz < nz) & (ix >= 0) & (ix < nx)
-        return np.clip(iz, 0, nz - 1), np.clip(ix, 0, nx - 1), inside
+        # np.minimum / np.maximum: np.clip's wrapper costs ~20 us a call, and this is called per step
+        return np.minimum(np.maximum(iz, 0), nz - 1), np.minimum(np.maximum(ix, 0), nx - 1), inside
 
     def is_navigable(self, points: np.ndarray) -> np.ndarray:
         iz, ix, inside = self._cells(points)
@@ -96,11 +97,12 @@ class NavGrid:
         nz, nx = f.shape
         while f[cur] > 0:
             z, x = cur
-            best = min(((f[a, b], (a, b)) for a in range(max(z - 1, 0), min(z + 2, nz))
-                        for b in range(max(x - 1, 0), min(x + 2, nx))), key=lambda v: v[0])
-            if not best[0] < f[cur]:
+            z0, x0 = max(z - 1, 0), max(x - 1, 0)
+            window = f[z0:z + 2, x0:x + 2]  # the cell and its neighbours; the first lowest in row-major order
+            k = int(window.argmin())
+            if not window.flat[k] < f[cur]:
                 break
-            cur = best[1]
+            cur = (z0 + k // window.shape[1], x0 + k % window.shape[1])
             cells.append(cur)
         c = np.asarray(cells, dtype=np.float64)
         pts = np.stack([(c[:, 1] + 0.5) * self.cell, np.zeros(len(c)), (c[:, 0] + 0.5) * self.cell], axis=1)
