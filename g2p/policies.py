@@ -272,8 +272,8 @@ class VLMPolicy:
         self._grammar, self._greedy, self._collate = OutputGrammar, greedy, collate
         self._encode, self._chat = encode_chat, trajectory_chat
         self.grammars: dict[int, object] = {}
-        self._prefix, self._prefix_of = PromptPrefix, prompt_prefix(self.tok, self.input_cfg)
-        self.prefix, self.weights = None, None  # the prompt prefix's cached states, and the weights they are of
+        self._prompt_prefix, self.prefix_ids = PromptPrefix, prompt_prefix(self.tok, self.input_cfg)
+        self.prefix, self.weights = None, None  # the prefix's cached states, and the weight versions they are of
 
     def reset(self, episode: Episode, sim: Simulator) -> None:
         self.episode = episode
@@ -308,7 +308,7 @@ class VLMPolicy:
         grammar = self.grammars.get(round_) if self.constrained else None
         weights = tuple(p._version for p in self.model.parameters())  # bumped by every in-place update (training)
         if weights != self.weights:
-            self.prefix, self.weights = self._prefix(self.model, self._prefix_of), weights
+            self.prefix, self.weights = self._prompt_prefix(self.model, self.prefix_ids), weights
         return self._greedy(self.model, batch, self.tok, grammar, scores=False, prefix=self.prefix).texts
 
 
