@@ -87,13 +87,33 @@ def dataset_identity(name: str, root: str | Path, split_file: str | Path, role: 
             "episode_ids_sha256": hashlib.sha256("\n".join(sorted(ids)).encode()).hexdigest(), "episodes": len(ids)}
 
 
+HASHES = "sha256.json"  # in a checkpoint folder: each file's hash with the size and mtime it was taken at
+
+
 def checkpoint_identity(folder: str | Path) -> dict:
+    """The checkpoint's weights and config as one hash. Each file's hash is kept in
+    ``{folder}/sha256.json`` with its size and mtime, so the evaluation shards of one checkpoint
+    hash it once (16 GB for the 8B preset), not once each; a file whose size or mtime moved is
+    hashed again, and a folder that cannot be written to is hashed every time."""
     folder = Path(folder)
-    files = sorted(folder.glob("*.safetensors")) + [folder / "config.json"]
-    h = hashlib.sha256()
+    files = [f for f in sorted(folder.glob("*.safetensors")) + [folder / "config.json"] if f.exists()]
+    try:
+        known = json.loads((folder / HASHES).read_text())
+    except (OSError, ValueError):
+        known = {}
+    h, seen = hashlib.sha256(), {}
     for f in files:
-        if f.exists():
-            h.update(sha256_file(f).encode())
+        st = f.stat()
+        entry = known.get(f.name)
+        if not (isinstance(entry, dict) and entry.get("size") == st.st_size and entry.get("mtime_ns") == st.st_mtime_ns):
+            entry = {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "sha256": sha256_file(f)}
+        seen[f.name] = entry
+        h.update(entry["sha256"].encode())
+    if seen != known:
+        try:
+            atomic_write(folder / HASHES, lambda p: p.write_text(json.dumps(seen, indent=1)))
+        except OSError:  # a read-only checkpoint (a shared model folder): hashed again next time
+            pass
     return {"path": str(folder), "sha256": h.hexdigest()}
 
 

@@ -65,6 +65,19 @@ class Tally(TrainerCallback, ExportableState):
                                            "image_tokens": self.image_tokens}}
 
 
+class NoFinalCheckpoint(TrainerCallback):
+    """The Trainer saves a resumable checkpoint (weights, optimizer, scheduler) after the last
+    step even off the ``save_steps`` grid; a finished run is never resumed (its record is there),
+    and :func:`train` saves the weights to ``model/`` anyway, so that save only writes the
+    weights twice and three times their size in optimizer state (240 MB for ``tiny``, ~100 GB
+    for the 8B preset)."""
+
+    def on_step_end(self, args, state, control, **kwargs):
+        if state.global_step >= state.max_steps and not (state.save_steps > 0 and state.global_step % state.save_steps == 0):
+            control.should_save = False
+        return control
+
+
 class Goal2PixelTrainer(Trainer):
     def __init__(self, *args, loss_cfg, digit_ids: list[int], tokens_per_image: int, **kwargs) -> None:
         super().__init__(*args, **kwargs)
@@ -194,7 +207,7 @@ def train(cfg: TrainConfig) -> dict:
         report_to=["wandb"] if s.wandb != "disabled" else "none", remove_unused_columns=False,
         restore_callback_states_from_checkpoint=True, disable_tqdm=not s.progress,
     )
-    callbacks, baseline = [Tally()], None
+    callbacks, baseline = [Tally(), NoFinalCheckpoint()], None
     if s.heldout_samples > 0:
         heldout = HeldOut.sample(cfg.heldout_corpus, s.heldout_samples, s.seed,
                                  lambda rows: CorpusDataset(cfg.heldout_corpus, tok, icfg, strategy, rows))

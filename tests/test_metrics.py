@@ -108,3 +108,36 @@ def test_rows_scored_differently_are_not_comparable():
     assert comparability(a) != comparability(b)
     assert describe_difference(a, b) == ("dtw: 'exact' vs 'fastdtw', languages: ['en-US'] vs None, "
                                          "sim.follower: 'native' vs 'vlnce_compat'")
+
+
+def test_a_checkpoint_is_hashed_once_then_again_only_where_a_file_changed(tmp_path, monkeypatch):
+    import hashlib
+    from pathlib import Path
+
+    from g2p import provenance
+
+    ckpt = tmp_path / "model"
+    ckpt.mkdir()
+    (ckpt / "model.safetensors").write_bytes(b"weights")
+    (ckpt / "config.json").write_text("{}")
+    hashed = []
+    real = provenance.sha256_file
+    monkeypatch.setattr(provenance, "sha256_file", lambda p: hashed.append(Path(p).name) or real(p))
+    first = provenance.checkpoint_identity(ckpt)
+    expected = hashlib.sha256(b"".join(hashlib.sha256(b).hexdigest().encode() for b in (b"weights", b"{}"))).hexdigest()
+    assert first["sha256"] == expected and hashed == ["model.safetensors", "config.json"]
+    assert provenance.checkpoint_identity(ckpt) == first and len(hashed) == 2  # read from sha256.json
+    (ckpt / "config.json").write_text('{"a": 1}')
+    changed = provenance.checkpoint_identity(ckpt)
+    assert hashed[2:] == ["config.json"] and changed["sha256"] != first["sha256"]
+    assert changed["sha256"] == hashlib.sha256(b"".join(
+        hashlib.sha256(b).hexdigest().encode() for b in (b"weights", b'{"a": 1}'))).hexdigest()
+    (ckpt / provenance.HASHES).write_text("not json")  # a damaged cache is recomputed, never trusted
+    assert provenance.checkpoint_identity(ckpt) == changed and len(hashed) == 5
+    (ckpt / provenance.HASHES).unlink()
+
+    def read_only(path, write):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(provenance, "atomic_write", read_only)  # a shared checkpoint folder one cannot write to
+    assert provenance.checkpoint_identity(ckpt) == changed and len(hashed) == 7

@@ -79,3 +79,9 @@ def test_the_final_model_counts_once_and_an_idle_run_is_an_error(r2r, finished, 
         watch(_cfg(r2r, run, watch_idle_s=25.0), real, sleep=lambda _: None, clock=lambda: next(clock))
     with pytest.raises(ValueError, match="needs policy=vlm, not policy=random"):
         watch(EvalConfig(policy=PolicyConfig(name="random"), watch=True), real)
+
+
+def test_a_finished_run_keeps_the_checkpoints_on_its_grid_and_one_copy_of_the_final_weights(finished):
+    assert sorted(p.name for p in finished.glob("checkpoint-*")) == ["checkpoint-2", "checkpoint-4"]
+    assert (finished / "model" / "model.safetensors").exists()  # step 5: saved once, without optimizer state
+    assert not list((finished / "model").glob("optimizer*"))
