@@ -159,7 +159,7 @@ def complete(stage: Stage) -> bool:
 
 # --- one task of a stage (what a submitit job runs) ------------------------------------------------
 # what a task imports before it works: a warm worker (g2p/warm.py) imports them once
-STAGE_MODULES = ("torch", "transformers", "g2p.data.stage", "g2p.train", "g2p.evaluate")
+STAGE_MODULES = ("torch", "transformers", "g2p.data.stage", "g2p.train", "g2p.evaluate", "g2p.video")
 
 
 @contextmanager

@@ -31,6 +31,24 @@ def test_same_seed_same_scene_and_frames(tmp_path):
     assert oa.rgb.tobytes() == oc.rgb.tobytes() and oa.depth.tobytes() == oc.depth.tobytes()
 
 
+def test_simulators_of_one_scene_file_share_its_parts_not_their_agents(tmp_path):
+    from g2p.sim import make_simulator
+
+    generate_scene(7).save(tmp_path / "s.npz")
+    a, b = (make_simulator("embedded", "s.npz", tmp_path) for _ in range(2))
+    assert a.nav is b.nav and a.renderer is b.renderer and a.scene is b.scene  # loaded and gridded once
+    start = room_centre(a)
+    a.reset(start, 0.0), b.reset(start, 1.0)
+    a.step(Action.MOVE_FORWARD)
+    assert not np.allclose(a.agent_state()[0], b.agent_state()[0]) and b.agent_state()[1] == 1.0
+    fresh = EmbeddedSimulator(Scene.load(tmp_path / "s.npz"))  # built from a Scene: its own parts, same frames
+    assert fresh.nav is not a.nav
+    assert fresh.reset(start, 1.0).rgb.tobytes() == b.reset(start, 1.0).rgb.tobytes()
+    generate_scene(8).save(tmp_path / "s.npz")  # the file rebuilt: read again
+    c = make_simulator("embedded", "s.npz", tmp_path)
+    assert c.nav is not a.nav and not np.array_equal(c.scene.labels, a.scene.labels)
+
+
 def test_scene_has_rooms_landmarks_and_is_connected(sim):
     s = sim.scene
     assert len(s.rooms) == 6 and len({r.type for r in s.rooms}) >= 2

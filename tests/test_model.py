@@ -51,6 +51,7 @@ def _rgb(seed=0, shape=(256, 256, 3)):
 # --- tokenizer and prompt ---------------------------------------------------------------------
 def test_tokenizer_matches_qwen2_and_internvl3_ids(tok):
     assert len(tok) == VOCAB_SIZE == 151674
+    assert load_tokenizer() is tok  # read once per process
     assert tok("Hello world")["input_ids"] == [9707, 1879]  # Qwen2's ids
     assert digit_token_ids(tok) == list(range(15, 25))
     assert tok("987, 050")["input_ids"] == [24, 23, 22, 11, 220, 15, 20, 15]  # single digits, ',', ' '

@@ -27,12 +27,11 @@ def make_simulator(backend: str, scene_id: str, scenes_dir: str | Path, config: 
     """The simulator of ``scene_id`` (as an episode names it) under ``scenes_dir``."""
     path = scene_path(scenes_dir, scene_id)
     if backend == "embedded":
-        from g2p.sim.embedded.scene import Scene
         from g2p.sim.embedded.simulator import EmbeddedSimulator
 
         if not path.exists():
             raise FileNotFoundError(f"scene {path} does not exist; build the dataset first (its scenes/ folder)")
-        return EmbeddedSimulator(Scene.load(path), config)
+        return EmbeddedSimulator.at(path, config)
     if backend == "habitat":
         from g2p.sim.habitat import HabitatSimulator
 

@@ -1,6 +1,15 @@
 """The embedded backend of the simulator protocol: a procedural scene, its raycaster and
-its navigation grid (the default, CPU-only stand-in for habitat-sim + MP3D)."""
+its navigation grid (the default, CPU-only stand-in for habitat-sim + MP3D).
+
+A scene file's parts (the scene, its navigation grid with its geodesic fields, its renderer)
+are read-only once built, so the simulators of one process share them (:func:`scene_parts`):
+a batched evaluation's 8 episodes of one scene load it and build its grid once (~0.15 s
+each), and they share the geodesic fields of goals they have in common.
+"""
 from __future__ import annotations
+
+from collections import OrderedDict
+from pathlib import Path
 
 import numpy as np
 
@@ -12,24 +21,50 @@ from g2p.sim.follower import vlnce_compat_step
 from g2p.sim.protocol import FollowerStep, Obs, SimConfig
 
 
+SHARED_SCENES = 4  # scene files whose parts a process keeps (a shard's episodes come grouped by scene)
+_PARTS: OrderedDict[tuple, tuple[Scene, NavGrid, Renderer]] = OrderedDict()
+
+
+def scene_parts(path: str | Path, config: SimConfig) -> tuple[Scene, NavGrid, Renderer]:
+    """The scene saved at ``path`` with its grid and renderer for ``config``, built once per
+    process for the last :data:`SHARED_SCENES` files (keyed by the file's size and mtime too, so
+    a rebuilt dataset is read again)."""
+    st = Path(path).stat()
+    key = (str(Path(path).resolve()), st.st_size, st.st_mtime_ns, config.agent_radius, config.camera)
+    if key in _PARTS:
+        _PARTS.move_to_end(key)
+        return _PARTS[key]
+    scene = Scene.load(path)
+    parts = _PARTS[key] = (scene, NavGrid(scene, config.agent_radius), Renderer(scene, config.camera))
+    while len(_PARTS) > SHARED_SCENES:
+        _PARTS.popitem(last=False)
+    return parts
+
+
 class EmbeddedSimulator:
     """``render=False`` skips the camera (Obs.rgb / depth are None): for rollouts that only
-    need poses, such as writing the ``_gt`` files."""
+    need poses, such as writing the ``_gt`` files. :meth:`at` opens a scene file with the
+    process's shared parts; the constructor builds its own from a :class:`Scene`."""
 
     def __init__(self, scene: Scene, config: SimConfig = SimConfig(), render: bool = True) -> None:
         self.config, self.render = config, render
-        self._load(scene)
+        self._load(scene, NavGrid(scene, config.agent_radius), Renderer(scene, config.camera))
 
-    def _load(self, scene: Scene) -> None:
-        self.scene = scene
-        self.nav = NavGrid(scene, self.config.agent_radius)
-        self.renderer = Renderer(scene, self.config.camera)
+    @classmethod
+    def at(cls, path: str | Path, config: SimConfig = SimConfig()) -> "EmbeddedSimulator":
+        sim = cls.__new__(cls)
+        sim.config, sim.render = config, True
+        sim._load(*scene_parts(path, config))
+        return sim
+
+    def _load(self, scene: Scene, nav: NavGrid, renderer: Renderer) -> None:
+        self.scene, self.nav, self.renderer = scene, nav, renderer
         self._position: np.ndarray | None = None
         self._heading = 0.0
 
     def reconfigure(self, scene_path) -> None:
         """Move to the scene saved at ``scene_path``."""
-        self._load(Scene.load(scene_path))
+        self._load(*scene_parts(scene_path, self.config))
 
     def close(self) -> None:
         """Nothing to free: the scene is plain arrays."""
