@@ -8,6 +8,8 @@
   train_samples_per_s     the same steps as training samples per second (the rate g2p/estimate.py plans with)
   frozen_embeddings_speedup  steps/s with the tied token embeddings frozen over trained, same run (the
                           151k x 128 table is half of every step: its dense gradient and AdamW)
+  fused_adamw_speedup     steps/s with training's fused AdamW (one pass over each tensor) over torch's
+                          default single-tensor loop, same run
 
 The model is the ``tiny`` preset as ``conf/model/tiny.yaml`` sets it.
 """
@@ -56,12 +58,14 @@ def run() -> dict[str, tuple[float, str]]:
     steps = steps_per_s(mc, batches, digits)
     other = steps_per_s(replace(mc, freeze_embeddings=not mc.freeze_embeddings), batches, digits)
     frozen, trained = (steps, other) if mc.freeze_embeddings else (other, steps)
+    unfused = steps_per_s(mc, batches, digits, fused=False)
     return {
         "loader_samples_per_s": (loader, "samples/s"),
         "train_steps_per_s": (steps, "steps/s"),
         "train_samples_per_s": (steps * BATCH, "samples/s"),
         "loader_to_step_ratio": (loader / (steps * BATCH), "x"),
         "frozen_embeddings_speedup": (frozen / trained, "x"),
+        "fused_adamw_speedup": (steps / unfused, "x"),
     }
 
 
@@ -69,11 +73,12 @@ def preset(name: str = "tiny") -> ModelConfig:
     return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(ModelConfig), OmegaConf.load(CONF / f"{name}.yaml")))
 
 
-def steps_per_s(mc: ModelConfig, batches: list, digits: list[int]) -> float:
-    """Optimisation steps per second of ``mc`` as training configures it (after one warm-up step)."""
+def steps_per_s(mc: ModelConfig, batches: list, digits: list[int], fused: bool = True) -> float:
+    """Optimisation steps per second of ``mc`` as training configures it (after one warm-up
+    step); ``fused``: training's optimizer (g2p/train.py ``optim="adamw_torch_fused"``)."""
     model = load_model(mc)
     model.configure(mc.freeze_vision, directive=True, trajectory=True, freeze_embeddings=mc.freeze_embeddings)
-    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=mc.lr)
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=mc.lr, fused=fused)
 
     def step(b):
         logits, targets, rows_ = model.answer_logits(b)

@@ -32,7 +32,8 @@ class Rates:
     warm_stage_start_s: float = 13.0
     generate_episode_s: float = 0.16  # one embedded episode generated (cpu: 700 in 110 s)
     corpus_episode_s: float = 0.38  # one episode rolled out into a corpus (cpu: 480 in 184 s)
-    train_samples_per_s: dict[str, float] = field(default_factory=lambda: {"tiny": 3.4})
+    # tiny: 3.4 measured with torch's single-tensor AdamW, x1.22 for the fused one (bench_train fused_adamw_speedup)
+    train_samples_per_s: dict[str, float] = field(default_factory=lambda: {"tiny": 4.1})
     heldout_sample_s: float = 0.05  # one greedy held-out answer (128 in 6.3 s)
     sim_action_s: float = 0.004  # one low-level action with its RGB-D render
     call_s: dict[str, float] = field(default_factory=lambda: {"vlm": 0.12, "openai": 0.2})  # other policies: ~0

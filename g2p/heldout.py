@@ -95,6 +95,7 @@ class HeldOut:
         if self._policy is None or self._policy.model is not model:
             self._policy = VLMPolicy(model, tok, self.dataset.cfg, self.dataset.strategy)
         policy = self._policy
+        policy.weights_changed()  # trained since the last point
         regions, coords, fails = [], [], 0
         for start in range(0, len(self.table), self.batch_size):
             idx = range(start, min(start + self.batch_size, len(self.table)))

@@ -273,7 +273,7 @@ class VLMPolicy:
         self._encode, self._chat = encode_chat, trajectory_chat
         self.grammars: dict[int, object] = {}
         self._prompt_prefix, self.prefix_ids = PromptPrefix, prompt_prefix(self.tok, self.input_cfg)
-        self.prefix, self.weights = None, None  # the prefix's cached states, and the weight versions they are of
+        self.prefix = None  # the prompt prefix's cached states, built at the first decision
 
     def reset(self, episode: Episode, sim: Simulator) -> None:
         self.episode = episode
@@ -299,6 +299,12 @@ class VLMPolicy:
                 out[i] = text
         return out
 
+    def weights_changed(self) -> None:
+        """The model was trained since the last decision (the held-out curve): the cached prefix
+        states are of the old weights. Said explicitly: parameter version counters cannot tell,
+        as a fused optimizer step updates the weights without bumping them."""
+        self.prefix = None
+
     def decide(self, samples: list, round_: int) -> list[str]:
         """Greedy answers to encoded samples of one round, in one left-padded batch (also
         :mod:`g2p.serve`'s batched forward pass)."""
@@ -306,9 +312,8 @@ class VLMPolicy:
             self.grammars[round_] = self._grammar(self.tok, self.input_cfg.paradigm, round_)
         batch = self._collate(samples, self.tok.pad_token_id, left_pad=True)
         grammar = self.grammars.get(round_) if self.constrained else None
-        weights = tuple(p._version for p in self.model.parameters())  # bumped by every in-place update (training)
-        if weights != self.weights:
-            self.prefix, self.weights = self._prompt_prefix(self.model, self.prefix_ids), weights
+        if self.prefix is None:
+            self.prefix = self._prompt_prefix(self.model, self.prefix_ids)
         return self._greedy(self.model, batch, self.tok, grammar, scores=False, prefix=self.prefix).texts
 
 

@@ -298,9 +298,13 @@ def test_the_cached_prompt_prefix_and_forced_tokens_change_no_answer_and_save_pa
     answers = policy.decide(samples, 1)
     first = policy.prefix
     assert answers == reference.texts and policy.decide(samples, 1) == answers and policy.prefix is first
-    with torch.no_grad():  # what an optimizer step does: the weights change in place
-        lm.layers[0].self_attn.k_proj.weight.mul_(3.0)
+    params = [p for p in m.parameters() if p.requires_grad]
+    for p in params:
+        p.grad = torch.full_like(p, 0.5)
+    torch.optim.AdamW(params, lr=0.5, fused=True).step()  # trained in place, no version counter bumped
     changed = greedy(m, b, tok, OutputGrammar(tok, "pixel"))
+    assert changed.texts != reference.texts
+    policy.weights_changed()  # what the held-out curve says before each point
     assert policy.decide(samples, 1) == changed.texts and policy.prefix is not first  # the states of the new weights
     assert torch.allclose(policy.prefix.states[0][0], PromptPrefix(m, ids).states[0][0])
     x = preprocessed(samples[0].pixel_values[0].transpose(1, 2, 0).astype(np.uint8), 112)
