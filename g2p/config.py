@@ -20,8 +20,7 @@ from omegaconf import OmegaConf
 from g2p.data.generate import Sizes
 from g2p.geometry import Camera
 from g2p.history import HistoryConfig
-from g2p.model.losses import LossConfig
-from g2p.model.vlm import ModelConfig
+from g2p.model.configs import LossConfig, ModelConfig
 from g2p.store import config_hash
 from g2p.sim.protocol import SimConfig
 

@@ -28,8 +28,9 @@ STEPS_PER_EPISODE = 78.6  # oracle actions per embedded R2R-like train episode (
 @dataclass(frozen=True)
 class Rates:
     stage_start_s: float = 40.0  # a stage's job start, imports, model load, provenance (smoke: 71 stages, 1,602 s, 2 slots)
-    # the same in a warm worker (g2p/warm.py: no interpreter start, no imports; smoke: 75 stages, 1,852 s of task time)
-    warm_stage_start_s: float = 13.0
+    # the same in a warm worker (g2p/warm.py: no interpreter start, no imports, the tokenizer and scenes read once per
+    # worker; fresh-clone smoke sweep 2026-12-17: 75 stages, 1,015 s of task time, 595 s of it the work below)
+    warm_stage_start_s: float = 5.6
     generate_episode_s: float = 0.16  # one embedded episode generated (cpu: 700 in 110 s)
     corpus_episode_s: float = 0.38  # one episode rolled out into a corpus (cpu: 480 in 184 s)
     # tiny: 3.4 measured with torch's single-tensor AdamW, x1.22 for the fused one (bench_train fused_adamw_speedup)

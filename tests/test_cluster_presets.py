@@ -1,8 +1,9 @@
 """The cluster presets line up without downloading anything: InternVL3-2B's and -8B's published
 architectures (widths, 448 px, 256 tokens per image, pixel shuffle, projector) with their layers
 cut to one and random weights go through the training entry point's own path (corpus dataset,
-collate, Goal2Pixel loss, transformers' Trainer) for one step on 1 + 8-image samples, and
-through one constrained decode."""
+collate, Goal2Pixel loss, transformers' Trainer) for one step on 1 + 8-image samples (2B; the
+8B one through the loss only), and through one constrained decode (2B: after a 9-image prompt
+at 3,584 wide, a prefill alone is ~20 s on a CPU core, and the decode's code path is the same)."""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -125,4 +126,3 @@ def test_internvl3_8b_lines_up(corpus, tmp_path):
     assert logits.shape == (len(targets), VOCAB_SIZE) and len(targets) == 9  # "XXX, YYY" + <|im_end|>
     assert torch.isfinite(parts["loss"]) and parts["coord_samples"] == 1 and parts["num"] > 0
     assert model.semantic.directive.shape == (3584,)
-    _decode(model.eval(), data, tok)

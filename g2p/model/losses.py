@@ -16,23 +16,15 @@ samples; action-only answers train with ``L_CE`` alone.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 
+from g2p.model.configs import LossConfig
+
 ANCHOR = (0.5, 1.0)
 COORD_SCALE = 999.0
 PLACE = torch.tensor([100.0, 10.0, 1.0])
-
-
-@dataclass
-class LossConfig:
-    """``loss=full|no_angular|no_numeric`` (Table 3b); weights of App. B."""
-
-    name: str = "full"
-    num_weight: float = 0.3
-    ang_weight: float = 0.03
 
 
 def soft_coordinate(z: torch.Tensor) -> torch.Tensor:

@@ -23,7 +23,6 @@ Presets (``conf/model/*.yaml``):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -31,29 +30,9 @@ from torch import nn
 from transformers import InternVLConfig, InternVLForConditionalGeneration
 from transformers import initialization as init
 
-from g2p.model.inputs import DIRECTIVE, IGNORE, TRAJECTORY, InputConfig
+from g2p.model.configs import ModelConfig
+from g2p.model.inputs import DIRECTIVE, IGNORE, TRAJECTORY
 from g2p.model.tokenizer import IMAGE_TOKEN_ID, VOCAB_SIZE
-
-
-@dataclass
-class ModelConfig:
-    """A model preset (``conf/model``). ``path`` is a local folder or hub id of an InternVL3
-    ``-hf`` checkpoint; ``None`` builds the tiny architecture from :func:`tiny_config` with
-    random weights. ``lr`` is the preset's learning rate, ``deepspeed`` its ZeRO config."""
-
-    name: str = "tiny"
-    path: str | None = None
-    image_size: int = 112
-    patch_size: int = 14
-    freeze_vision: bool = True
-    freeze_embeddings: bool = False  # the (tied) token embeddings: 19.4 M of tiny's 20 M parameters
-    prompt: str = "v1"  # the prompt templates' version (g2p/model/prompts/{paradigm}.{prompt}.txt; v1: App. A)
-    dtype: str = "float32"
-    lr: float = 1e-3
-    deepspeed: str | None = None
-
-    def input_config(self, **kw) -> InputConfig:
-        return InputConfig(image_size=self.image_size, patch_size=self.patch_size, prompt_version=self.prompt, **kw)
 
 
 # The published InternVL3 architectures (model cards: InternViT-300M-448px-V2.5 + Qwen2.5-1.5B /
