@@ -14,6 +14,7 @@ train:
   max_steps: ${scale.train_max_steps}
   heldout_samples: ${scale.heldout_samples}
   heldout_points: ${scale.heldout_points}
+  workers: ${scale.train_workers}
 
 hydra:
   run:

@@ -89,6 +89,7 @@ class ScaleConfig:
     pipeline_check: bool = False  # the scale only checks that the pipeline runs: reports say its numbers are no findings
     heldout_samples: int = volatile(128)  # training's held-out curve (train.heldout_samples)
     heldout_points: int = volatile(10)  # (train.heldout_points)
+    train_workers: int = volatile(2)  # training's DataLoader processes (train.workers)
     videos: str = volatile("none")  # evaluation's videos= (g2p/video.py): which episodes get an MP4
 
 

@@ -10,5 +10,6 @@ eval_batch: 8  # the 8 val_unseen episodes of an evaluation in lock-step, their 
 models: [tiny]
 heldout_samples: 8  # a curve of 3 points (steps 0, 4, 8): it runs, it says nothing
 heldout_points: 2
+train_workers: 0  # 8 steps: forked loader processes cost more (~1.5 s) than they feed, and take the other slot's core
 pipeline_check: true  # the report says so above every artefact: these numbers are not findings
 videos: "1"  # one episode video per evaluation (g2p/video.py)
