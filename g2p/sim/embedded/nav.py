@@ -94,7 +94,6 @@ class NavGrid:
         if not (inside and np.isfinite(f[cur])):
             raise ValueError(f"no path from {np.round(start, 2).tolist()} to {np.round(goal, 2).tolist()}")
         cells = [cur]
-        nz, nx = f.shape
         while f[cur] > 0:
             z, x = cur
             z0, x0 = max(z - 1, 0), max(x - 1, 0)

@@ -46,16 +46,15 @@ class EmbeddedSimulator:
     need poses, such as writing the ``_gt`` files. :meth:`at` opens a scene file with the
     process's shared parts; the constructor builds its own from a :class:`Scene`."""
 
-    def __init__(self, scene: Scene, config: SimConfig = SimConfig(), render: bool = True) -> None:
+    def __init__(self, scene: Scene, config: SimConfig = SimConfig(), render: bool = True,
+                 nav: NavGrid | None = None, renderer: Renderer | None = None) -> None:
         self.config, self.render = config, render
-        self._load(scene, NavGrid(scene, config.agent_radius), Renderer(scene, config.camera))
+        self._load(scene, nav or NavGrid(scene, config.agent_radius), renderer or Renderer(scene, config.camera))
 
     @classmethod
     def at(cls, path: str | Path, config: SimConfig = SimConfig()) -> "EmbeddedSimulator":
-        sim = cls.__new__(cls)
-        sim.config, sim.render = config, True
-        sim._load(*scene_parts(path, config))
-        return sim
+        scene, nav, renderer = scene_parts(path, config)
+        return cls(scene, config, nav=nav, renderer=renderer)
 
     def _load(self, scene: Scene, nav: NavGrid, renderer: Renderer) -> None:
         self.scene, self.nav, self.renderer = scene, nav, renderer
