@@ -152,7 +152,8 @@ class EpisodeResult:
 
 
 class _TimedSim:
-    """Forwards to the simulator and adds the time spent there to ``seconds``."""
+    """Forwards to the simulator and adds the time spent there to ``seconds``, and that of
+    rendering the observations it returns whenever they are read."""
 
     def __init__(self, sim: Simulator) -> None:
         self._sim, self.seconds = sim, 0.0
@@ -165,9 +166,10 @@ class _TimedSim:
         def timed(*args, **kwargs):
             t = time.perf_counter()
             try:
-                return target(*args, **kwargs)
+                out = target(*args, **kwargs)
             finally:
                 self.seconds += time.perf_counter() - t
+            return out.timed(self) if isinstance(out, Obs) else out
         return timed
 
 
@@ -246,7 +248,7 @@ def episode_steps(sim: Simulator, episode: Episode, policy: Policy,
         return res.steps >= cfg.max_steps
 
     def follow(coord: tuple[int, int]) -> bool:
-        region = Region(int(cfg.canvas.region(np.asarray(coord))))
+        region = cfg.canvas.region_of(coord)
         if region == Region.STOP:
             return execute(Action.STOP)
         if region != Region.RGB:
@@ -378,7 +380,7 @@ def _kind(decision: Decision, cfg: AgentConfig) -> str:
         return "failed"
     if cfg.paradigm in ACTION_PARADIGMS:
         return "action"
-    if decision.coord is not None and cfg.canvas.region(np.asarray(decision.coord)) == Region.RGB:
+    if decision.coord is not None and cfg.canvas.region_of(decision.coord) == Region.RGB:
         return "forward"
     return "directive"
 

@@ -21,8 +21,10 @@ bottom pad must stay under 3% of the canvas height for that: ``bottom_pad <= 7``
 """
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
+from functools import cached_property
 from enum import IntEnum
 
 import numpy as np
@@ -93,7 +95,7 @@ class Canvas:
         """Integer coordinates ``(..., 2)`` to the continuous canvas position of their cell centre."""
         return (_coords(uv) + 0.5) * self._size / 1000
 
-    @property
+    @cached_property
     def _size(self) -> np.ndarray:
         return np.array([self.width, self.height], dtype=np.float64)
 
@@ -106,7 +108,7 @@ class Canvas:
         lo, hi = self._rgb_cells
         return np.clip(uv, lo, hi)
 
-    @property
+    @cached_property
     def _rgb_cells(self) -> tuple[np.ndarray, np.ndarray]:
         """The first and last coordinates (X, Y) whose cell centres lie in the RGB image."""
         codes = np.arange(COORD_MAX + 1)
@@ -136,6 +138,19 @@ class Canvas:
         """Region of integer coordinates ``(..., 2)``: ``Region`` codes, same leading shape."""
         xy = np.floor(self.normalized_to_canvas(uv)).astype(np.int64)
         return self.region_of_pixel(xy[..., 1], xy[..., 0])
+
+    def region_of(self, coord) -> Region:
+        """:meth:`region` of one integer coordinate ``(X, Y)`` in plain arithmetic (the agent
+        asks it several times per decision, where numpy's per-call cost is most of the work)."""
+        u, v = coord
+        if int(u) != u or int(v) != v or not (0 <= u <= COORD_MAX and 0 <= v <= COORD_MAX):
+            raise ValueError(f"coordinates must be integers in 000-{COORD_MAX}, got {tuple(coord)!r}")
+        x, y = math.floor((int(u) + 0.5) * self.width / 1000), math.floor((int(v) + 0.5) * self.height / 1000)
+        if x < self.side_pad:
+            return Region.LEFT
+        if x >= self.side_pad + self.rgb_width:
+            return Region.RIGHT
+        return Region.STOP if y >= self.rgb_height else Region.RGB
 
     def region_map(self) -> np.ndarray:
         """``(height, width)`` int8 map of each canvas pixel's region."""

@@ -35,9 +35,9 @@ from g2p.controls import control_instructions
 from g2p.data.episodes import EpisodeSet
 from g2p.metrics import SUCCESS_DISTANCE_M
 from g2p.policies import build_policy, policy_class
-from g2p.records import episode_record, first_episodes, merge, open_split, shard_ids
+from g2p.records import episode_record, first_episodes, merge, open_split, shard_ids, write_record
 from g2p.sim import SceneSimulators, make_simulator
-from g2p.store import atomic_write, claim_folder, stale_temps
+from g2p.store import claim_folder, stale_temps
 
 
 # --- one episode -> one record ---------------------------------------------------------------
@@ -65,7 +65,7 @@ def _record(cfg: EvalConfig, episodes: EpisodeSet, e, sim, result, policy) -> di
     """Write an ended episode's record (as soon as it ends: a killed run loses no finished episode)."""
     rec = episode_record(result, e, episodes.reference(e.episode_id), sim, cfg.dtw)
     rec.update(getattr(policy, "episode_stats", dict)())  # what a policy counts per episode (remote requests, tokens)
-    atomic_write(Path(cfg.out) / "records" / f"{e.episode_id}.parquet", lambda p: pd.DataFrame([rec]).to_parquet(p, index=False))
+    write_record(Path(cfg.out) / "records" / f"{e.episode_id}.parquet", rec)
     return rec
 
 

@@ -126,7 +126,7 @@ class HeldOut:
     def _decision(self, d) -> tuple[int, tuple[float, float]]:
         """A parsed answer as (region code, coordinate; NaN where it names none)."""
         if d.coord is not None:
-            return int(self.dataset.cfg.canvas.region(np.array(d.coord))), (float(d.coord[0]), float(d.coord[1]))
+            return int(self.dataset.cfg.canvas.region_of(d.coord)), (float(d.coord[0]), float(d.coord[1]))
         if d.actions:
             region = ACTION_REGION[d.actions[0]]
             return int(region), tuple(float(c) for c in DIRECTIVE_COORDS.get(region, (np.nan, np.nan)))

@@ -44,7 +44,7 @@ POLICIES = Registry("policy")
 
 def render_pixel_answer(paradigm: str, round_: int, coord: tuple[int, int], canvas: Canvas) -> str:
     """A canvas coordinate as ``paradigm``'s answer (its region decides the action words)."""
-    return pixel_answer(paradigm, round_, Region(int(canvas.region(np.asarray(coord)))), coord)
+    return pixel_answer(paradigm, round_, canvas.region_of(coord), coord)
 
 
 def _seed(name: str, episode: Episode) -> int:
@@ -173,7 +173,7 @@ class NoisyOracle(_Base):
         if view.round == 2:  # the pixel of a Select_Pixel decision: noise only
             return render_pixel_answer(self.paradigm, 2, self._jitter(self.inner.coord(view)), self.canvas)
         coord = self.inner.coord(view)
-        region = Region(int(self.canvas.region(np.asarray(coord))))
+        region = self.canvas.region_of(coord)
         if region == Region.RGB:
             coord = self._jitter(coord)
         else:

@@ -56,8 +56,10 @@ def job_identity() -> dict:
 
 
 def environment() -> dict:
-    import torch
-
+    """Code, packages, machine and job of a stage. The device is the accelerator the stage's
+    torch sees; a stage that never imported torch (an oracle or baseline evaluation) ran on
+    the CPU, and importing torch just to say so would cost it ~4 s."""
+    torch = sys.modules.get("torch")
     versions = {}
     for name in PACKAGES:
         try:
@@ -65,7 +67,7 @@ def environment() -> dict:
         except metadata.PackageNotFoundError:
             continue
     commit = git_commit()
-    gpu = torch.cuda.is_available()
+    gpu = torch is not None and torch.cuda.is_available()
     return {"commit": commit.removesuffix("-dirty"), "dirty": commit.endswith("-dirty"), "python": sys.version.split()[0],
             "platform": platform.platform(), "packages": versions,
             "device": {"kind": torch.cuda.get_device_name(0) if gpu else "cpu",

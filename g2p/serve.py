@@ -188,7 +188,7 @@ def make_app(policy, cfg: ServeConfig):
                "actions": [ACTION_WORDS[a] for a in decision.actions], "coord": decision.coord, "region": None,
                "waypoint": None, "fallback": None}
         if decision.coord is not None:
-            region = Region(int(icfg.canvas.region(np.asarray(decision.coord))))
+            region = icfg.canvas.region_of(decision.coord)
             out["region"] = region.name
             if region == Region.RGB:
                 point, out["fallback"] = waypoint_from_pixel(decision.coord, obs, camera, icfg.canvas)

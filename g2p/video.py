@@ -30,7 +30,6 @@ import pandas as pd
 from PIL import Image, ImageDraw, ImageFont
 
 from g2p.agent import Trajectory, View
-from g2p.canvas import Region
 from g2p.history.overlay import trajectory_dots
 from g2p.metrics import SUCCESS_DISTANCE_M
 from g2p.model.inputs import InputConfig, chat
@@ -179,7 +178,7 @@ def _directive(decision, canvas) -> str:
     if not decision.ok:
         return f"unparsable ({decision.failure}): forward fallback"
     if decision.coord is not None:
-        return Region(int(canvas.region(np.asarray(decision.coord)))).name.replace("RGB", "FORWARD")
+        return canvas.region_of(decision.coord).name.replace("RGB", "FORWARD")
     return ", ".join(ACTION_WORDS[a] for a in decision.actions)
 
 

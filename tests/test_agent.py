@@ -95,6 +95,25 @@ def test_calls_fall_as_the_horizon_grows(unseen, episodes):
     assert calls[1] > calls[2] > calls[5] > calls[10] >= calls[None]
 
 
+def test_an_episode_renders_only_the_frames_its_policy_and_agent_read(unseen, episodes, monkeypatch):
+    """Frames are rendered on first read: the oracle reads one depth frame per decision, and the
+    render time is simulator time (sim_s), whoever reads the frame."""
+    from g2p.sim.embedded.render import Renderer
+
+    renders, render = [], Renderer.render
+
+    def counted(self, position, heading):
+        renders.append(1)
+        time.sleep(0.002)
+        return render(self, position, heading)
+
+    monkeypatch.setattr(Renderer, "render", counted)
+    e = episodes.episodes[0]
+    r = run_episode(_sim(unseen, e), e, make_policy("oracle_pixel", "pixel"), AgentConfig())
+    assert len(renders) == r.decisions < r.steps / 2  # one frame per decision (33 of 96 steps here), none between
+    assert r.sim_s > 0.002 * len(renders) and r.policy_s < r.sim_s
+
+
 def test_one_action_needs_one_call_per_low_level_action(unseen, episodes):
     for e in episodes.episodes[:4]:
         r = run_episode(_sim(unseen, e), e, make_policy("oracle_action", "one_action"), AgentConfig(paradigm="one_action"))

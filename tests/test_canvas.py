@@ -121,3 +121,16 @@ def test_every_rgb_point_decodes_to_the_rgb_region():
 def test_parser_accepts_only_ascii_digits(text):
     with pytest.raises(ValueError, match="XXX, YYY"):
         parse_coordinate(text)
+
+
+def test_the_scalar_region_of_one_coordinate_is_the_vectorised_one():
+    for canvas in (Canvas(), Canvas(rgb_width=224, rgb_height=224, side_pad=20, bottom_pad=5)):
+        u, v = np.meshgrid(np.arange(1000), np.arange(1000), indexing="ij")
+        every = canvas.region(np.stack([u, v], axis=-1))
+        rng = np.random.default_rng(0)
+        for x, y in [(0, 500), (999, 500), (500, 999), (500, 970)] + [tuple(c) for c in rng.integers(0, 1000, (4000, 2))]:
+            assert canvas.region_of((x, y)) == every[x, y]
+        with pytest.raises(ValueError, match="integers in 000-999"):
+            canvas.region_of((1000, 3))
+        with pytest.raises(ValueError, match="integers in 000-999"):
+            canvas.region_of((2.5, 3))

@@ -189,3 +189,123 @@ def test_followers_and_sliding_are_settings(r2r):
     assert np.allclose(np.cross(stuck - q, wall), 0, atol=1e-9)  # no sliding: only along the straight move
     with pytest.raises(ValueError, match="unknown follower 'greedy'"):
         SimConfig(follower="greedy")
+
+
+# --- the compiled navigation kernels against plain numpy references --------------------------
+def _reference_next_action(nav, pos, heading, goal, radius, step, turn_deg):
+    """The greedy follower of the module docstring in numpy (the code the kernel replaced)."""
+    from g2p.sim.embedded.nav import _RING, _RING_ANGLES, _SUBSTEPS
+
+    d = float(nav.geodesic_distance(pos[None], goal)[0])
+    if not np.isfinite(d):
+        return Action.STOP, "unreachable"
+    if d < radius:
+        return Action.STOP, "reached"
+    rel = goal[[0, 2]] - pos[[0, 2]]
+    if np.linalg.norm(rel) <= step:
+        best = np.arctan2(-rel[0], -rel[1])
+    else:
+        ring = pos + step * _RING
+        clear = nav.is_navigable(pos + _SUBSTEPS * (ring - pos)[None]).all(axis=0)
+        cost = np.where(clear, nav.geodesic_distance(ring, goal), np.inf)
+        if not np.isfinite(cost).any():
+            return Action.TURN_LEFT, "moving"
+        best = _RING_ANGLES[int(np.argmin(cost))]
+    err = (best - heading + np.pi) % (2 * np.pi) - np.pi
+    if abs(err) <= np.radians(turn_deg) / 2 + 1e-9:
+        return Action.MOVE_FORWARD, "moving"
+    return (Action.TURN_LEFT if err > 0 else Action.TURN_RIGHT), "moving"
+
+
+def _reference_move(nav, p, delta, slide, substeps=5):
+    def advance(d):
+        last = p
+        for k in range(1, substeps + 1):
+            q = p + d * (k / substeps)
+            if not nav.is_navigable(q):
+                break
+            last = q
+        return last
+
+    full = advance(delta)
+    if np.allclose(full, p + delta):
+        return full, False
+    if not slide:
+        return full, True
+    options = [full, advance(delta * np.array([1.0, 0, 0])), advance(delta * np.array([0, 0, 1.0]))]
+    return max(options, key=lambda q: float(np.dot(q - p, delta))), True
+
+
+def _random_floor_point(nav, rng, cells):
+    zs, xs = cells
+    i = rng.integers(len(zs))
+    return np.array([(xs[i] + rng.random()) * nav.cell, 0.0, (zs[i] + rng.random()) * nav.cell])
+
+
+def test_compiled_follower_answers_what_the_numpy_follower_does(sim):
+    nav, rng = sim.nav, np.random.default_rng(5)
+    cells = np.nonzero(nav.navigable)
+    reference = type(nav)(sim.scene, nav.agent_radius)  # its own field cache: whole-grid fields only
+    n = 0
+    for _ in range(12):
+        goal = _random_floor_point(nav, rng, cells)
+        for k in range(150):  # near the goal (inside its cell, within one step) and anywhere
+            pos = goal + rng.normal(0, 0.4, 3) * [1, 0, 1] if k % 3 == 0 else _random_floor_point(nav, rng, cells)
+            heading, radius = rng.uniform(-7, 7), rng.choice([0.25, 3.0])
+            got = nav.next_action(pos, heading, goal, radius, 0.25, 15.0)
+            assert (got.action, got.reason) == _reference_next_action(reference, pos, heading, goal, radius, 0.25, 15.0)
+            n += 1
+    assert n == 1800
+
+
+def test_a_field_cut_at_a_reach_holds_the_whole_fields_values_below_it(sim):
+    nav, rng = sim.nav, np.random.default_rng(6)
+    cells = np.nonzero(nav.navigable)
+    for reach in (0.7, 2.0, 4.5):
+        goal = _random_floor_point(nav, rng, cells)
+        nav._fields.clear()
+        cut = nav.field(goal, reach).copy()
+        whole = nav.field(goal)  # asks for more than is cached: marched again on the whole grid
+        assert np.isinf(cut[whole >= reach + nav.cell]).all()
+        assert np.array_equal(cut[whole < reach], whole[whole < reach]) and (whole < reach).sum() > 10
+        assert nav.field(goal, reach) is whole  # the whole field serves any reach
+
+
+def test_snapping_and_moving_match_their_numpy_definitions(sim):
+    nav, rng = sim.nav, np.random.default_rng(7)
+    cells = np.nonzero(nav.navigable)
+    zs, xs = np.nonzero(nav.navigable)
+    centres = np.stack([(xs + 0.5) * nav.cell, (zs + 0.5) * nav.cell], axis=1)
+    h, w = nav.navigable.shape
+    for k in range(3000):  # anywhere, off the grid too; every 4th on a cell edge or centre (ties)
+        q = np.array([rng.uniform(-2, w * nav.cell + 2), 0, rng.uniform(-2, h * nav.cell + 2)])
+        if k % 4 == 0:
+            q = np.round(q / nav.cell * 2) * nav.cell / 2
+        best = centres[int(np.argmin(((centres - q[[0, 2]]) ** 2).sum(axis=1)))]
+        assert np.array_equal(nav.snap_point(q), [best[0], 0.0, best[1]])
+    collided = 0
+    for k in range(3000):
+        p = _random_floor_point(nav, rng, cells)
+        a = rng.uniform(-7, 7)
+        delta = rng.choice([0.25, 1.0]) * np.array([-np.sin(a), 0.0, -np.cos(a)])
+        got, hit = nav.move(p, delta, slide=bool(k % 2))
+        want, want_hit = _reference_move(nav, p, delta, bool(k % 2))
+        assert np.array_equal(got, want) and hit == want_hit
+        collided += hit
+    assert 100 < collided < 2900  # both outcomes exercised
+
+
+def test_frames_are_rendered_when_first_read_at_the_pose_of_their_step(sim):
+    start = room_centre(sim)
+    eager = [sim.renderer.render(start, 0.3)]
+    obs = [sim.reset(start, 0.3)]
+    for a in (Action.MOVE_FORWARD, Action.TURN_LEFT, Action.MOVE_FORWARD):
+        obs.append(sim.step(a))
+        eager.append(sim.renderer.render(obs[-1].position, obs[-1].heading))
+    assert not any(o.rendered for o in obs)  # stepping renders nothing
+    for o, (rgb, depth) in zip(reversed(obs), reversed(eager)):  # read after the agent moved on
+        assert np.array_equal(o.depth, depth) and np.array_equal(o.rgb, rgb) and o.rendered
+    with pytest.raises(AttributeError, match="read-only"):
+        obs[0].heading = 1.0
+    blind = EmbeddedSimulator(sim.scene, render=False, nav=sim.nav, renderer=sim.renderer)
+    assert blind.reset(start, 0.3).rgb is None

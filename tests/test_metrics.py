@@ -141,3 +141,13 @@ def test_a_checkpoint_is_hashed_once_then_again_only_where_a_file_changed(tmp_pa
 
     monkeypatch.setattr(provenance, "atomic_write", read_only)  # a shared checkpoint folder one cannot write to
     assert provenance.checkpoint_identity(ckpt) == changed and len(hashed) == 7
+
+
+def test_a_stage_without_torch_records_the_cpu_without_importing_torch():
+    import subprocess
+    import sys
+
+    code = ("import sys; from g2p.provenance import environment; e = environment(); "
+            "print(e['device']['kind'], 'torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["cpu", "False"]

@@ -4,6 +4,8 @@ depend on which backend runs (App. C: 0.25 m forward, 15 deg turns, 256x256 RGB-
 """
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -36,13 +38,60 @@ class SimConfig:
             )
 
 
-@dataclass(frozen=True)
 class Obs:
-    rgb: np.ndarray | None  # (H, W, 3) uint8; None from a simulator built not to render
-    depth: np.ndarray | None  # (H, W) float32 metres (z-depth), 0 = no return
-    position: np.ndarray  # (3,) floor position
-    heading: float  # radians, 0 faces -z, left positive
-    collided: bool = False
+    """One observation. ``rgb (H, W, 3)`` uint8 and ``depth (H, W)`` float32 metres (z-depth,
+    0 = no return) are None from a simulator built not to render. A backend may hand them over
+    unrendered: ``frames`` is then a call that returns ``(rgb, depth)``, made the first time
+    either is read, so a step whose frames nobody looks at costs no render (an oracle's moves
+    between decisions). ``position (3,)`` floor position; ``heading`` radians, 0 faces -z, left
+    positive. Read-only."""
+
+    __slots__ = ("_rgb", "_depth", "_frames", "position", "heading", "collided")
+
+    def __init__(self, rgb: np.ndarray | None, depth: np.ndarray | None, position: np.ndarray, heading: float,
+                 collided: bool = False, frames: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None) -> None:
+        for name, value in (("_rgb", rgb), ("_depth", depth), ("_frames", frames), ("position", position),
+                            ("heading", heading), ("collided", collided)):
+            object.__setattr__(self, name, value)
+
+    def __setattr__(self, name, value):
+        raise AttributeError(f"Obs is read-only (tried to set {name!r})")
+
+    def _render(self) -> None:
+        if self._frames is not None:
+            rgb, depth = self._frames()
+            for name, value in (("_rgb", rgb), ("_depth", depth), ("_frames", None)):
+                object.__setattr__(self, name, value)
+
+    @property
+    def rgb(self) -> np.ndarray | None:
+        self._render()
+        return self._rgb
+
+    @property
+    def depth(self) -> np.ndarray | None:
+        self._render()
+        return self._depth
+
+    @property
+    def rendered(self) -> bool:
+        """Whether the frames exist yet (False until a lazy observation's frames are read)."""
+        return self._frames is None
+
+    def timed(self, clock) -> "Obs":
+        """This observation with its pending render timed into ``clock.seconds`` (the agent's
+        simulator clock: a render is simulator time whoever triggers it)."""
+        if self._frames is None:
+            return self
+        frames = self._frames
+
+        def render():
+            t = time.perf_counter()
+            try:
+                return frames()
+            finally:
+                clock.seconds += time.perf_counter() - t
+        return Obs(None, None, self.position, self.heading, self.collided, frames=render)
 
 
 @dataclass(frozen=True)

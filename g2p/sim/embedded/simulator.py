@@ -43,7 +43,8 @@ def scene_parts(path: str | Path, config: SimConfig) -> tuple[Scene, NavGrid, Re
 
 class EmbeddedSimulator:
     """``render=False`` skips the camera (Obs.rgb / depth are None): for rollouts that only
-    need poses, such as writing the ``_gt`` files. :meth:`at` opens a scene file with the
+    need poses, such as writing the ``_gt`` files. Otherwise an observation's frames are
+    rendered when first read (:class:`~g2p.sim.protocol.Obs`). :meth:`at` opens a scene file with the
     process's shared parts; the constructor builds its own from a :class:`Scene`."""
 
     def __init__(self, scene: Scene, config: SimConfig = SimConfig(), render: bool = True,
@@ -93,8 +94,11 @@ class EmbeddedSimulator:
         return self._observe(collided)
 
     def _observe(self, collided: bool) -> Obs:
-        rgb, depth = self.renderer.render(self._position, self._heading) if self.render else (None, None)
-        return Obs(rgb, depth, self._position.copy(), self._heading, collided)
+        """The observation at the current pose; its frames are rendered when first read."""
+        position, heading, renderer = self._position.copy(), self._heading, self.renderer
+        if not self.render:
+            return Obs(None, None, position, heading, collided)
+        return Obs(None, None, position, heading, collided, frames=lambda: renderer.render(position, heading))
 
     def agent_state(self) -> tuple[np.ndarray, float]:
         if self._position is None:
