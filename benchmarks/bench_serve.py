@@ -1,7 +1,7 @@
 """The served model on loopback (``python -m g2p.serve``'s app under uvicorn in a process of
 its own, as deployed, on 127.0.0.1; the real ``openai`` client here), the tiny model at random
 weights; every request carries a new current frame and the same three history frames, as an
-evaluation's do:
+evaluation's do (frames rendered along a walk through one scene, so they compress as real ones):
 
   serve_overhead_ms       per decision, a request through the server over the same sample
                           decided in-process (goal <= 5 ms)
@@ -25,6 +25,8 @@ N = 24  # decisions per measurement
 
 
 def _frames(n: int) -> list[np.ndarray]:
+    """``n`` different frames rendered along a walk through one scene (forward moves and turns
+    at random): what an evaluation's requests carry, compressible as rendered frames are."""
     import tempfile
     from pathlib import Path
 
@@ -33,14 +35,24 @@ def _frames(n: int) -> list[np.ndarray]:
     from g2p.labels import Action
     from g2p.sim import make_simulator
 
+    rng = np.random.default_rng(0)
     with tempfile.TemporaryDirectory() as tmp:
         root = build_dataset(DatasetSpec(train_scenes=1, episodes_per_scene=1, val_seen_episodes=1, unseen_scenes=1,
                                          unseen_episodes_per_scene=1), Path(tmp), progress=False)
         e = load_split(split_path(root, "train")).episodes[0]
         sim = make_simulator("embedded", e.scene_id, scenes_dir(root))
-        obs = [sim.reset(e.start_position, e.start_heading)]
-        obs += [sim.step(Action.TURN_LEFT) for _ in range(n - 1)]
-    return [o.rgb for o in obs]
+        frames = {sim.reset(e.start_position, e.start_heading).rgb.tobytes(): None}
+        out = [sim.reset(e.start_position, e.start_heading).rgb]
+        for _ in range(50 * n):
+            if len(out) == n:
+                break
+            rgb = sim.step(Action(int(rng.choice([1, 1, 2, 3])))).rgb
+            if rgb.tobytes() not in frames:
+                frames[rgb.tobytes()] = None
+                out.append(rgb)
+    if len(out) < n:
+        raise RuntimeError(f"the walk saw {len(out)} different frames, not {n}")
+    return out
 
 
 def _policy():
@@ -104,15 +116,13 @@ def run() -> dict[str, tuple[float, str]]:
     from openai import OpenAI
 
     from g2p.model.inputs import chat, encode_chat
-    from g2p.remote import messages
+    from g2p.remote import messages, post_completion
 
     torch.set_num_threads(1)
     policy = _policy()
     icfg = policy.input_cfg
-    frames = _frames(4)  # rendered by the embedded simulator: what an evaluation sends
-    rng = np.random.default_rng(0)
-    currents = [np.clip(frames[0].astype(np.int16) + rng.integers(-2, 3, frames[0].shape), 0, 255).astype(np.uint8)
-                for _ in range(12 * N + 8)]  # every request a new current frame; the history frames repeat
+    frames = _frames(4 + 12 * N + 8)  # rendered by the embedded simulator: what an evaluation sends
+    frames, currents = frames[:4], frames[4:]  # every request a new current frame; the history frames repeat
     taken = itertools.count()  # atomic under the GIL: the concurrent clients take frames from it too
 
     def fresh():
@@ -123,11 +133,10 @@ def run() -> dict[str, tuple[float, str]]:
     floor_server, floor_port = _start(constant=True)
     client = OpenAI(base_url=f"http://127.0.0.1:{port}/v1", api_key="EMPTY", max_retries=0)
 
-    def ask(c=None) -> str:  # what policy=openai does per call: the request built from the chat, then sent
+    def ask(c=None, client=client) -> str:  # what policy=openai does per call: the request built from the chat, then sent
         c = c or fresh()
-        msgs = messages(c.users, c.answers, c.images)
-        return client.chat.completions.create(model="g2p", messages=msgs, temperature=0.0, max_tokens=10) \
-            .choices[0].message.content
+        body = {"model": "g2p", "messages": messages(c.users, c.answers, c.images), "temperature": 0.0, "max_tokens": 10}
+        return post_completion(client, body).choices[0].message.content
 
     def in_process(c=None) -> str:  # what policy=vlm does per call: the chat encoded, then decided
         return policy.decide([encode_chat(policy.tok, icfg, c or fresh(), generate=True)], 1)[0]
@@ -135,10 +144,7 @@ def run() -> dict[str, tuple[float, str]]:
     floor_client = OpenAI(base_url=f"http://127.0.0.1:{floor_port}/v1", api_key="EMPTY", max_retries=0)
 
     def ask_floor() -> str:
-        c = fresh()
-        msgs = messages(c.users, c.answers, c.images)
-        return floor_client.chat.completions.create(model="g2p", messages=msgs, temperature=0.0, max_tokens=10) \
-            .choices[0].message.content
+        return ask(client=floor_client)
 
     try:
         ask_floor()

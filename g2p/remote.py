@@ -150,6 +150,17 @@ class ResponseCache:
             atomic_write(self.folder / key[:2] / f"{key}.json", lambda p: p.write_text(json.dumps(entry)))
 
 
+def post_completion(client, body: dict):
+    """POST ``body`` (plain JSON: the messages as :func:`messages` builds them) to the client's
+    ``/chat/completions``, parsed as a ``ChatCompletion``. The client's generic ``post`` (its
+    documented route for any endpoint, with the same errors) skips the typed re-walk that
+    ``chat.completions.create`` makes of every message part: 6-8 ms of a loopback request
+    with four images, more than the HTTP exchange itself."""
+    from openai.types.chat import ChatCompletion
+
+    return client.post("/chat/completions", cast_to=ChatCompletion, body=body)
+
+
 class OpenAIPolicy:
     """``policy=openai``: the paradigm's answer from a chat-completions endpoint."""
 
@@ -264,13 +275,12 @@ class OpenAIPolicy:
     def _ask(self, msgs: list[dict], decoding: dict) -> dict | None:
         import openai
 
-        extra = {"guided_regex": decoding["guided_regex"]} if "guided_regex" in decoding else None
+        body = {"model": self.model, "messages": msgs, **decoding}
         for attempt in range(self.retries + 1):
             t0 = time.perf_counter()
             try:
                 self.stats["requests"] += 1
-                resp = self.client.chat.completions.create(model=self.model, messages=msgs, temperature=0.0,
-                                                           max_tokens=decoding["max_tokens"], extra_body=extra)
+                resp = post_completion(self.client, body)
                 self.stats["latency_s"] += time.perf_counter() - t0
                 return self._entry(resp)
             except (openai.APIConnectionError, openai.APITimeoutError, openai.RateLimitError,
