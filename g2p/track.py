@@ -43,7 +43,8 @@ class Track:
         self.threshold = threshold
         self.positions = p
         self.headings = h
-        self.depths = np.asarray(depths)
+        self._depths = np.asarray(depths)  # a buffer with room to grow: append copies no frame
+        self._n = self._depths.shape[0]
         self.uv = v.uv
         self.visible = v.visible
         self.angle = _angles(v.cam)
@@ -62,7 +63,8 @@ class Track:
             raise ValueError(f"a track of {n} poses needs uv ({n}, {n}, 2) and visible ({n}, {n}); got {uv.shape} "
                              f"and {visible.shape}")
         track = cls.__new__(cls)
-        track.camera, track.threshold, track.positions, track.headings, track.depths = camera, threshold, p, h, None
+        track.camera, track.threshold, track.positions, track.headings = camera, threshold, p, h
+        track._depths, track._n = None, n
         track.uv, track.visible = uv, visible
         track.angle = _angles(world_to_camera(p, p, h, camera))
         track._memo = {}
@@ -70,6 +72,11 @@ class Track:
 
     def __len__(self) -> int:
         return self.positions.shape[0]
+
+    @property
+    def depths(self) -> np.ndarray | None:
+        """``(T, H, W)`` depth frames (None for a track rebuilt from stored views)."""
+        return None if self._depths is None else self._depths[: self._n]
 
     def memo(self, key, compute):
         """Derived per-track arrays (e.g. ViKeyMem's), computed once until the next ``append``."""
@@ -92,7 +99,7 @@ class Track:
 
     def append(self, position: np.ndarray, heading: float, depth: np.ndarray) -> None:
         """Add one step: its frame's view of every waypoint and every frame's view of it."""
-        if self.depths is None:
+        if self._depths is None:
             raise ValueError("this track was rebuilt from stored views (Track.from_views) and has no depth frames "
                              "to grow from; build it from poses and depths to append")
         p, h = validate_poses(np.asarray(position, dtype=np.float64)[None], np.array([heading], dtype=np.float64))
@@ -100,13 +107,19 @@ class Track:
         check_depth_values(d, "depth")
         positions = np.concatenate([self.positions, p])
         headings = np.concatenate([self.headings, h])
-        depths = np.concatenate([self.depths, d.astype(self.depths.dtype)])
+        old = self.depths
         row = reproject(self.camera, p, h, d, positions, self.threshold)  # new frame, all waypoints
-        col = reproject(self.camera, self.positions, self.headings, self.depths, p, self.threshold)  # old frames
+        col = reproject(self.camera, self.positions, self.headings, old, p, self.threshold)  # old frames
         self.uv = _grow(self.uv, col.uv[:, 0], row.uv[0])
         self.visible = _grow(self.visible, col.visible[:, 0], row.visible[0])
         self.angle = _grow(self.angle, _angles(col.cam)[:, 0], _angles(row.cam)[0])
-        self.positions, self.headings, self.depths = positions, headings, depths
+        if self._n == self._depths.shape[0]:  # full: double the room (a frame is 256 KB; T frames copied O(log T) times)
+            grown = np.empty((max(2 * self._n, 8),) + self._depths.shape[1:], dtype=self._depths.dtype)
+            grown[: self._n] = old
+            self._depths = grown
+        self._depths[self._n] = d[0]
+        self._n += 1
+        self.positions, self.headings = positions, headings
         self._memo.clear()
 
 

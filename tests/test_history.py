@@ -118,6 +118,9 @@ def test_track_append_matches_batch(l_track, camera):
     np.testing.assert_allclose(batch.angle, egocentric_angles(batch.positions, batch.positions, batch.headings), atol=1e-12)
     vm = build_history("vikeymem", lookahead="executed")
     assert vm.keyframes(grown, n - 1).tolist() == vm.keyframes(batch, n - 1).tolist()
+    # the frames live in a buffer with room to grow (no copy of every frame per step), seen as exactly the n frames
+    assert np.array_equal(grown.depths, l_track.depths[:n]) and grown.depths.base is not None
+    assert grown._depths.shape[0] >= n and not np.shares_memory(grown.depths, l_track.depths)
 
 
 def test_draw_dots_disc_and_mask():
