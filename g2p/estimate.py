@@ -36,7 +36,7 @@ class Rates:
     # tiny: 3.4 measured with torch's single-tensor AdamW, x1.22 for the fused one (bench_train fused_adamw_speedup)
     train_samples_per_s: dict[str, float] = field(default_factory=lambda: {"tiny": 4.1})
     heldout_sample_s: float = 0.05  # one greedy held-out answer (128 in 6.3 s)
-    sim_action_s: float = 0.004  # one low-level action with its RGB-D render
+    sim_action_s: float = 0.003  # one low-level action: its RGB-D render, the history track, the harness (2.8 ms: 604 steps of policy=vlm)
     call_s: dict[str, float] = field(default_factory=lambda: {"vlm": 0.12, "openai": 0.2})  # other policies: ~0
     batched_call_share: float = 0.52  # a call's time in a batch of 8 over alone (bench_eval: 1.93x at batch=8)
     fallback_samples_per_s: float = 1.0  # a preset never measured (cluster models on a laptop: unknown)
