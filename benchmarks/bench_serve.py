@@ -4,7 +4,7 @@ weights; every request carries a new current frame and the same three history fr
 evaluation's do (frames rendered along a walk through one scene, so they compress as real ones):
 
   serve_overhead_ms       per decision, a request through the server over the same sample
-                          decided in-process (goal <= 5 ms)
+                          decided in-process, the two back to back (median of 48 pairs; goal <= 5 ms)
   serve_batched_speedup   decisions/s with 8 concurrent clients over 1 (dynamic batching;
                           goal >= 3x on the tiny model)
   serve_http_floor_ms     the same request (messages built, sent, answer parsed) to an endpoint
@@ -153,14 +153,16 @@ def run() -> dict[str, tuple[float, str]]:
             ask_floor()
         floor = (time.perf_counter() - t0) / N
         assert ask(c) == in_process(c)  # warm both paths; the same answer
-        t0 = time.perf_counter()
-        for _ in range(N):
-            in_process()
-        local = (time.perf_counter() - t0) / N
-        t0 = time.perf_counter()
-        for _ in range(N):
-            ask()
-        served = (time.perf_counter() - t0) / N
+        pairs = []  # the same new sample decided in-process and served, back to back: the machine's drift hits both
+        for _ in range(2 * N):
+            c = fresh()
+            t0 = time.perf_counter()
+            in_process(c)
+            t1 = time.perf_counter()
+            ask(c)
+            pairs.append((t1 - t0, time.perf_counter() - t1))
+        local, served = (float(np.median([p[k] for p in pairs])) for k in (0, 1))
+        overhead = float(np.median([b - a for a, b in pairs]))
         phases = httpx.get(f"http://127.0.0.1:{port}/metrics", timeout=10).json()["mean_ms"]
         with ThreadPoolExecutor(8) as pool:
             t0 = time.perf_counter()
@@ -172,5 +174,5 @@ def run() -> dict[str, tuple[float, str]]:
             proc.join(10)
     print("# server-side mean ms per request: " + ", ".join(f"{k} {v:.1f}" for k, v in phases.items()) +
           f"; in-process decision {1000 * local:.1f}, served {1000 * served:.1f}")
-    return {"serve_overhead_ms": (1000 * (served - local), "ms/decision"), "serve_http_floor_ms": (1000 * floor, "ms"),
+    return {"serve_overhead_ms": (1000 * overhead, "ms/decision"), "serve_http_floor_ms": (1000 * floor, "ms"),
             "serve_batched_speedup": (concurrent * served, "x")}

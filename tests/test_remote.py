@@ -310,3 +310,27 @@ def test_images_are_encoded_and_decoded_once_per_content_within_a_byte_budget():
         memo(key, lambda k=key: calls.append(k) or k * 4)
     assert calls == [b"a", b"b", b"c"] and list(memo.items) == [b"a", b"c"] and memo.bytes == 8
     assert (memo.hits, memo.misses) == (1, 3)
+
+
+def test_the_suites_own_pngs_are_read_directly_and_any_other_png_through_pil(monkeypatch):
+    import base64
+    import io
+
+    from PIL import Image
+
+    import g2p.remote as remote
+
+    rng = np.random.default_rng(1)
+    img = rng.integers(0, 255, (26, 32, 3), dtype=np.uint8)
+    pil_reads = []
+    real_open = Image.open
+    monkeypatch.setattr(remote.Image, "open", lambda f: pil_reads.append(1) or real_open(f))
+    ours = remote.image_from_data_url(remote.png_data_url(img))  # unfiltered rows: one inflate, no PIL
+    assert np.array_equal(ours, img) and pil_reads == []
+    for mode, array in (("RGB", img[::-1].copy()), ("L", img[..., 0].copy()), ("RGBA", np.dstack([img, img[..., :1]]))):
+        buf = io.BytesIO()
+        Image.fromarray(array, mode).save(buf, format="PNG", optimize=True)  # PIL filters its rows
+        got = remote.image_from_data_url("data:image/png;base64," + base64.b64encode(buf.getvalue()).decode())
+        want = np.asarray(real_open(io.BytesIO(buf.getvalue())).convert("RGB"))
+        assert np.array_equal(got, want) and got.shape == (26, 32, 3)
+    assert len(pil_reads) == 3
