@@ -307,5 +307,11 @@ def test_frames_are_rendered_when_first_read_at_the_pose_of_their_step(sim):
         assert np.array_equal(o.depth, depth) and np.array_equal(o.rgb, rgb) and o.rendered
     with pytest.raises(AttributeError, match="read-only"):
         obs[0].heading = 1.0
+    import copy
+    import pickle
+
+    pending = sim.step(Action.TURN_LEFT)
+    for twin in (pickle.loads(pickle.dumps(pending)), copy.deepcopy(pending)):  # the frames travel rendered
+        assert twin.rendered and np.array_equal(twin.rgb, pending.rgb) and twin.heading == pending.heading
     blind = EmbeddedSimulator(sim.scene, render=False, nav=sim.nav, renderer=sim.renderer)
     assert blind.reset(start, 0.3).rgb is None

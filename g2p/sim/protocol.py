@@ -57,6 +57,12 @@ class Obs:
     def __setattr__(self, name, value):
         raise AttributeError(f"Obs is read-only (tried to set {name!r})")
 
+    def __getstate__(self) -> tuple:  # pickle and copy the frames, rendered (a pending render is a closure)
+        return self.rgb, self.depth, self.position, self.heading, self.collided
+
+    def __setstate__(self, state: tuple) -> None:
+        Obs.__init__(self, *state)
+
     def _render(self) -> None:
         if self._frames is not None:
             rgb, depth = self._frames()
