@@ -41,14 +41,14 @@ def _frames(n: int) -> list[np.ndarray]:
                                          unseen_episodes_per_scene=1), Path(tmp), progress=False)
         e = load_split(split_path(root, "train")).episodes[0]
         sim = make_simulator("embedded", e.scene_id, scenes_dir(root))
-        frames = {sim.reset(e.start_position, e.start_heading).rgb.tobytes(): None}
         out = [sim.reset(e.start_position, e.start_heading).rgb]
+        seen = {out[0].tobytes()}
         for _ in range(50 * n):
             if len(out) == n:
                 break
             rgb = sim.step(Action(int(rng.choice([1, 1, 2, 3])))).rgb
-            if rgb.tobytes() not in frames:
-                frames[rgb.tobytes()] = None
+            if rgb.tobytes() not in seen:
+                seen.add(rgb.tobytes())
                 out.append(rgb)
     if len(out) < n:
         raise RuntimeError(f"the walk saw {len(out)} different frames, not {n}")

@@ -84,7 +84,8 @@ class Trajectory:
     def __init__(self, camera: Camera, obs: Obs, keep_frames: bool) -> None:
         self.camera, self.keep_frames = camera, keep_frames
         self.positions, self.headings = [obs.position], [obs.heading]
-        self.rgb, self.depth = ([obs.rgb], [obs.depth]) if keep_frames else ([], [])
+        self.rgb = [obs.rgb] if keep_frames else []
+        self._depths = [obs.depth] if keep_frames else []  # the steps' depth frames not yet in the track
         self._track: Track | None = None
 
     def add(self, obs: Obs) -> None:
@@ -92,16 +93,18 @@ class Trajectory:
         self.headings.append(obs.heading)
         if self.keep_frames:
             self.rgb.append(obs.rgb)
-            self.depth.append(obs.depth)
+            self._depths.append(obs.depth)
 
     def track(self) -> Track:
-        """The executed trajectory as a :class:`Track`, grown incrementally."""
+        """The executed trajectory as a :class:`Track`, grown incrementally (it keeps the depth frames)."""
         if not self.keep_frames:
             raise RuntimeError("this trajectory keeps no frames; the policy must declare needs_frames = True")
         if self._track is None:
-            self._track = Track(self.camera, np.stack(self.positions), np.asarray(self.headings), np.stack(self.depth))
-        for i in range(len(self._track), len(self.positions)):
-            self._track.append(self.positions[i], self.headings[i], self.depth[i])
+            self._track = Track(self.camera, np.stack(self.positions), np.asarray(self.headings), np.stack(self._depths))
+        else:
+            for i, depth in enumerate(self._depths, start=len(self._track)):
+                self._track.append(self.positions[i], self.headings[i], depth)
+        self._depths = []
         return self._track
 
 

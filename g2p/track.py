@@ -43,8 +43,7 @@ class Track:
         self.threshold = threshold
         self.positions = p
         self.headings = h
-        self._depths = np.asarray(depths)  # a buffer with room to grow: append copies no frame
-        self._n = self._depths.shape[0]
+        self._depths = np.asarray(depths)  # a buffer with room to grow (its first len(self) frames): append copies no frame
         self.uv = v.uv
         self.visible = v.visible
         self.angle = _angles(v.cam)
@@ -64,7 +63,7 @@ class Track:
                              f"and {visible.shape}")
         track = cls.__new__(cls)
         track.camera, track.threshold, track.positions, track.headings = camera, threshold, p, h
-        track._depths, track._n = None, n
+        track._depths = None
         track.uv, track.visible = uv, visible
         track.angle = _angles(world_to_camera(p, p, h, camera))
         track._memo = {}
@@ -76,7 +75,7 @@ class Track:
     @property
     def depths(self) -> np.ndarray | None:
         """``(T, H, W)`` depth frames (None for a track rebuilt from stored views)."""
-        return None if self._depths is None else self._depths[: self._n]
+        return None if self._depths is None else self._depths[: len(self)]
 
     def memo(self, key, compute):
         """Derived per-track arrays (e.g. ViKeyMem's), computed once until the next ``append``."""
@@ -113,12 +112,12 @@ class Track:
         self.uv = _grow(self.uv, col.uv[:, 0], row.uv[0])
         self.visible = _grow(self.visible, col.visible[:, 0], row.visible[0])
         self.angle = _grow(self.angle, _angles(col.cam)[:, 0], _angles(row.cam)[0])
-        if self._n == self._depths.shape[0]:  # full: double the room (a frame is 256 KB; T frames copied O(log T) times)
-            grown = np.empty((max(2 * self._n, 8),) + self._depths.shape[1:], dtype=self._depths.dtype)
-            grown[: self._n] = old
+        n = len(self)
+        if n == self._depths.shape[0]:  # full: double the room (a frame is 256 KB; T frames copied O(log T) times)
+            grown = np.empty((max(2 * n, 8),) + self._depths.shape[1:], dtype=self._depths.dtype)
+            grown[:n] = old
             self._depths = grown
-        self._depths[self._n] = d[0]
-        self._n += 1
+        self._depths[n] = d[0]
         self.positions, self.headings = positions, headings
         self._memo.clear()
 

@@ -206,7 +206,7 @@ def _reference_next_action(nav, pos, heading, goal, radius, step, turn_deg):
         best = np.arctan2(-rel[0], -rel[1])
     else:
         ring = pos + step * _RING
-        clear = nav.is_navigable(pos + _SUBSTEPS * (ring - pos)[None]).all(axis=0)
+        clear = nav.is_navigable(pos + _SUBSTEPS[:, None, None] * (ring - pos)[None]).all(axis=0)
         cost = np.where(clear, nav.geodesic_distance(ring, goal), np.inf)
         if not np.isfinite(cost).any():
             return Action.TURN_LEFT, "moving"

@@ -138,7 +138,7 @@ class NavGrid:
         for r in (reach, np.inf):
             action, reason = _follow(self.field(g, r), r, self.navigable, self.cell, pos, float(heading), g,
                                      float(radius), float(forward_step), float(np.radians(turn_deg)), _RING,
-                                     _RING_ANGLES, _SUBSTEPS.ravel())
+                                     _RING_ANGLES, _SUBSTEPS)
             if reason != _BEYOND:
                 return FollowerStep(Action(action), _REASONS[reason])
         raise AssertionError("the whole grid's field is never beyond reach")
@@ -146,7 +146,7 @@ class NavGrid:
 
 _RING_ANGLES = np.radians(np.arange(0, 360, 5.0))  # candidate headings of the follower
 _RING = np.stack([-np.sin(_RING_ANGLES), np.zeros_like(_RING_ANGLES), -np.cos(_RING_ANGLES)], axis=1)
-_SUBSTEPS = np.linspace(0.2, 1.0, 5)[:, None, None]
+_SUBSTEPS = np.linspace(0.2, 1.0, 5)  # fractions of a forward step checked for a clear move
 _REASONS = ("moving", "reached", "unreachable")
 _BEYOND = 3  # _follow's answer when it needs field values past the field's reach
 FOLLOW_REACH = 1.2  # the follower's field reaches this many times the straight-line distance (+ 0.5 m)
