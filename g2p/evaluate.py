@@ -117,7 +117,10 @@ def evaluate(cfg: EvalConfig) -> dict:
     success = [float(d["success"].iloc[0]) for d in done]
     spl = [float(d["spl"].iloc[0]) for d in done]
 
+    fresh: dict[str, dict] = {}  # this run's records, as written: the merge need not read them back
+
     def tick(rec: dict) -> None:
+        fresh[rec["episode_id"]] = rec
         success.append(rec["success"]), spl.append(rec["spl"])
         bar.update(1)
         bar.set_postfix(SR=f"{np.mean(success):.3f}", SPL=f"{np.mean(spl):.3f}")
@@ -126,7 +129,10 @@ def evaluate(cfg: EvalConfig) -> dict:
         for rec in _run_batched(cfg, episodes, by_scene):
             tick(rec)
     elif cfg.workers > 1 and policy.parallel and len(by_scene) > 1:
-        chunk = max(1, len(by_scene) // (cfg.workers * 8))
+        # small chunks: the last one leaves the other workers idle (62 episodes, ~7 s, at 8 a worker);
+        # a worker keeps its last scenes loaded (g2p.sim.embedded.simulator.SHARED_SCENES), so a
+        # scene split over chunks is still loaded about once per worker
+        chunk = max(1, len(by_scene) // (cfg.workers * 32))
         with ProcessPoolExecutor(cfg.workers, mp_context=get_context("fork"), initializer=_worker_init,
                                  initargs=(cfg, episodes)) as pool:
             for rec in pool.map(_run_one, by_scene, chunksize=chunk):
@@ -139,7 +145,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         finally:
             _STATE["sims"].close()
     bar.close()
-    summary = merge(out, episodes, published, cfg.split)
+    summary = merge(out, episodes, published, cfg.split, fresh)
     if summary["complete"]:
         finish(cfg, split_file, episodes)
     return summary

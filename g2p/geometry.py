@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 VISIBILITY_THRESHOLD_M = 0.6
@@ -235,18 +236,69 @@ def visibility(
 def reproject(
     camera: Camera, positions: np.ndarray, headings: np.ndarray, depths: np.ndarray, points: np.ndarray, threshold: float
 ) -> Visibility:
-    """:func:`visibility` on depth maps the caller has already validated."""
-    cam = world_to_camera(points, positions, headings, camera)
-    uv = project(cam, camera)
-    inside = in_image(uv, camera)
-    rows, cols = pixel_index(uv, camera)
-    frame = np.arange(positions.shape[0])[:, None]
-    z = depths[frame, rows, cols].astype(np.float64)
-    check_depth_values(z)
-    reproj = back_project(uv, np.where(inside, z, 0.0), camera)
-    err = np.linalg.norm(reproj - cam, axis=-1)
-    visible = inside & (z > 0) & (err < threshold)
+    """:func:`visibility` on depth maps the caller has already validated.
+
+    One compiled pass (:func:`_reproject`) over every (pose, point) pair: the numpy definition
+    (:func:`world_to_camera`, :func:`project`, :func:`in_image`, :func:`pixel_index`, the
+    depth read, :func:`back_project` and the distance) operation for operation, without the ~15
+    temporary arrays it makes (a single pose's test, the oracle's per decision, took ~1 ms).
+    The headings' cosines and sines come from numpy, so every value equals the definition's.
+    """
+    p, h = np.asarray(positions, dtype=np.float64), np.asarray(headings, dtype=np.float64)
+    w = _points(points, "points")
+    if w.ndim == 2:
+        w = w[None]
+    if w.ndim != 3 or w.shape[0] not in (1, p.shape[0]):
+        raise ValueError(f"points must have shape (N, 3) or (T={p.shape[0]}, N, 3), got {np.shape(points)}")
+    t, n = p.shape[0], w.shape[1]
+    cam, uv = np.empty((t, n, 3)), np.empty((t, n, 2))
+    inside, visible = np.empty((t, n), dtype=bool), np.empty((t, n), dtype=bool)
+    bad = _reproject(camera.fx, camera.fy, camera.cx, camera.cy, camera.width, camera.height, camera.sensor_height,
+                     p, np.cos(h), np.sin(h), depths, np.ascontiguousarray(w), float(threshold), cam, uv, inside, visible)
+    if bad:  # the definition's message, from the depth values the test read
+        frame = np.arange(t)[:, None]
+        rows, cols = pixel_index(uv, camera)
+        check_depth_values(depths[frame, rows, cols].astype(np.float64))
     return Visibility(cam=cam, uv=uv, in_image=inside, visible=visible)
+
+
+@numba.njit(cache=True, nogil=True)
+def _reproject(fx, fy, cx, cy, width, height, sensor_height, positions, cos_h, sin_h, depths, points, threshold,
+               cam, uv, inside, visible):  # pragma: no cover - compiled; checked against numpy in test_geometry
+    """Fill ``cam``, ``uv``, ``inside`` and ``visible`` ``(T, N, ...)``; True when a depth value
+    read is NaN, inf or negative (the caller raises :func:`check_depth_values`' error)."""
+    bad = False
+    shared = points.shape[0] == 1
+    for k in range(positions.shape[0]):
+        ox, oy, oz = positions[k, 0], positions[k, 1] + sensor_height, positions[k, 2]
+        c, s = cos_h[k], sin_h[k]
+        for j in range(points.shape[1]):
+            q = 0 if shared else k
+            rx, ry, rz = points[q, j, 0] - ox, points[q, j, 1] - oy, points[q, j, 2] - oz
+            x = c * rx - s * rz
+            y = -ry
+            z = -s * rx - c * rz
+            cam[k, j, 0], cam[k, j, 1], cam[k, j, 2] = x, y, z
+            if z > 1e-9:
+                u, v = fx * x / z + cx, fy * y / z + cy
+            else:
+                u, v = np.nan, np.nan
+            uv[k, j, 0], uv[k, j, 1] = u, v
+            ins = (u >= 0) and (u < width) and (v >= 0) and (v < height)
+            inside[k, j] = ins
+            col = 0 if np.isnan(u) else min(max(np.floor(u), 0.0), width - 1.0)
+            row = 0 if np.isnan(v) else min(max(np.floor(v), 0.0), height - 1.0)
+            d = np.float64(depths[k, int(row), int(col)])
+            if not np.isfinite(d) or d < 0:
+                bad = True
+            if ins and d > 0:
+                dx = (u - cx) / fx * d - x
+                dy = (v - cy) / fy * d - y
+                dz = d - z
+                visible[k, j] = np.sqrt(dx * dx + dy * dy + dz * dz) < threshold
+            else:
+                visible[k, j] = False
+    return bad
 
 
 def egocentric_angles(points: np.ndarray, positions: np.ndarray, headings: np.ndarray) -> np.ndarray:

@@ -96,14 +96,21 @@ def episode_record(res: EpisodeResult, e: Episode, reference: np.ndarray, sim, d
 def write_record(path: Path, rec: dict) -> None:
     """Write one episode's record atomically: one row, straight through pyarrow (pandas' frame
     and conversion took 12 ms of every record; this takes 4)."""
-    atomic_write(path, lambda p: pq.write_table(pa.Table.from_pylist([rec]), p))
+    atomic_write(path, lambda p: pq.write_table(_row(rec), p))
 
 
-def merge(out: Path, episodes: EpisodeSet, published: dict[str, int], split: str) -> dict:
+def _row(rec: dict) -> pa.Table:
+    """A record as the one-row table its file holds."""
+    return pa.Table.from_pylist([rec])
+
+
+def merge(out: Path, episodes: EpisodeSet, published: dict[str, int], split: str,
+          fresh: dict[str, dict] | None = None) -> dict:
     """Merge the per-episode records; write ``records.parquet`` and ``summary.json`` when complete:
     every episode of the split recorded, and the split itself whole (``published``:
     ``dataset.episodes``, the benchmark's counts, e.g. 1,839 R2R-CE val_unseen episodes; a
-    subset file is not whole; :func:`required_episodes`)."""
+    subset file is not whole; :func:`required_episodes`). ``fresh``: records this process has
+    just written (by episode id), taken as they are instead of read back (3.7 s of 1,000 files)."""
     expected = episodes.ids
     required, short = required_episodes(published, split, episodes)
     files = sorted((out / "records").glob("*.parquet"))
@@ -125,7 +132,9 @@ def merge(out: Path, episodes: EpisodeSet, published: dict[str, int], split: str
         atomic_write(out / "summary.json", lambda p: p.write_text(json.dumps(summary, indent=1)))
         return summary
     # pyarrow's reader, then one conversion: ~3x faster than a pandas frame per file (1,000 files: ~9 s -> ~3 s)
-    table = pa.concat_tables([pq.ParquetFile(f).read() for f in files], promote_options="permissive").to_pandas()
+    fresh = fresh or {}
+    rows = [_row(fresh[f.stem]) if f.stem in fresh else pq.ParquetFile(f).read() for f in files]
+    table = pa.concat_tables(rows, promote_options="permissive").to_pandas()
     table = table.sort_values("episode_id", ignore_index=True)
     atomic_write(out / "records.parquet", lambda p: table.to_parquet(p, index=False))
     summary.update(summarise(table))

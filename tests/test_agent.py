@@ -19,7 +19,7 @@ from g2p.config import DatasetConfig, EvalConfig, PolicyConfig
 from g2p.data.episodes import load_split, split_path
 from g2p.data.generate import DatasetSpec, build_dataset, scenes_dir
 from g2p.evaluate import evaluate
-from g2p.records import shard_ids
+from g2p.records import merge, shard_ids
 from g2p.geometry import Camera, project, world_to_camera
 from g2p.labels import Action
 from g2p.metrics import episode_metrics
@@ -96,21 +96,22 @@ def test_calls_fall_as_the_horizon_grows(unseen, episodes):
 
 
 def test_an_episode_renders_only_the_frames_its_policy_and_agent_read(unseen, episodes, monkeypatch):
-    """Frames are rendered on first read: the oracle reads one depth frame per decision, and the
-    render time is simulator time (sim_s), whoever reads the frame."""
+    """Frames are rendered on first read: the oracle reads one depth frame per decision (the
+    depth alone, no colour), and the render time is simulator time (sim_s), whoever reads the frame."""
     from g2p.sim.embedded.render import Renderer
 
-    renders, render = [], Renderer.render
+    renders, frames = [], Renderer._frames
 
-    def counted(self, position, heading):
-        renders.append(1)
+    def counted(self, position, heading, with_rgb):
+        renders.append(with_rgb)
         time.sleep(0.002)
-        return render(self, position, heading)
+        return frames(self, position, heading, with_rgb)
 
-    monkeypatch.setattr(Renderer, "render", counted)
+    monkeypatch.setattr(Renderer, "_frames", counted)
     e = episodes.episodes[0]
     r = run_episode(_sim(unseen, e), e, make_policy("oracle_pixel", "pixel"), AgentConfig())
     assert len(renders) == r.decisions < r.steps / 2  # one frame per decision (33 of 96 steps here), none between
+    assert not any(renders)  # depth only
     assert r.sim_s > 0.002 * len(renders) and r.policy_s < r.sim_s
 
 
@@ -218,6 +219,11 @@ def test_record_metrics_equal_the_recomputed_ones(unseen, episodes, tmp_path):
         assert (m.success, m.spl, m.ne, m.ndtw, m.oracle_success) == (row.success, row.spl, row["ne"], row.ndtw,
                                                                        row.oracle_success)
     assert summary["success"]["ci95"][0] <= summary["success"]["mean"] <= summary["success"]["ci95"][1]
+    # the run merged its records from memory; merged again from their files, the table is the same
+    (tmp_path / "records.parquet").unlink()
+    again = merge(tmp_path, episodes, {}, "val_unseen")
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "records.parquet"), table)
+    assert again["success"] == summary["success"]
 
 
 def test_shards_merge_and_reruns_skip(unseen, episodes, tmp_path):

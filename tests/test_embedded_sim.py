@@ -304,7 +304,11 @@ def test_frames_are_rendered_when_first_read_at_the_pose_of_their_step(sim):
         eager.append(sim.renderer.render(obs[-1].position, obs[-1].heading))
     assert not any(o.rendered for o in obs)  # stepping renders nothing
     for o, (rgb, depth) in zip(reversed(obs), reversed(eager)):  # read after the agent moved on
-        assert np.array_equal(o.depth, depth) and np.array_equal(o.rgb, rgb) and o.rendered
+        assert np.array_equal(o.depth, depth) and not o.rendered  # the depth alone so far
+        assert np.array_equal(o.rgb, rgb) and o.rendered and np.array_equal(o.depth, depth)
+    colour_first = sim.step(Action.TURN_RIGHT)
+    assert colour_first.rgb is not None and colour_first.rendered  # one render gave both
+    assert np.array_equal(colour_first.depth, sim.renderer.render_depth(colour_first.position, colour_first.heading))
     with pytest.raises(AttributeError, match="read-only"):
         obs[0].heading = 1.0
     import copy
@@ -315,3 +319,41 @@ def test_frames_are_rendered_when_first_read_at_the_pose_of_their_step(sim):
         assert twin.rendered and np.array_equal(twin.rgb, pending.rgb) and twin.heading == pending.heading
     blind = EmbeddedSimulator(sim.scene, render=False, nav=sim.nav, renderer=sim.renderer)
     assert blind.reset(start, 0.3).rgb is None
+
+
+def _reference_largest_component(mask):
+    """The largest 4-connected region by breadth-first search over a Python set (the first
+    found in row-major order on a tie)."""
+    seen, best = set(), set()
+    nz, nx = mask.shape
+    for start in zip(*np.nonzero(mask)):
+        if start in seen:
+            continue
+        part, frontier = {start}, [start]
+        while frontier:
+            z, x = frontier.pop()
+            for a, b in ((z + 1, x), (z - 1, x), (z, x + 1), (z, x - 1)):
+                if 0 <= a < nz and 0 <= b < nx and mask[a, b] and (a, b) not in part:
+                    part.add((a, b))
+                    frontier.append((a, b))
+        seen |= part
+        if len(part) > len(best):
+            best = part
+    out = np.zeros(mask.shape, bool)
+    for cell in best:
+        out[cell] = True
+    return out
+
+
+def test_the_navigable_grid_is_the_largest_four_connected_floor_region():
+    from g2p.sim.embedded.nav import _largest_component
+
+    rng = np.random.default_rng(8)
+    for density in (0.45, 0.55, 0.62, 0.75):  # around the square lattice's percolation threshold: many parts
+        mask = rng.random((40, 57)) < density
+        got = _largest_component(mask)
+        assert np.array_equal(got, _reference_largest_component(mask)) and got.sum() > 10
+    tie = np.zeros((5, 5), bool)
+    tie[0, :2] = tie[4, 3:] = tie[2, 2] = True  # two parts of 2 cells (diagonals do not connect)
+    assert np.array_equal(np.argwhere(_largest_component(tie)), [[0, 0], [0, 1]])
+    assert not _largest_component(np.zeros((3, 3), bool)).any()

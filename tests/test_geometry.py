@@ -6,7 +6,10 @@ from g2p.geometry import (
     back_project,
     camera_to_world,
     egocentric_angles,
+    in_image,
+    pixel_index,
     project,
+    reproject,
     visibility,
     world_to_camera,
 )
@@ -82,6 +85,52 @@ def test_missing_depth_is_not_visible(camera):
     pose, heading = ORIGIN, np.array([0.0])
     depth = np.zeros((1, 256, 256), np.float32)
     assert not visibility(camera, pose, heading, depth, np.array([[0.0, 0.0, -3.0]])).visible[0, 0]
+
+
+def _reference_reproject(camera, positions, headings, depths, points, threshold):
+    """The project-reproject test as its numpy definition (what the compiled kernel replaces)."""
+    cam = world_to_camera(points, positions, headings, camera)
+    uv = project(cam, camera)
+    inside = in_image(uv, camera)
+    rows, cols = pixel_index(uv, camera)
+    z = depths[np.arange(positions.shape[0])[:, None], rows, cols].astype(np.float64)
+    err = np.linalg.norm(back_project(uv, np.where(inside, z, 0.0), camera) - cam, axis=-1)
+    return cam, uv, inside, inside & (z > 0) & (err < threshold)
+
+
+def test_compiled_reproject_equals_its_numpy_definition(camera):
+    """Random rooms, poses and points (a third near the floor ahead, some behind the camera,
+    some on the image's edges, missing depth in patches), shared and per-pose points: every
+    value equal, not just close."""
+    rng = np.random.default_rng(7)
+    walls = np.array([[-4.0, -3.0, 4.0, -3.0], [2.5, 2.0, 2.5, -6.0], [-3.0, 1.0, -3.0, -6.0], [-1.0, -1.5, 0.5, -1.5]])
+    world = WallWorld(walls)
+    t = 12
+    positions = np.column_stack([rng.uniform(-2, 2, t), np.zeros(t), rng.uniform(-2, 1, t)])
+    headings = rng.uniform(-np.pi, np.pi, t)
+    depths = world.render_depth(camera, positions, headings).astype(np.float32)
+    depths[:, 100:140, 30:60] = 0.0  # no return
+    floor = np.column_stack([rng.uniform(-4, 4, 300), np.zeros(300), rng.uniform(-6, 2, 300)])
+    raised = floor + np.column_stack([np.zeros(300), rng.uniform(0, 2.5, 300), np.zeros(300)])
+    shared = np.concatenate([floor, raised, positions])
+    per_pose = shared[None].repeat(t, 0) + rng.normal(0, 0.05, (t, len(shared), 3))
+    for points in (shared, per_pose):
+        for threshold in (0.6, 0.2):
+            got = reproject(camera, positions, headings, depths, points, threshold)
+            want = _reference_reproject(camera, positions, headings, depths, points, threshold)
+            np.testing.assert_array_equal(got.cam, want[0])
+            np.testing.assert_array_equal(got.uv, want[1])
+            np.testing.assert_array_equal(got.in_image, want[2])
+            np.testing.assert_array_equal(got.visible, want[3])
+            assert 100 < want[3].sum() < want[2].sum() < want[2].size  # visible, hidden and outside all occur
+
+
+def test_negative_depth_read_raises(camera):
+    depth = np.ones((1, 256, 256), np.float32)
+    depth[0, 128, 128] = -1.0  # where a point 3 m straight ahead at eye height lands
+    with pytest.raises(ValueError, match="negative"):
+        visibility(camera, ORIGIN, np.array([0.0]), depth, np.array([[0.0, 1.25, -3.0]]))
+    assert not visibility(camera, ORIGIN, np.array([0.0]), depth, np.array([[0.0, 1.25, 3.0]])).visible[0, 0]  # behind: reads (0, 0)
 
 
 @pytest.mark.parametrize(

@@ -43,15 +43,17 @@ class Obs:
     0 = no return) are None from a simulator built not to render. A backend may hand them over
     unrendered: ``frames`` is then a call that returns ``(rgb, depth)``, made the first time
     either is read, so a step whose frames nobody looks at costs no render (an oracle's moves
-    between decisions). ``position (3,)`` floor position; ``heading`` radians, 0 faces -z, left
-    positive. Read-only."""
+    between decisions); ``depth_frame``, if given, returns the depth frame alone, made when the
+    depth is read before the colour (an oracle reads only depth: ~2/3 of a render). ``position
+    (3,)`` floor position; ``heading`` radians, 0 faces -z, left positive. Read-only."""
 
-    __slots__ = ("_rgb", "_depth", "_frames", "position", "heading", "collided")
+    __slots__ = ("_rgb", "_depth", "_frames", "_depth_frame", "position", "heading", "collided")
 
     def __init__(self, rgb: np.ndarray | None, depth: np.ndarray | None, position: np.ndarray, heading: float,
-                 collided: bool = False, frames: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None) -> None:
-        for name, value in (("_rgb", rgb), ("_depth", depth), ("_frames", frames), ("position", position),
-                            ("heading", heading), ("collided", collided)):
+                 collided: bool = False, frames: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None,
+                 depth_frame: Callable[[], np.ndarray] | None = None) -> None:
+        for name, value in (("_rgb", rgb), ("_depth", depth), ("_frames", frames), ("_depth_frame", depth_frame),
+                            ("position", position), ("heading", heading), ("collided", collided)):
             object.__setattr__(self, name, value)
 
     def __setattr__(self, name, value):
@@ -63,11 +65,14 @@ class Obs:
     def __setstate__(self, state: tuple) -> None:
         Obs.__init__(self, *state)
 
+    def _set(self, **values) -> None:
+        for name, value in values.items():
+            object.__setattr__(self, name, value)
+
     def _render(self) -> None:
         if self._frames is not None:
             rgb, depth = self._frames()
-            for name, value in (("_rgb", rgb), ("_depth", depth), ("_frames", None)):
-                object.__setattr__(self, name, value)
+            self._set(_rgb=rgb, _depth=depth if self._depth is None else self._depth, _frames=None, _depth_frame=None)
 
     @property
     def rgb(self) -> np.ndarray | None:
@@ -76,7 +81,10 @@ class Obs:
 
     @property
     def depth(self) -> np.ndarray | None:
-        self._render()
+        if self._depth is None and self._depth_frame is not None:
+            self._set(_depth=self._depth_frame(), _depth_frame=None)
+        if self._depth is None:
+            self._render()
         return self._depth
 
     @property
@@ -85,19 +93,24 @@ class Obs:
         return self._frames is None
 
     def timed(self, clock) -> "Obs":
-        """This observation with its pending render timed into ``clock.seconds`` (the agent's
+        """This observation with its pending renders timed into ``clock.seconds`` (the agent's
         simulator clock: a render is simulator time whoever triggers it)."""
         if self._frames is None:
             return self
-        frames = self._frames
 
-        def render():
-            t = time.perf_counter()
-            try:
-                return frames()
-            finally:
-                clock.seconds += time.perf_counter() - t
-        return Obs(None, None, self.position, self.heading, self.collided, frames=render)
+        def timing(call):
+            if call is None:
+                return None
+
+            def timed_call():
+                t = time.perf_counter()
+                try:
+                    return call()
+                finally:
+                    clock.seconds += time.perf_counter() - t
+            return timed_call
+        return Obs(None, self._depth, self.position, self.heading, self.collided, frames=timing(self._frames),
+                   depth_frame=timing(self._depth_frame))
 
 
 @dataclass(frozen=True)

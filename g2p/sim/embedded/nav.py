@@ -301,24 +301,35 @@ def _descend(f, z, x):
 
 
 def _largest_component(mask: np.ndarray) -> np.ndarray:
-    """The largest 4-connected region of ``mask`` (iterative flood fill)."""
-    labels = np.zeros(mask.shape, dtype=np.int32)
-    best, best_size, current = 0, 0, 0
+    """The largest 4-connected region of ``mask`` (the first in row-major order of its first
+    cell on a tie; none when ``mask`` is empty)."""
+    labels, best = _components(np.ascontiguousarray(mask, dtype=np.bool_))
+    return labels == best if best else np.zeros_like(mask, dtype=bool)
+
+
+@numba.njit(cache=True)
+def _components(mask):
+    """Flood fill: ``(labels, label of the largest component)``, labels numbered in row-major
+    order of each component's first cell, 0 off the mask (0.15 s a scene in Python)."""
     nz, nx = mask.shape
-    for start in zip(*np.nonzero(mask)):
-        if labels[start]:
+    labels = np.zeros((nz, nx), np.int32)
+    stack = np.empty(nz * nx, np.int64)
+    best, best_size, current = 0, 0, 0
+    for start in range(nz * nx):
+        if not mask.flat[start] or labels.flat[start]:
             continue
         current += 1
-        stack, size = [start], 0
-        labels[start] = current
-        while stack:
-            z, x = stack.pop()
+        labels.flat[start] = current
+        stack[0], top, size = start, 1, 0
+        while top:
+            top -= 1
+            z, x = divmod(stack[top], nx)
             size += 1
-            for dz, dx in ((1, 0), (-1, 0), (0, 1), (0, -1)):
-                a, b = z + dz, x + dx
+            for a, b in ((z + 1, x), (z - 1, x), (z, x + 1), (z, x - 1)):
                 if 0 <= a < nz and 0 <= b < nx and mask[a, b] and not labels[a, b]:
                     labels[a, b] = current
-                    stack.append((a, b))
+                    stack[top] = a * nx + b
+                    top += 1
         if size > best_size:
             best, best_size = current, size
-    return labels == best if best else np.zeros_like(mask)
+    return labels, best

@@ -44,7 +44,7 @@ def _tint(table, i, scale, offset, gray):
 
 @numba.njit(cache=True, fastmath=True)
 def _render(labels, room, cell, px, pz, eye, heading, width, height, fx, fy, cx, cy,
-            wall_rgb, floor_tex, mark_rgb, mark_h, wall_h, ceil_rgb, rgb, depth):
+            wall_rgb, floor_tex, mark_rgb, mark_h, wall_h, ceil_rgb, rgb, depth, with_rgb):
     nz, nx = labels.shape
     c, s = np.cos(heading), np.sin(heading)
     hit_in = np.empty(MAX_HITS)
@@ -115,16 +115,18 @@ def _render(labels, room, cell, px, pz, eye, heading, width, height, fx, fy, cx,
                 y_in = eye - sy * hit_in[k]
                 if 0.0 <= y_in <= hk:
                     depth[row, col] = hit_in[k]
-                    r0, g0, b0 = _tint(mark_rgb, hit_id[k], 0.8 if hit_side[k] == 0 else 0.65, 0.0, 0.0)
-                    _put(rgb, row, col, r0, g0, b0)
+                    if with_rgb:
+                        r0, g0, b0 = _tint(mark_rgb, hit_id[k], 0.8 if hit_side[k] == 0 else 0.65, 0.0, 0.0)
+                        _put(rgb, row, col, r0, g0, b0)
                     found = True
                     break
                 if y_in > hk and sy > 0:
                     t_top = (eye - hk) / sy
                     if hit_in[k] <= t_top <= hit_out[k]:
                         depth[row, col] = t_top
-                        r0, g0, b0 = _tint(mark_rgb, hit_id[k], 1.1, 10.0, 0.0)  # tops brighter
-                        _put(rgb, row, col, r0, g0, b0)
+                        if with_rgb:
+                            r0, g0, b0 = _tint(mark_rgb, hit_id[k], 1.1, 10.0, 0.0)  # tops brighter
+                            _put(rgb, row, col, r0, g0, b0)
                         found = True
                         break
             if found:
@@ -132,10 +134,13 @@ def _render(labels, room, cell, px, pz, eye, heading, width, height, fx, fy, cx,
             y_w = eye - sy * t_wall
             if t_wall < MAX_DEPTH and 0.0 <= y_w <= wall_h:
                 depth[row, col] = t_wall
-                _put(rgb, row, col, wr, wg, wb)
+                if with_rgb:
+                    _put(rgb, row, col, wr, wg, wb)
             elif sy > 0:
                 d = plane[row]
                 depth[row, col] = d
+                if not with_rgb:
+                    continue
                 jx = int(np.floor((px + d * dx) / cell))
                 jz = int(np.floor((pz + d * dz) / cell))
                 if 0 <= jz < nz and 0 <= jx < nx:
@@ -146,7 +151,8 @@ def _render(labels, room, cell, px, pz, eye, heading, width, height, fx, fy, cx,
                     _put(rgb, row, col, 100.0, 100.0, 100.0)
             else:
                 depth[row, col] = plane[row]  # the ceiling (0 on an exact horizon row)
-                _put(rgb, row, col, ceil_rgb[0], ceil_rgb[1], ceil_rgb[2])
+                if with_rgb:
+                    _put(rgb, row, col, ceil_rgb[0], ceil_rgb[1], ceil_rgb[2])
 
 
 @numba.njit(cache=True)
@@ -177,12 +183,20 @@ class Renderer:
         self._ceiling = np.array(CEILING_RGB, dtype=np.float32)
 
     def render(self, position: np.ndarray, heading: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(rgb, depth)`` at a pose."""
+        return self._frames(position, heading, True)
+
+    def render_depth(self, position: np.ndarray, heading: float) -> np.ndarray:
+        """The depth frame alone, equal to :meth:`render`'s (no colour work: ~half a render)."""
+        return self._frames(position, heading, False)[1]
+
+    def _frames(self, position: np.ndarray, heading: float, with_rgb: bool) -> tuple[np.ndarray, np.ndarray]:
         p, h = validate_poses(np.asarray(position, dtype=np.float64)[None], np.array([heading], dtype=np.float64))
         cam = self.camera
-        rgb = np.empty((cam.height, cam.width, 3), dtype=np.uint8)
+        rgb = np.empty((cam.height, cam.width, 3) if with_rgb else (0, 0, 3), dtype=np.uint8)
         depth = np.empty((cam.height, cam.width), dtype=np.float32)
         eye = p[0, 1] + cam.sensor_height
         _render(self.scene.labels, self.scene.room, self.scene.cell, p[0, 0], p[0, 2], eye, h[0],
                 cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy,
-                self._walls, self._floor, self._marks, self._heights, WALL_HEIGHT, self._ceiling, rgb, depth)
+                self._walls, self._floor, self._marks, self._heights, WALL_HEIGHT, self._ceiling, rgb, depth, with_rgb)
         return rgb, depth

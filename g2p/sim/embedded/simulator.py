@@ -98,7 +98,8 @@ class EmbeddedSimulator:
         position, heading, renderer = self._position.copy(), self._heading, self.renderer
         if not self.render:
             return Obs(None, None, position, heading, collided)
-        return Obs(None, None, position, heading, collided, frames=lambda: renderer.render(position, heading))
+        return Obs(None, None, position, heading, collided, frames=lambda: renderer.render(position, heading),
+                   depth_frame=lambda: renderer.render_depth(position, heading))
 
     def agent_state(self) -> tuple[np.ndarray, float]:
         if self._position is None:
