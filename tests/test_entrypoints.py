@@ -1,5 +1,6 @@
 """The thin entry points: make ablations never pretends, make bench keeps its contract."""
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -64,3 +65,36 @@ def test_bench_prints_name_value_unit_and_writes_json(tmp_path, monkeypatch, cap
         value, unit = rest.split(" ")
         assert float(value) == float(f"{figures[name]:.6g}") and float(value) > 0 and unit == "samples/s"
     assert bench_run.main(["bench_nope"]) == 2
+
+
+def _install_script():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("install", Path(__file__).parents[1] / "scripts" / "install.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_installer_hands_uv_the_package_sources_pip_would_use():
+    install = _install_script()
+    listing = "\n".join([
+        "global.cert='/etc/ssl/certs/ca.crt'",
+        "global.constraint='/etc/xdg/pip/constraints.txt'",
+        "global.extra-index-url='file:///opt/a/simple file:///opt/b/simple'",
+        "global.find-links='/opt/wheels'",
+        "user.index-url='https://mirror.example/simple'",
+        ":env:.find-links='/opt/env-wheels /opt/more'",  # the environment overrides the file
+        ":env:.default-timeout='180'",
+        "not a config line",
+    ])
+    config = install.parse_pip_config(listing)
+    assert config["find-links"] == ["/opt/env-wheels", "/opt/more"]
+    assert config["extra-index-url"] == ["file:///opt/a/simple", "file:///opt/b/simple"]
+    cmd, env = install.uv_command(config)
+    pairs = list(zip(cmd, cmd[1:]))
+    assert ("--index-url", "https://mirror.example/simple") in pairs and ("--constraint", "/etc/xdg/pip/constraints.txt") in pairs
+    assert [v for f, v in pairs if f == "--extra-index-url"] == ["file:///opt/a/simple", "file:///opt/b/simple"]
+    assert [v for f, v in pairs if f == "--find-links"] == ["/opt/env-wheels", "/opt/more"]
+    assert ("--index-strategy", "unsafe-best-match") in pairs and cmd[-2:] == ["-e", ".[dev]"]
+    assert "180" not in cmd and env["SSL_CERT_FILE"] in (os.environ.get("SSL_CERT_FILE"), "/etc/ssl/certs/ca.crt")
