@@ -158,6 +158,13 @@ def test_encoding_layout_and_labels(tok, tiny_input):
     assert "Output the 2D pixel coordinate" in tok.decode(two.input_ids)
     with pytest.raises(ValueError, match="2 answers for 1 user turns"):
         encode(tok, seq, "x", _rgb(), [], [], answers=("Left", "123,456"))
+    # history frames are kept by content (they repeat), the current canvas is not (it never does)
+    from g2p.model.inputs import _PREPROCESSED, preprocessed
+
+    before = len(_PREPROCESSED.items)
+    again = encode(tok, tiny_input, "walk ahead", _rgb(3), [_rgb(4)], [np.zeros((0, 2))], answers=("987, 050",))
+    assert len(_PREPROCESSED.items) == before + 1  # the history frame alone
+    np.testing.assert_array_equal(again.pixel_values[1], preprocessed(_rgb(4), 112)[0])
 
 
 # --- semantic embeddings ----------------------------------------------------------------------

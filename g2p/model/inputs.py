@@ -240,7 +240,9 @@ def encode_chat(tok, cfg: InputConfig, c: Chat, generate: bool = False) -> Encod
                          f"{c.images[0].shape[:2] if c.images else 'none'}")
     images, flags = [], []
     for i, (img, touched) in enumerate(zip(c.images, c.trajectory)):
-        x, placement = preprocessed(img, cfg.image_size)
+        # the current canvas is new at every decision (and in every corpus sample): kept by
+        # content it would cost a digest and push out history frames that do repeat
+        x, placement = preprocess(img, cfg.image_size) if i == 0 else preprocessed(img, cfg.image_size)
         f = np.zeros((g * g, 2), dtype=bool)
         if i == 0 and cfg.directive_embedding:
             f[:, DIRECTIVE] = directive_flags(cfg.canvas, g)

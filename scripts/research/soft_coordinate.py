@@ -1,0 +1,53 @@
+"""Does a checkpoint's digit distribution point at the pixel even where greedy decoding does not?
+(docs/cpu_instrument.md section 12)
+
+For the training run's held-out sample (val_seen, the curve's 128 rows), the teacher-forced
+soft coordinate (Eq. 1-2: the expectation of each digit under the model, the quantity L_num
+trains) against the labels of the forward samples, beside the best constant coordinate:
+
+    python scripts/research/soft_coordinate.py RUN_FOLDER [CHECKPOINT_SUBFOLDER]
+"""
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from g2p.canvas import Region
+import json
+
+from omegaconf import OmegaConf
+
+from g2p.config import TrainConfig
+from g2p.heldout import HeldOut, constant_baseline
+from g2p.model.dataset import CorpusDataset
+from g2p.model.inputs import collate
+from g2p.model.losses import coordinate_digits, soft_coordinate
+from g2p.model.tokenizer import digit_token_ids, load_tokenizer
+from g2p.model.vlm import Goal2PixelVLM
+
+torch.set_num_threads(1)
+run = Path(sys.argv[1])
+cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), json.loads((run / "train.json").read_text())["config"]))
+tok = load_tokenizer()
+icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=cfg.history.overlay,
+                              directive_embedding=cfg.embedding.directive, trajectory_embedding=cfg.embedding.trajectory)
+strategy = cfg.history.build(cfg.max_images)
+held = HeldOut.sample(cfg.heldout_corpus, cfg.train.heldout_samples, cfg.train.seed,
+                      lambda rows: CorpusDataset(cfg.heldout_corpus, tok, icfg, strategy, rows))
+base = constant_baseline(pd.read_parquet(Path(cfg.corpus) / "index.parquet", columns=["region", "u", "v", "action"]),
+                         held.table, cfg.paradigm.name)
+m = Goal2PixelVLM.from_pretrained(run / (sys.argv[2] if len(sys.argv) > 2 else "model")).eval()
+with torch.no_grad():
+    b = collate([held.dataset[i] for i in range(len(held.table))], tok.pad_token_id)
+    logits, targets, rows = m.answer_logits(b)
+    z, gt = coordinate_digits(logits, targets, rows, digit_token_ids(tok))
+    soft = soft_coordinate(z).numpy()
+fw = (held.table["region"] == Region.RGB).to_numpy()
+gt, soft = gt.numpy()[fw], soft[fw]
+print(f"{fw.sum()} forward samples of {len(fw)}")
+print(f"soft coordinate error {np.linalg.norm(soft - gt, axis=1).mean():.1f}; best constant {base['coord_err']:.1f} "
+      f"(at {np.round(base['coord'])}); spread of the soft coordinates (std u, v) {soft.std(0).round(1)}")
+print(f"correlation of soft and label: u {np.corrcoef(soft[:, 0], gt[:, 0])[0, 1]:.2f}, "
+      f"v {np.corrcoef(soft[:, 1], gt[:, 1])[0, 1]:.2f}")
