@@ -11,7 +11,11 @@ never val_unseen, the split results are reported on) against the best constant a
   action paradigms the first action, forward = move forward) agrees with the label's;
 * ``coord_err``: over samples whose label is a forward pixel, the distance in 000-999 units
   between the answered coordinate and the label (paradigms that answer pixels);
-* ``parse_fail``: answers that do not parse (0 under constrained decoding).
+* ``parse_fail``: answers that do not parse (0 under constrained decoding);
+* ``soft_coord_err``: the same distance for the *soft* coordinate (Eq. 1-2: each digit's
+  expectation under the model, teacher-forced on the label; the quantity ``L_num`` trains).
+  It shows a model that reads its inputs when greedy digit-by-digit decoding still lands on
+  one directive code (docs/cpu_instrument.md section 12).
 
 The constant baseline answers the training corpus' most frequent decision, with the
 per-axis median of its forward pixels: a model below it in ``coord_err`` (or above it in
@@ -30,6 +34,9 @@ import torch
 
 from g2p.canvas import DIRECTIVE_COORDS, Region
 from g2p.labels import Action
+from g2p.model.inputs import collate
+from g2p.model.losses import coordinate_digits, soft_coordinate
+from g2p.model.tokenizer import digit_token_ids
 from g2p.paradigms import PARADIGMS, SELECT_PIXEL, parse_output
 from g2p.policies import VLMPolicy
 
@@ -120,8 +127,22 @@ class HeldOut:
             gt = self.table.loc[fw, ["u", "v"]].to_numpy(dtype=float)
             ok = ~np.isnan(pred[:, 0])
             out["coord_err"] = float(np.linalg.norm(pred[ok] - gt[ok], axis=1).mean()) if ok.any() else float("nan")
+            out["soft_coord_err"] = self._soft_coord_err(model, tok, fw)
         out["answered"] = {r.name: int(np.sum(np.array(regions) == r)) for r in Region}
         return out
+
+    def _soft_coord_err(self, model, tok, forward: np.ndarray) -> float:
+        """Mean distance of the teacher-forced soft coordinate to the label over the samples
+        whose label is a forward pixel (NaN when there are none)."""
+        digits, errs = digit_token_ids(tok), []
+        for start in range(0, len(self.table), self.batch_size):
+            idx = list(range(start, min(start + self.batch_size, len(self.table))))
+            batch = collate([self.dataset[i] for i in idx], tok.pad_token_id)
+            logits, targets, rows = model.answer_logits({k: v.to(model.device) for k, v in batch.items()})
+            z, gt, which = coordinate_digits(logits, targets, rows, digits, with_rows=True)
+            keep = forward[np.asarray(idx)[which.cpu().numpy()]]
+            errs.extend(torch.linalg.norm(soft_coordinate(z) - gt, dim=-1).cpu().numpy()[keep].tolist())
+        return float(np.mean(errs)) if errs else float("nan")
 
     def _decision(self, d) -> tuple[int, tuple[float, float]]:
         """A parsed answer as (region code, coordinate; NaN where it names none)."""

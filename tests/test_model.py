@@ -414,6 +414,16 @@ def test_heldout_scores_the_greedy_answers_against_the_labels(corpus, tok):
     fw = (h.table["region"] == Region.RGB).to_numpy()
     want = np.linalg.norm(coords[fw] - h.table.loc[fw, ["u", "v"]].to_numpy(), axis=1).mean()
     assert out["coord_err"] == pytest.approx(want)
+    # the soft coordinate, one sample at a time: each answer digit's expectation under the model
+    m, digits, soft = load_model(ModelConfig()).eval(), digit_token_ids(tok), []
+    for i in np.flatnonzero(fw):
+        with torch.no_grad():
+            logits, targets, _ = m.answer_logits(collate([h.dataset[int(i)]], tok.pad_token_id))
+        at = [k for k, t in enumerate(targets.tolist()) if t in digits]
+        d = (logits[at][:, digits].softmax(-1) * torch.arange(10.0)).sum(-1).tolist()
+        uv = np.array([100 * d[0] + 10 * d[1] + d[2], 100 * d[3] + 10 * d[4] + d[5]])
+        soft.append(np.linalg.norm(uv - h.table.loc[i, ["u", "v"]].to_numpy(dtype=float)))
+    assert len(soft) == fw.sum() > 0 and out["soft_coord_err"] == pytest.approx(np.mean(soft), rel=1e-4)
 
 
 # --- training entry point ---------------------------------------------------------------------

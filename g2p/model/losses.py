@@ -48,9 +48,11 @@ def angular_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return 1 - torch.cos(direction(pred / COORD_SCALE) - direction(target / COORD_SCALE))
 
 
-def coordinate_digits(logits: torch.Tensor, targets: torch.Tensor, rows: torch.Tensor, digit_ids: list[int]):
+def coordinate_digits(logits: torch.Tensor, targets: torch.Tensor, rows: torch.Tensor, digit_ids: list[int],
+                      with_rows: bool = False):
     """From answer-position logits ``(M, V)``, their targets and sample rows, pick the samples
-    whose answer has exactly six digit tokens: ``(z (K, 6, 10), gt (K, 2) in 0-999)``."""
+    whose answer has exactly six digit tokens: ``(z (K, 6, 10), gt (K, 2) in 0-999)``, and
+    with ``with_rows`` their rows ``(K,)`` as well."""
     ids = torch.tensor(digit_ids, device=targets.device)
     lookup = torch.full((logits.shape[-1],), -1, device=targets.device)
     lookup[ids] = torch.arange(10, device=targets.device)
@@ -60,7 +62,7 @@ def coordinate_digits(logits: torch.Tensor, targets: torch.Tensor, rows: torch.T
     sel = is_digit & (counts[rows] == 6)
     z = logits[sel][:, ids].view(-1, 6, 10)
     gt = (value[sel].view(-1, 2, 3).float() * PLACE.to(targets.device)).sum(-1)
-    return z, gt
+    return (z, gt, rows[sel].view(-1, 6)[:, 0]) if with_rows else (z, gt)
 
 
 def goal2pixel_loss(logits: torch.Tensor, targets: torch.Tensor, rows: torch.Tensor, digit_ids: list[int],
