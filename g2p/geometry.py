@@ -83,6 +83,16 @@ def _points(arr: np.ndarray, name: str) -> np.ndarray:
     return a
 
 
+def _pose_points(points: np.ndarray, poses: int) -> np.ndarray:
+    """``points (N, 3)``, shared by every pose, or ``(T, N, 3)``, one set per pose: ``(1 or T, N, 3)``."""
+    w = _points(points, "points")
+    if w.ndim == 2:
+        w = w[None]
+    if w.ndim != 3 or w.shape[0] not in (1, poses):
+        raise ValueError(f"points must have shape (N, 3) or (T={poses}, N, 3), got {np.shape(points)}")
+    return w
+
+
 def validate_poses(positions: np.ndarray, headings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Check ``positions (T, 3)`` and ``headings (T,)``; return them as float64 arrays."""
     p = _points(positions, "positions")
@@ -131,11 +141,7 @@ def world_to_camera(points: np.ndarray, positions: np.ndarray, headings: np.ndar
     forward ``(-sin t, 0, -cos t)``.
     """
     p, h = validate_poses(positions, headings)
-    w = _points(points, "points")
-    if w.ndim == 2:
-        w = w[None]
-    if w.ndim != 3 or w.shape[0] not in (1, p.shape[0]):
-        raise ValueError(f"points must have shape (N, 3) or (T={p.shape[0]}, N, 3), got {np.shape(points)}")
+    w = _pose_points(points, p.shape[0])
     rel = w - (p + np.array([0.0, camera.sensor_height, 0.0]))[:, None, :]
     c, s = np.cos(h)[:, None], np.sin(h)[:, None]
     x = c * rel[..., 0] - s * rel[..., 2]
@@ -245,11 +251,7 @@ def reproject(
     The headings' cosines and sines come from numpy, so every value equals the definition's.
     """
     p, h = np.asarray(positions, dtype=np.float64), np.asarray(headings, dtype=np.float64)
-    w = _points(points, "points")
-    if w.ndim == 2:
-        w = w[None]
-    if w.ndim != 3 or w.shape[0] not in (1, p.shape[0]):
-        raise ValueError(f"points must have shape (N, 3) or (T={p.shape[0]}, N, 3), got {np.shape(points)}")
+    w = _pose_points(points, p.shape[0])
     t, n = p.shape[0], w.shape[1]
     cam, uv = np.empty((t, n, 3)), np.empty((t, n, 2))
     inside, visible = np.empty((t, n), dtype=bool), np.empty((t, n), dtype=bool)

@@ -41,8 +41,8 @@ def parse_pip_config(listing: str) -> dict[str, list[str]]:
         scope, _, name = key.rpartition(".")
         if not sep or scope not in PRECEDENCE:
             continue
-        rank, values = PRECEDENCE.index(scope), shlex.split(value)
-        values = [v for item in values for v in item.split()]
+        rank = PRECEDENCE.index(scope)
+        values = [v for quoted in shlex.split(value) for v in quoted.split()]  # pip quotes the whole value
         if name not in ranked or rank >= ranked[name][0]:
             ranked[name] = (rank, values)
     return {name: values for name, (_, values) in ranked.items()}
