@@ -12,11 +12,14 @@ from __future__ import annotations
 import argparse
 import html
 import json
+import os
 import shutil
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
+from multiprocessing import get_context
 from pathlib import Path
 
 import pandas as pd
@@ -254,25 +257,47 @@ def _num(x: float, digits: int = 3) -> str:
     return "-" if pd.isna(x) else f"{x:.{digits}f}"
 
 
-def artefacts(runs: Path, out: Path, mixed: bool = False, best_of_seeds: bool = False) -> tuple[list[str], list[str]]:
+def _render(m: dict, ctx: Context) -> tuple[str, str | None, dict]:
+    """One experiment's section: its HTML, the reason its table was refused (or ``None``) and
+    the records it loaded (for the Claims)."""
+    exp, scale, refused = m["exp"], m["scale"], None
+    if exp.report not in RENDERERS:
+        raise ValueError(f"experiment {exp.name}: unknown report {exp.report!r}; choose one of {sorted(RENDERERS)}")
+    try:
+        body = RENDERERS[exp.report](m, ctx)
+    except tables.IncomparableRows as e:
+        refused = str(e)
+        body = f"<p><b>Not tabulated:</b> {html.escape(refused)}</p>"
+    if m.get("pipeline_check"):
+        body = PIPELINE_CHECK.format(scale=html.escape(scale)) + body
+    return f"<h2 id='{exp.name}-{scale}'>{html.escape(exp.artefact)} ({html.escape(scale)})</h2>{body}", refused, ctx.loaded
+
+
+def artefacts(runs: Path, out: Path, mixed: bool = False, best_of_seeds: bool = False,
+              jobs: int = 1) -> tuple[list[str], list[str]]:
     """Every artefact the stored manifests support, as HTML sections (in the paper's order),
-    then the Claims section, and the tables refused (rows evaluated differently: see ``--mixed``)."""
+    then the Claims section, and the tables refused (rows evaluated differently: see ``--mixed``).
+    ``jobs`` > 1 renders the experiments' sections in that many forked processes (each writes
+    only its own files: figure and video names carry the experiment's name)."""
     ctx = Context(runs, out, tables.paper_numbers(), mixed, best_of_seeds)
-    sections, refused = [], []
     found = [read_manifest(p) for p in sorted((runs / "experiments").glob("*.json"))]
-    for m in sorted(found, key=lambda m: (m["exp"].order, m["experiment"], m["scale"])):
-        exp, scale = m["exp"], m["scale"]
-        if exp.report not in RENDERERS:
-            raise ValueError(f"experiment {exp.name}: unknown report {exp.report!r}; choose one of {sorted(RENDERERS)}")
-        try:
-            body = RENDERERS[exp.report](m, ctx)
-        except tables.IncomparableRows as e:
-            refused.append(str(e))
-            body = f"<p><b>Not tabulated:</b> {html.escape(str(e))}</p>"
-        if m.get("pipeline_check"):
-            body = PIPELINE_CHECK.format(scale=html.escape(scale)) + body
-        sections.append(f"<h2 id='{exp.name}-{scale}'>{html.escape(exp.artefact)} ({html.escape(scale)})</h2>{body}")
-        print(f"wrote {exp.name} ({scale})")
+    ordered = sorted(found, key=lambda m: (m["exp"].order, m["experiment"], m["scale"]))
+    if jobs > 1 and len(ordered) > 1:
+        with ProcessPoolExecutor(min(jobs, len(ordered)), mp_context=get_context("fork")) as pool:
+            done = [pool.submit(_render, m, ctx) for m in ordered]
+            results = []
+            for m, future in zip(ordered, done):
+                results.append(future.result())
+                print(f"wrote {m['exp'].name} ({m['scale']})")
+    else:
+        results = []
+        for m in ordered:
+            results.append(_render(m, ctx))
+            print(f"wrote {m['exp'].name} ({m['scale']})")
+    for _, _, loaded in results:
+        ctx.loaded.update(loaded)
+    sections = [section for section, _, _ in results]
+    refused = [why for _, why, _ in results if why is not None]
     if found:
         sections.append(f"<h2 id='claims'>Claims</h2>{claims_section(found, ctx)}")
     return sections, refused
@@ -294,13 +319,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=REPORTS)
     ap.add_argument("--mixed", action="store_true", help="tabulate rows evaluated differently (marked ‡) instead of "
                                                            "refusing the table")
+    ap.add_argument("--jobs", type=int, default=min(os.cpu_count() or 1, 4),
+                    help="experiments rendered at once, in forked processes (default: the cores, at most 4)")
     ap.add_argument("--best-of-seeds", action="store_true", help="each row's best seed instead of the mean over "
                                                                    "seeds (the rows say so)")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     runs, out = args.runs.resolve(), args.out
     out.mkdir(parents=True, exist_ok=True)
-    sections, refused = artefacts(runs, out, args.mixed, args.best_of_seeds)
+    sections, refused = artefacts(runs, out, args.mixed, args.best_of_seeds, args.jobs)
     sections = sections or ["<p>No stored runs yet: run <code>make ablations</code>.</p>"]
     page = f"""<!doctype html><meta charset="utf-8"><title>g2p reports</title>
 <style>body{{font-family:sans-serif;max-width:72em;margin:2em auto}}td,th{{padding:2px 10px}}

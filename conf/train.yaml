@@ -15,6 +15,7 @@ train:
   heldout_samples: ${scale.heldout_samples}
   heldout_points: ${scale.heldout_points}
   workers: ${scale.train_workers}
+  wandb: ${scale.train_wandb}
 
 hydra:
   run:

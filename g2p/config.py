@@ -90,6 +90,7 @@ class ScaleConfig:
     heldout_samples: int = volatile(128)  # training's held-out curve (train.heldout_samples)
     heldout_points: int = volatile(10)  # (train.heldout_points)
     train_workers: int = volatile(2)  # training's DataLoader processes (train.workers)
+    train_wandb: str = volatile("offline")  # training's wandb mode (train.wandb): offline | online | disabled
     videos: str = volatile("none")  # evaluation's videos= (g2p/video.py): which episodes get an MP4
 
 

@@ -160,7 +160,7 @@ def finish(cfg: EvalConfig, split_file: Path, episodes: EpisodeSet) -> None:
     if cfg.videos != "none":
         from g2p.video import evaluation_videos
 
-        evaluation_videos(cfg.out, cfg.videos)
+        evaluation_videos(cfg.out, cfg.videos, cfg, episodes)
 
 
 def write_provenance(cfg: EvalConfig, split_file: Path, episodes: EpisodeSet) -> dict:

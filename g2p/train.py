@@ -25,6 +25,8 @@ import os
 import re
 import shutil
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict
 from pathlib import Path
 
@@ -189,15 +191,15 @@ def train(cfg: TrainConfig) -> dict:
     strategy = cfg.history.build(cfg.max_images)
     data = CorpusDataset(cfg.corpus, tok, icfg, strategy)
     model = load_model(cfg.model, s.seed)
+    gpu = torch.cuda.is_available()
     model.configure(cfg.model.freeze_vision, cfg.embedding.directive, cfg.embedding.trajectory,
-                    cfg.model.freeze_embeddings)
+                    cfg.model.freeze_embeddings, sparse_lookup_grad=not gpu)
     out.mkdir(parents=True, exist_ok=True)
     claim_folder(out, "train.json", key, cfg)
     resume = last_checkpoint(out) if s.resume else None
     os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")  # DataLoader workers fork after tokenising
     if s.wandb != "disabled":
-        os.environ.update(WANDB_MODE=s.wandb, WANDB_DIR=str(out), WANDB_PROJECT=s.wandb_project, WANDB_SILENT="true")
-    gpu = torch.cuda.is_available()
+        os.environ.update(WANDB_SILENT="true")
     args = TrainingArguments(
         output_dir=str(out), run_name=out.name, per_device_train_batch_size=s.batch_size,
         gradient_accumulation_steps=s.grad_accum, learning_rate=cfg.model.lr, lr_scheduler_type="cosine",
@@ -224,7 +226,8 @@ def train(cfg: TrainConfig) -> dict:
     )
     if resume is not None:
         log.info("resuming from %s", resume)
-    result = trainer.train(resume_from_checkpoint=str(resume) if resume is not None else None)
+    with _wandb_run(s, out):
+        result = trainer.train(resume_from_checkpoint=str(resume) if resume is not None else None)
     trainer.save_model(str(out / FINAL))
     tok.save_pretrained(out / FINAL)
     t = trainer.tally
@@ -244,6 +247,26 @@ def train(cfg: TrainConfig) -> dict:
     atomic_write(record_file, lambda p: p.write_text(json.dumps(record, indent=1, default=str)))
     write_provenance(cfg, record)
     return record
+
+
+@contextmanager
+def _wandb_run(s, out: Path) -> Iterator[None]:
+    """This training's own wandb run, in ``out/wandb``, closed when the training ends or fails.
+    transformers' callback logs into whatever run is active and opens one (reading wandb's
+    process-wide settings) only when none is: left to it, every later training of a process (a
+    sweep's warm worker) would log into the first one's run and folder."""
+    if s.wandb == "disabled":
+        yield
+        return
+    import wandb
+
+    run = wandb.init(dir=str(out), project=s.wandb_project, mode=s.wandb, name=out.name)
+    try:
+        yield
+    except BaseException:
+        run.finish(exit_code=1)
+        raise
+    run.finish()
 
 
 def write_provenance(cfg: TrainConfig, record: dict) -> dict:

@@ -199,10 +199,13 @@ def write_video(frames: list[np.ndarray], out: Path, fps: int = FPS) -> Path:
     return out
 
 
-def episode_videos(eval_out: str | Path, episode_ids: list[str], out: str | Path | None = None) -> list[Path]:
+def episode_videos(eval_out: str | Path, episode_ids: list[str], out: str | Path | None = None, cfg=None,
+                   episodes=None) -> list[Path]:
     """Render the videos of these episodes of a finished (or partly finished) evaluation folder
     (``out``: the path of the one video when there is one episode); the split, its controls
-    and the simulator are loaded once for all of them."""
+    and the simulator are loaded once for all of them. ``cfg`` and ``episodes`` (the
+    evaluation's :class:`g2p.config.EvalConfig` and its episodes, controls applied): what the
+    evaluation itself passes, so nothing is read back (the stored config alone takes ~0.5 s)."""
     from g2p.config import stored_eval_config
     from g2p.controls import control_instructions
     from g2p.records import open_split
@@ -217,9 +220,11 @@ def episode_videos(eval_out: str | Path, episode_ids: list[str], out: str | Path
                                     f"{', ...' if len(have) == 5 else ''})")
     if out is not None and len(episode_ids) != 1:
         raise ValueError(f"out={out} names one video, for {len(episode_ids)} episodes")
-    cfg = stored_eval_config(eval_out)
-    _, episodes = open_split(cfg.dataset.root, cfg.split, cfg.dataset.role, cfg.languages)
-    episodes = control_instructions(episodes, cfg.instructions)  # the instruction the policy was given
+    if cfg is None:
+        cfg = stored_eval_config(eval_out)
+    if episodes is None:
+        _, episodes = open_split(cfg.dataset.root, cfg.split, cfg.dataset.role, cfg.languages)
+        episodes = control_instructions(episodes, cfg.instructions)  # the instruction the policy was given
     icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=cfg.history.overlay)
     strategy = cfg.history.build(cfg.max_images)
     sims = SceneSimulators(cfg.sim.name, cfg.dataset.scenes, cfg.sim.sim_config(cfg.dataset))
@@ -245,9 +250,10 @@ def chosen_videos(eval_out: str | Path, spec) -> tuple[list[str], list[str]]:
     return ids, [i for i in ids if not (eval_out / "videos" / f"{i}.png").exists()]
 
 
-def evaluation_videos(eval_out: str | Path, spec) -> list[Path]:
+def evaluation_videos(eval_out: str | Path, spec, cfg=None, episodes=None) -> list[Path]:
     """Make the videos ``videos=spec`` asks of a complete evaluation that do not exist yet; return
-    every chosen one."""
+    every chosen one (``cfg``, ``episodes``: as :func:`episode_videos` takes them)."""
     ids, missing = chosen_videos(eval_out, spec)
-    episode_videos(eval_out, missing)
+    if missing:
+        episode_videos(eval_out, missing, cfg=cfg, episodes=episodes)
     return [Path(eval_out) / "videos" / f"{i}.mp4" for i in ids]

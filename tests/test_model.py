@@ -109,6 +109,38 @@ def test_frozen_embeddings_take_no_gradient_and_start_at_unit_norm(tok):
     assert m.get_input_embeddings().weight.grad is None and m.semantic.directive.grad is not None
 
 
+def test_sparse_lookup_gradient_sums_to_the_dense_one(tok):
+    """The tied table's gradient is the output head's (dense) plus the input lookup's: taken
+    sparse, the sum is the same dense tensor, every other parameter's gradient is unchanged, and
+    the fused AdamW step the Trainer takes gives the same weights."""
+    cfg = InputConfig(image_size=112)
+    samples = [encode(tok, cfg, words, _rgb(k), [_rgb(k + 1)], [np.array([[50.0, 60.0]])], answers=(answer,))
+               for k, (words, answer) in enumerate((("go to the sofa", "321, 654"), ("turn left twice", "TURN_LEFT")))]
+    b = collate(samples, tok.pad_token_id)
+    grads, weights = [], []
+    for sparse in (False, True):
+        m = load_model(ModelConfig())
+        m.configure(freeze_vision=True, directive=True, trajectory=True, sparse_lookup_grad=sparse)
+        assert m.get_input_embeddings().sparse is sparse
+        logits, targets, rows = m.answer_logits(b)
+        goal2pixel_loss(logits, targets, rows, digit_token_ids(tok), LossConfig())["loss"].backward()
+        g = {n: p.grad for n, p in m.named_parameters() if p.grad is not None}
+        assert all(t.layout == torch.strided for t in g.values())  # the optimizer gets dense tensors
+        grads.append(g)
+        torch.optim.AdamW([p for p in m.parameters() if p.requires_grad], lr=1e-3, fused=True).step()
+        weights.append(m.get_input_embeddings().weight.detach().clone())
+    dense, sparse = grads
+    assert dense.keys() == sparse.keys() and "model.language_model.embed_tokens.weight" in dense
+    used = torch.unique(b["input_ids"])
+    table = dense["model.language_model.embed_tokens.weight"]
+    assert float(table[used].abs().sum()) > 0 and float(table.abs().sum()) > float(table[used].abs().sum())  # head rows too
+    for n in dense:
+        torch.testing.assert_close(sparse[n], dense[n], rtol=1e-5, atol=1e-7)
+    torch.testing.assert_close(weights[1], weights[0], rtol=1e-5, atol=1e-7)
+    m.configure(freeze_vision=True, directive=True, trajectory=True, freeze_embeddings=True, sparse_lookup_grad=True)
+    assert not m.get_input_embeddings().sparse  # nothing to take sparse when the table is frozen
+
+
 # --- images and semantic-token flags ----------------------------------------------------------
 def test_directive_tokens_of_the_padded_canvas():
     canvas = Canvas()  # 320 x 262: pads x < 32, x >= 288, rows >= 256; squared with 29 rows above
@@ -498,3 +530,21 @@ def test_killed_training_resumes_to_the_same_weights(corpus, tmp_path):
     other = subprocess.run(_train_cmd(corpus, tmp_path / "b", **{"train.max_steps": 9}), env=env, capture_output=True,
                            text=True)
     assert other.returncode != 0 and "another configuration" in other.stderr  # never resumes another config's run
+
+
+def test_each_training_of_one_process_has_its_own_wandb_run(corpus, tmp_path):
+    """A sweep's warm worker trains one row after another in one process: each run gets its own
+    offline wandb run in its own folder (transformers' callback never closes the run it opens)."""
+    from g2p.config import TrainConfig
+    from g2p.train import train
+
+    for name in ("a", "b"):
+        cfg = TrainConfig(corpus=str(corpus.root), heldout_corpus=str(corpus.root), out=str(tmp_path / name))
+        cfg.paradigm.name, cfg.history.name = "pixel", "vikeymem"
+        s = cfg.train
+        s.max_steps, s.batch_size, s.workers, s.wandb, s.progress, s.heldout_samples = 1, 2, 0, "offline", False, 0
+        train(cfg)
+    for name in ("a", "b"):
+        runs = list((tmp_path / name / "wandb").glob("offline-run-*"))
+        assert len(runs) == 1, (name, runs)
+        assert list(runs[0].glob("*.wandb"))  # the run's own log file, closed

@@ -48,6 +48,9 @@ def test_plan_builds_shared_stages_once(tmp_path):
     train = p.stages[horizon[0]["train"]]
     assert train.out.endswith(f"tiny-pixel-vikeymem-full-both-{train.key[:8]}") and train.needs == (p.stages[
         train.needs[0]].key,)
+    assert train.cfg.train.wandb == "disabled"  # smoke: a pipeline check opens no wandb run per training
+    cpu = sweep.plan(list(CATALOGUE[:1]), "cpu", str(tmp_path))
+    assert {s.cfg.train.wandb for s in cpu.stages.values() if s.kind == "train"} == {"offline"}
     ev = p.stages[horizon[0]["eval"]]
     assert ev.cfg.policy.params["checkpoint"] == f"{train.out}/model" and ev.needs == (train.needs[0], train.key)
     # seeds replicate every stage after the data; seed 0 is the default run itself
@@ -152,7 +155,18 @@ def test_sweep_killed_midway_resumes_then_launches_nothing(tmp_path):
     videos = sorted((reports / "videos").glob("*.mp4"))  # scale.videos=1: each evaluation's first episode
     assert len(videos) == 5 and all(v.with_suffix(".png").exists() and f"videos/{v.name}" in index for v in videos)
     record = json.loads(next(runs.glob("train/*/*/train_record.json")).read_text())
-    assert [p["step"] for p in record["heldout"]] == [0, 1, 2] and record["heldout_baseline"]["region_acc"] > 0
+    assert [p["step"] for p in record["heldout"]] == [0, 2] and record["heldout_baseline"]["region_acc"] > 0
+    # the same report rendered in one process: the same page and files (the sections were made in two)
+    serial = tmp_path / "serial"
+    subprocess.run([sys.executable, "-m", "analysis", "--runs", str(runs), "--out", str(serial), "--jobs", "1"],
+                   cwd=ROOT, check=True, capture_output=True)
+    def page(folder):  # without the line that says when it was generated
+        return [line for line in (folder / "index.html").read_text().splitlines() if not line.startswith("<p>Generated")]
+
+    assert page(serial) == page(reports)
+    files = sorted(p.relative_to(serial) for p in serial.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(reports) for p in reports.rglob("*") if p.is_file())
+    assert all((serial / f).read_bytes() == (reports / f).read_bytes() for f in files if f.suffix in (".md", ".tex", ".mp4"))
 
 
 def test_status_rebuilt_from_disk_and_resume_relaunches_only_the_failed(tmp_path):

@@ -8,8 +8,9 @@ eval_max_steps: 40
 eval_shards: 1
 eval_batch: 8  # the 8 val_unseen episodes of an evaluation in lock-step, their VLM calls batched
 models: [tiny]
-heldout_samples: 8  # a curve of 3 points (steps 0, 4, 8): it runs, it says nothing
-heldout_points: 2
+heldout_samples: 8  # a curve of 2 points (steps 0 and 8): it runs, it says nothing
+heldout_points: 1
+train_wandb: disabled  # a pipeline check's curves are in its records and report; a wandb run per training costs ~3 s
 train_workers: 0  # 8 steps: forked loader processes cost more (~1.5 s) than they feed, and take the other slot's core
 pipeline_check: true  # the report says so above every artefact: these numbers are not findings
 videos: "1"  # one episode video per evaluation (g2p/video.py)
