@@ -115,6 +115,7 @@ def run() -> dict[str, tuple[float, str]]:
     import torch
     from openai import OpenAI
 
+    from g2p.memo import digest
     from g2p.model.inputs import chat, encode_chat
     from g2p.remote import messages, post_completion
 
@@ -125,9 +126,11 @@ def run() -> dict[str, tuple[float, str]]:
     frames, currents = frames[:4], frames[4:]  # every request a new current frame; the history frames repeat
     taken = itertools.count()  # atomic under the GIL: the concurrent clients take frames from it too
 
+    keys = [digest(f, f.shape, str(f.dtype)) for f in frames[1:]]  # as an agent's trajectory keys its frames
+
     def fresh():
         return chat(icfg, "walk to the kitchen and stop by the table", currents[next(taken)], frames[1:],
-                    [np.zeros((0, 2))] * 3, generate=True)
+                    [np.zeros((0, 2))] * 3, generate=True, frame_keys=keys)
     c = fresh()
     server, port = _start(constant=False)
     floor_server, floor_port = _start(constant=True)
@@ -135,7 +138,8 @@ def run() -> dict[str, tuple[float, str]]:
 
     def ask(c=None, client=client) -> str:  # what policy=openai does per call: the request built from the chat, then sent
         c = c or fresh()
-        body = {"model": "g2p", "messages": messages(c.users, c.answers, c.images), "temperature": 0.0, "max_tokens": 10}
+        body = {"model": "g2p", "messages": messages(c.users, c.answers, c.images, c.keys), "temperature": 0.0,
+                "max_tokens": 10}
         return post_completion(client, body).choices[0].message.content
 
     def in_process(c=None) -> str:  # what policy=vlm does per call: the chat encoded, then decided

@@ -51,6 +51,7 @@ from g2p.canvas import FORWARD_FALLBACK, Canvas, Region
 from g2p.data.episodes import Episode
 from g2p.geometry import Camera, back_project, camera_to_world
 from g2p.labels import Action
+from g2p.memo import digest
 from g2p.paradigms import ACTION_PARADIGMS, PARADIGMS, Decision, parse_output
 from g2p.sim.protocol import Obs, Simulator
 from g2p.track import Track
@@ -87,6 +88,7 @@ class Trajectory:
         self.rgb = [obs.rgb] if keep_frames else []
         self._depths = [obs.depth] if keep_frames else []  # the steps' depth frames not yet in the track
         self._track: Track | None = None
+        self._keys: dict[int, bytes] = {}  # content digests of the frames asked for so far
 
     def add(self, obs: Obs) -> None:
         self.positions.append(obs.position)
@@ -94,6 +96,14 @@ class Trajectory:
         if self.keep_frames:
             self.rgb.append(obs.rgb)
             self._depths.append(obs.depth)
+
+    def frame_key(self, k: int) -> bytes:
+        """A content digest of frame ``k`` (:func:`g2p.memo.digest`), computed once: the history
+        frames an agent shows come back decision after decision."""
+        if k not in self._keys:
+            frame = self.rgb[k]
+            self._keys[k] = digest(frame, frame.shape, str(frame.dtype))
+        return self._keys[k]
 
     def track(self) -> Track:
         """The executed trajectory as a :class:`Track`, grown incrementally (it keeps the depth frames)."""

@@ -55,9 +55,10 @@ _PNGS = ByContent(len, 32 << 20)  # history frames go out again and again
 _DECODED = ByContent(lambda a: a.nbytes, 64 << 20)  # ... and come in again and again (g2p.serve)
 
 
-def png_data_url(img: np.ndarray) -> str:
-    """An RGB frame as a lossless PNG data URL, by content (:class:`g2p.memo.ByContent`)."""
-    return _PNGS(digest(img, img.shape, str(img.dtype)), lambda: _png_data_url(img))
+def png_data_url(img: np.ndarray, key: bytes | None = None) -> str:
+    """An RGB frame as a lossless PNG data URL, by content (:class:`g2p.memo.ByContent`;
+    ``key``: a digest known to fix the frame, else its bytes are digested)."""
+    return _PNGS(digest(img, img.shape, str(img.dtype)) if key is None else key, lambda: _png_data_url(img))
 
 
 def _png_data_url(img: np.ndarray) -> str:
@@ -106,6 +107,11 @@ def _plain_png(raw: bytes) -> np.ndarray | None:
 
 def image_from_data_url(url: str) -> np.ndarray:
     """The RGB array of a base64 image data URL, by content (read-only)."""
+    return keyed_image_from_data_url(url)[0]
+
+
+def keyed_image_from_data_url(url: str) -> tuple[np.ndarray, bytes]:
+    """:func:`image_from_data_url` and the URL's digest, a key that fixes the image."""
     head, _, data = url.partition(",")
     if not head.startswith("data:image/") or ";base64" not in head:
         raise ValueError(f"an image must be a base64 data URL (data:image/png;base64,...), got {url[:40]!r}")
@@ -118,19 +124,28 @@ def image_from_data_url(url: str) -> np.ndarray:
         a.setflags(write=False)
         return a
 
-    return _DECODED(digest(url), decode)
+    key = digest(url)
+    return _DECODED(key, decode), key
 
 
-def messages(users: list[str], answers: tuple[str, ...], images: list[np.ndarray]) -> list[dict]:
-    """Chat-completions messages: each ``<image>`` of the user turns becomes the next image, in order."""
-    out, queue = [], list(images)
+def messages(users: list[str], answers: tuple[str, ...], images: list[np.ndarray],
+             keys: list[bytes | None] | None = None) -> list[dict]:
+    """Chat-completions messages: each ``<image>`` of the user turns becomes the next image, in
+    order. ``keys`` (a :class:`g2p.model.inputs.Chat`'s): the images' content keys, so a history
+    frame's PNG is found without digesting it; an image without one (the current canvas, new at
+    every call) is encoded without being kept."""
+    if keys is not None and len(keys) != len(images):
+        raise ValueError(f"{len(keys)} image keys for {len(images)} images")
+    urls = [png_data_url(img) if keys is None else png_data_url(img, keys[k]) if keys[k] is not None
+            else _png_data_url(img) for k, img in enumerate(images)]
+    out, queue = [], urls
     for i, text in enumerate(users):
         parts = []
         for j, piece in enumerate(text.split("<image>")):
             if j:
                 if not queue:
                     raise ValueError(f"the prompt has more <image> slots than the {len(images)} images given")
-                parts.append({"type": "image_url", "image_url": {"url": png_data_url(queue.pop(0))}})
+                parts.append({"type": "image_url", "image_url": {"url": queue.pop(0)}})
             if piece:
                 parts.append({"type": "text", "text": piece})
         out.append({"role": "user", "content": parts})
@@ -287,7 +302,7 @@ class OpenAIPolicy:
 
         c = trajectory_chat(self.input_cfg, self.history, view.episode.instruction.text, view.obs.rgb, view.trajectory,
                             view.answers)
-        msgs = messages(c.users, c.answers, c.images)
+        msgs = messages(c.users, c.answers, c.images, c.keys)
         decoding = {"temperature": 0.0, "max_tokens": self.max_tokens}
         if self.guided == "regex":
             decoding["guided_regex"] = output_regex(self.paradigm, view.round)

@@ -45,16 +45,18 @@ from g2p.agent import Trajectory, waypoint_from_pixel
 from g2p.canvas import Region
 from g2p.config import ServeConfig, register_configs
 from g2p.history.overlay import dot_mask
+from g2p.memo import ByContent
 from g2p.paradigms import ACTION_WORDS, parse_output
-from g2p.remote import image_from_data_url
+from g2p.remote import image_from_data_url, keyed_image_from_data_url
 from g2p.sim.protocol import Obs
 from g2p.store import git_commit
 
 log = logging.getLogger(__name__)
 
 
-def parse_messages(msgs: list[dict]) -> tuple[list[str], tuple[str, ...], list[np.ndarray]]:
-    """User turns (text with ``<image>`` where each image was), assistant answers, images in order."""
+def parse_messages(msgs: list[dict], keys: list | None = None) -> tuple[list[str], tuple[str, ...], list[np.ndarray]]:
+    """User turns (text with ``<image>`` where each image was), assistant answers, images in
+    order (``keys``, when given, gets each image's content key appended)."""
     users, answers, images = [], [], []
     for m in msgs:
         role, content = m.get("role"), m.get("content")
@@ -68,7 +70,10 @@ def parse_messages(msgs: list[dict]) -> tuple[list[str], tuple[str, ...], list[n
                     text.append(p.get("text", ""))
                 elif p.get("type") == "image_url":
                     text.append("<image>")
-                    images.append(image_from_data_url(p["image_url"]["url"]))
+                    img, key = keyed_image_from_data_url(p["image_url"]["url"])
+                    images.append(img)
+                    if keys is not None:
+                        keys.append(key)
                 else:
                     raise ValueError(f"unsupported content part {p.get('type')!r}")
             users.append("".join(text))
@@ -78,6 +83,14 @@ def parse_messages(msgs: list[dict]) -> tuple[list[str], tuple[str, ...], list[n
         raise ValueError(f"need alternating user / assistant turns ending with a user turn; got {len(users)} user "
                          f"and {len(answers)} assistant turns")
     return users, tuple(answers), images
+
+
+_MASKS = ByContent(lambda mask: mask.nbytes, 16 << 20)  # the history frames' dot masks, by their URL's digest
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 def encode_depth(depth: np.ndarray) -> str:
@@ -205,9 +218,12 @@ def make_app(policy, cfg: ServeConfig):
         if body.get("model") not in (cfg.served_model, None):
             raise HTTPException(404, f"model {body.get('model')!r} is not served here; this serves {cfg.served_model!r}")
         def parse():  # image decoding and preprocessing, off the event loop so requests overlap
-            users, answers, images = parse_messages(body.get("messages") or [])
-            masks = [None] + [dot_mask(img) if icfg.overlay else None for img in images[1:]]
-            return encode_chat(policy.tok, icfg, Chat(users, answers, images, masks), generate=True), len(users)
+            keys: list[bytes] = []
+            users, answers, images = parse_messages(body.get("messages") or [], keys)
+            masks = [None] + [_MASKS(k, lambda img=img: _read_only(dot_mask(img))) if icfg.overlay else None
+                              for img, k in zip(images[1:], keys[1:])]
+            chat = Chat(users, answers, images, masks, [None] + keys[1:])  # a history frame's key fixes its mask too
+            return encode_chat(policy.tok, icfg, chat, generate=True), len(users)
 
         batcher.inflight += 1
         t.append(time.perf_counter())

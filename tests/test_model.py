@@ -199,6 +199,41 @@ def test_encoding_layout_and_labels(tok, tiny_input):
     np.testing.assert_array_equal(again.pixel_values[1], preprocessed(_rgb(4), 112)[0])
 
 
+def test_a_chat_with_frame_keys_encodes_exactly_as_one_without(tok, tiny_input, monkeypatch):
+    """An agent's chats name their history frames by content key: the same images, masks and
+    encoding as a chat of bare arrays, and a frame drawn with the same dots before is neither
+    drawn nor digested again."""
+    import g2p.model.inputs as inputs
+    from g2p.memo import digest
+
+    frames = [_rgb(5), _rgb(6)]
+    dots = [np.array([[10.0, 20.0], [40.5, 200.0]]), np.array([[128.0, 128.0]])]
+    keys = [digest(f, f.shape, str(f.dtype)) for f in frames]
+    plain = inputs.chat(tiny_input, "go to the sofa", _rgb(7), frames, dots, generate=True)
+    keyed = inputs.chat(tiny_input, "go to the sofa", _rgb(7), frames, dots, generate=True, frame_keys=keys)
+    assert plain.keys is None and keyed.keys[0] is None and len(set(keyed.keys[1:])) == 2
+    for a, b in zip(plain.images + plain.trajectory[1:], keyed.images + keyed.trajectory[1:]):
+        np.testing.assert_array_equal(a, b)
+    e_plain, e_keyed = (inputs.encode_chat(tok, tiny_input, c, generate=True) for c in (plain, keyed))
+    for field in ("input_ids", "labels", "pixel_values", "image_flags"):
+        np.testing.assert_array_equal(getattr(e_plain, field), getattr(e_keyed, field))
+    assert e_keyed.image_flags[1:, :, TRAJECTORY].any()
+    # asked again (the next decision shows the same frames with the same dots): nothing is drawn or digested
+    drawn, hashed = [], []
+    monkeypatch.setattr(inputs, "draw_dots", lambda *a: drawn.append(1) or None)
+    monkeypatch.setattr(inputs, "token_flags", lambda *a: drawn.append(1) or None)
+    real_digest = inputs.digest
+    monkeypatch.setattr(inputs, "digest", lambda *parts: hashed.append(
+        sum(p.nbytes for p in parts if isinstance(p, np.ndarray))) or real_digest(*parts))
+    again = inputs.encode_chat(tok, tiny_input, inputs.chat(tiny_input, "go to the sofa", _rgb(8), frames, dots,
+                                                            generate=True, frame_keys=keys), generate=True)
+    assert not drawn and max(hashed) < 100  # only the dots and keys are digested, no image
+    np.testing.assert_array_equal(again.pixel_values[1:], e_keyed.pixel_values[1:])
+    np.testing.assert_array_equal(again.image_flags[1:], e_keyed.image_flags[1:])
+    with pytest.raises(ValueError, match="one dot array \\(and frame key\\) per history frame"):
+        inputs.chat(tiny_input, "go", _rgb(7), frames, dots, frame_keys=keys[:1])
+
+
 # --- semantic embeddings ----------------------------------------------------------------------
 def test_semantic_embeddings_touch_exactly_the_flagged_tokens(tok, tiny_input):
     m = load_model(ModelConfig())

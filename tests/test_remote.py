@@ -284,6 +284,25 @@ def test_requests_carry_the_prompt_and_images_in_order_and_keys_ignore_image_byt
                                                 imgs[::-1]), {"temperature": 0})
     import re
 
+    # with a chat's keys: the same messages; a keyed frame's PNG is kept under its key, an unkeyed one (the
+    # current canvas) is not kept at all; the server reads each image's key back with it
+    from g2p import remote
+    from g2p.memo import digest
+
+    keyed = [np.full((2, 2, 3), v, np.uint8) for v in (3, 4)]
+    before = set(remote._PNGS.items)
+    assert messages(["a <image> b <image>"], (), keyed, [None, b"frame-4"]) == messages(["a <image> b <image>"], (), keyed)
+    assert set(remote._PNGS.items) - before == {b"frame-4", digest(keyed[0], keyed[0].shape, "uint8"),
+                                                digest(keyed[1], keyed[1].shape, "uint8")}  # the second call's
+    remote._PNGS.items.pop(digest(keyed[0], keyed[0].shape, "uint8"))
+    messages(["a <image> b <image>"], (), keyed, [None, b"frame-4"])
+    assert digest(keyed[0], keyed[0].shape, "uint8") not in remote._PNGS.items
+    with pytest.raises(ValueError, match="1 image keys for 2 images"):
+        messages(["a <image> b <image>"], (), keyed, [None])
+    keys = []
+    parse_messages(messages(["a <image> b <image>"], (), keyed), keys)
+    assert keys == [digest(p["image_url"]["url"]) for p in messages(["a <image> b <image>"], (), keyed)[0]["content"]
+                    if p["type"] == "image_url"]
     assert re.fullmatch(output_regex("pixel"), "012, 999") and not re.fullmatch(output_regex("pixel"), "12, 999")
     assert re.fullmatch(output_regex("action_pixel_par"), "Forward,120,030")
     assert public_url("http://user:pw@host:8000/v1?key=1") == "http://host:8000/v1"

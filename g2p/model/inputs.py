@@ -124,14 +124,26 @@ def preprocess(img: np.ndarray, image_size: int) -> tuple[np.ndarray, tuple[int,
 _PREPROCESSED = ByContent(lambda out: out[0].nbytes)
 
 
-def preprocessed(img: np.ndarray, image_size: int) -> tuple[np.ndarray, tuple[int, int, int]]:
-    """:func:`preprocess` by image content (:class:`g2p.memo.ByContent`); the array is read-only."""
+def preprocessed(img: np.ndarray, image_size: int, key: bytes | None = None) -> tuple[np.ndarray, tuple[int, int, int]]:
+    """:func:`preprocess` by image content (:class:`g2p.memo.ByContent`; ``key``: a digest
+    known to fix the image, else its bytes are digested); the array is read-only."""
     def compute():
         x, placement = preprocess(img, image_size)
         x.setflags(write=False)
         return x, placement
 
-    return _PREPROCESSED(digest(img, img.shape, image_size), compute)
+    return _PREPROCESSED(digest(img, img.shape, image_size) if key is None else digest(key, image_size), compute)
+
+
+_FLAGS = ByContent(lambda flags: flags.nbytes)
+
+
+def keyed_token_flags(key: bytes | None, mask: np.ndarray, placement: tuple[int, int, int],
+                      tokens_per_side: int) -> np.ndarray:
+    """:func:`token_flags`, kept by ``key`` (a digest that fixes the mask) when there is one."""
+    if key is None:
+        return token_flags(mask, placement, tokens_per_side)
+    return _FLAGS(digest(key, placement, tokens_per_side), lambda: token_flags(mask, placement, tokens_per_side))
 
 
 def square_placement(height: int, width: int) -> tuple[int, int, int]:
@@ -187,16 +199,31 @@ class Chat:
     answers: tuple[str, ...]
     images: list[np.ndarray]
     trajectory: list[np.ndarray | None]
+    keys: list[bytes | None] | None = None  # per image, a digest that fixes it and its mask (None: not known)
+
+
+_DRAWN = ByContent(lambda out: out[0].nbytes + (out[1].nbytes if out[1] is not None else 0))
 
 
 def chat(cfg: InputConfig, instruction: str, current: np.ndarray, history: list[np.ndarray],
-         dots: list[np.ndarray], answers: tuple[str, ...] = (), generate: bool = False) -> Chat:
-    """The chat of one decision step (see :func:`encode`)."""
-    if len(dots) != len(history):
-        raise ValueError(f"need one dot array per history frame, got {len(dots)} for {len(history)} frames")
-    images, masks = [cfg.canvas.pad(current)], [None]
-    for frame, d in zip(history, dots):
-        drawn, touched = draw_dots(frame, d, cfg.dot_radius) if cfg.overlay else (frame, None)
+         dots: list[np.ndarray], answers: tuple[str, ...] = (), generate: bool = False,
+         frame_keys: list[bytes] | None = None) -> Chat:
+    """The chat of one decision step (see :func:`encode`). ``frame_keys``: a content digest of
+    each history frame as given (an agent's :meth:`g2p.agent.Trajectory.frame_key`); with them
+    a frame drawn with the same dots before is not drawn again, and the chat carries each
+    image's key, so nothing downstream digests the image (:func:`encode_chat`, :mod:`g2p.remote`)."""
+    if len(dots) != len(history) or (frame_keys is not None and len(frame_keys) != len(history)):
+        raise ValueError(f"need one dot array (and frame key) per history frame, got {len(dots)} "
+                         f"({len(frame_keys) if frame_keys is not None else 'no'} keys) for {len(history)} frames")
+    images, masks, keys = [cfg.canvas.pad(current)], [None], [None]
+    for k, (frame, d) in enumerate(zip(history, dots)):
+        if frame_keys is None:
+            drawn, touched = draw_dots(frame, d, cfg.dot_radius) if cfg.overlay else (frame, None)
+        else:
+            keys.append(digest(frame_keys[k], np.asarray(d, dtype=np.float64), cfg.dot_radius) if cfg.overlay
+                        else frame_keys[k])
+            drawn, touched = _DRAWN(keys[-1], lambda f=frame, d=d: _drawn(f, d, cfg.dot_radius)) if cfg.overlay \
+                else (frame, None)
         images.append(drawn)
         masks.append(touched)
     users = [render_prompt(load_template(cfg.paradigm, cfg.prompt_version), instruction, len(history))]
@@ -204,7 +231,14 @@ def chat(cfg: InputConfig, instruction: str, current: np.ndarray, history: list[
         users.append(load_template(cfg.paradigm, cfg.prompt_version, round=2))
     if len(answers) != len(users) - int(generate):
         raise ValueError(f"{cfg.paradigm}: {len(answers)} answers for {len(users)} user turns (generate={generate})")
-    return Chat(users, tuple(answers), images, masks)
+    return Chat(users, tuple(answers), images, masks, keys if frame_keys is not None else None)
+
+
+def _drawn(frame: np.ndarray, dots: np.ndarray, radius: int) -> tuple[np.ndarray, np.ndarray]:
+    drawn, touched = draw_dots(frame, dots, radius)
+    drawn.setflags(write=False)
+    touched.setflags(write=False)
+    return drawn, touched
 
 
 def trajectory_chat(cfg: InputConfig, strategy, instruction: str, current: np.ndarray, trajectory,
@@ -216,7 +250,8 @@ def trajectory_chat(cfg: InputConfig, strategy, instruction: str, current: np.nd
     t = len(track) - 1
     frames = [int(k) for k in strategy.select(track, t)]
     return chat(cfg, instruction, current, [trajectory.rgb[k] for k in frames],
-                [trajectory_dots(track, k, t) for k in frames], answers=answers, generate=True)
+                [trajectory_dots(track, k, t) for k in frames], answers=answers, generate=True,
+                frame_keys=[trajectory.frame_key(k) for k in frames])
 
 
 def encode(tok, cfg: InputConfig, instruction: str, current: np.ndarray, history: list[np.ndarray],
@@ -242,12 +277,13 @@ def encode_chat(tok, cfg: InputConfig, c: Chat, generate: bool = False) -> Encod
     for i, (img, touched) in enumerate(zip(c.images, c.trajectory)):
         # the current canvas is new at every decision (and in every corpus sample): kept by
         # content it would cost a digest and push out history frames that do repeat
-        x, placement = preprocess(img, cfg.image_size) if i == 0 else preprocessed(img, cfg.image_size)
+        key = c.keys[i] if c.keys is not None else None
+        x, placement = preprocess(img, cfg.image_size) if i == 0 else preprocessed(img, cfg.image_size, key)
         f = np.zeros((g * g, 2), dtype=bool)
         if i == 0 and cfg.directive_embedding:
             f[:, DIRECTIVE] = directive_flags(cfg.canvas, g)
         if i > 0 and cfg.trajectory_embedding and touched is not None:
-            f[:, TRAJECTORY] = token_flags(touched, placement, g)
+            f[:, TRAJECTORY] = keyed_token_flags(key, touched, placement, g)
         images.append(x)
         flags.append(f)
     if len(c.answers) != len(c.users) - int(generate):
