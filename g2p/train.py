@@ -93,7 +93,7 @@ class Goal2PixelTrainer(Trainer):
 
     def compute_loss(self, model, inputs, return_outputs=False, num_items_in_batch=None):
         logits, targets, rows = model.answer_logits(inputs)
-        parts = goal2pixel_loss(logits, targets, rows, self.digit_ids, self.loss_cfg)
+        parts = goal2pixel_loss(logits, targets, rows, self.digit_ids, self.loss_cfg.at(self.state.global_step))
         n, images = len(inputs["input_ids"]), len(inputs["pixel_values"])
         t, w = self.tally, self._window
         t.samples, t.images, t.image_tokens = t.samples + n, t.images + images, t.image_tokens + images * self.tokens_per_image
@@ -108,6 +108,8 @@ class Goal2PixelTrainer(Trainer):
             logs.update({f"loss_{k}": w[k] / w["batches"] for k in ("ce", "num", "ang")})
             logs["samples_per_s"] = w["samples"] / max(time.time() - w["t0"], 1e-9)
             logs["images_per_sample"] = w["images"] / w["samples"]
+            if self.loss_cfg.num_weight_start is not None:  # the lambda_num warm-up in force
+                logs["num_weight"] = self.loss_cfg.at(self.state.global_step).num_weight
             self._window = self._new_window()
         super().log(logs, start_time)
 

@@ -139,6 +139,10 @@ def test_sparse_lookup_gradient_sums_to_the_dense_one(tok):
     torch.testing.assert_close(weights[1], weights[0], rtol=1e-5, atol=1e-7)
     m.configure(freeze_vision=True, directive=True, trajectory=True, freeze_embeddings=True, sparse_lookup_grad=True)
     assert not m.get_input_embeddings().sparse  # nothing to take sparse when the table is frozen
+    untied = Goal2PixelVLM(tiny_config())
+    untied.lm_head.weight = torch.nn.Parameter(untied.lm_head.weight.detach().clone())
+    untied.configure(freeze_vision=True, directive=True, trajectory=True, sparse_lookup_grad=True)
+    assert not untied.get_input_embeddings().sparse  # its gradient would stay sparse: dense instead
 
 
 # --- images and semantic-token flags ----------------------------------------------------------
@@ -323,6 +327,15 @@ def test_objective_combines_parts_over_coordinate_answers_only(tok):
     off = goal2pixel_loss(logits, targets, rows, digits, LossConfig(num_weight=0.0, ang_weight=0.0))
     torch.testing.assert_close(off["loss"], parts["ce"])
 
+
+
+def test_numeric_weight_warm_up_falls_linearly_to_the_papers_weight():
+    warm = LossConfig(num_weight=0.3, num_weight_start=3.0, num_weight_steps=100)
+    assert [round(warm.at(s).num_weight, 6) for s in (0, 50, 100, 5000)] == [3.0, 1.65, 0.3, 0.3]
+    assert warm.at(50).ang_weight == 0.03 and LossConfig().at(7) == LossConfig()
+    for start, steps in ((3.0, 0), (None, 100), (3.0, -1)):
+        with pytest.raises(ValueError, match="num_weight_start"):
+            LossConfig(num_weight_start=start, num_weight_steps=steps)
 
 # --- decoding ---------------------------------------------------------------------------------
 @pytest.mark.parametrize("paradigm,round", [(p, 1) for p in PARADIGMS] + [("action_pixel_seq", 2)])

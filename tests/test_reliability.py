@@ -37,7 +37,9 @@ def test_killed_writer_leaves_the_old_or_the_new_record_never_a_partial_one(tmp_
     assert last >= 0 and len(list(tmp_path.glob(".record.json.*"))) <= 6  # at most one temp per killed writer
 
 
-def test_site_launcher_preset_composes_into_a_slurm_executor(tmp_path):
+def test_site_launcher_preset_composes_into_a_slurm_executor(tmp_path, monkeypatch):
+    """Composition only: submitit builds a slurm executor where ``srun`` is on the PATH (a
+    login node), so an ``srun`` that is never run stands in for it on a machine without slurm."""
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
@@ -49,6 +51,10 @@ def test_site_launcher_preset_composes_into_a_slurm_executor(tmp_path):
     launcher = OmegaConf.to_container(cfg.hydra.launcher, resolve=True)
     assert launcher["partition"] == "gpu" and launcher["account"] == "vln" and launcher["gpus_per_node"] == 1
     assert launcher["setup"][0] == "module load cuda/12.4" and launcher["setup"][1].endswith("/venvs/g2p/bin/activate")
+    (tmp_path / "bin").mkdir()
+    (tmp_path / "bin" / "srun").write_text("#!/bin/sh\nexit 1\n")
+    (tmp_path / "bin" / "srun").chmod(0o755)
+    monkeypatch.setenv("PATH", f"{tmp_path / 'bin'}:{os.environ['PATH']}")
     executor, parallel = make_executor(launcher, tmp_path)
     assert parallel == 32 and type(executor).__name__ == "AutoExecutor" and executor.cluster == "slurm"
     params = executor._executor.parameters

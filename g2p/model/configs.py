@@ -3,7 +3,7 @@ without torch or transformers, so composing a sweep's configs (:mod:`g2p.config`
 neither; :mod:`g2p.model.vlm` and :mod:`g2p.model.losses` build from them."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
@@ -35,8 +35,28 @@ class ModelConfig:
 
 @dataclass
 class LossConfig:
-    """``loss=full|no_angular|no_numeric`` (Table 3b); weights of App. B."""
+    """``loss=full|no_angular|no_numeric`` (Table 3b); weights of App. B.
+
+    ``num_weight_start`` / ``num_weight_steps``: a warm-up on ``lambda_num`` (not the paper's;
+    a CPU-scale research option, docs/cpu_instrument.md section 12): the weight starts at
+    ``num_weight_start`` and falls linearly to ``num_weight`` over the first
+    ``num_weight_steps`` optimizer steps, so a run ends on the paper's objective."""
 
     name: str = "full"
     num_weight: float = 0.3
     ang_weight: float = 0.03
+    num_weight_start: float | None = None
+    num_weight_steps: int = 0
+
+    def __post_init__(self) -> None:
+        if self.num_weight_steps < 0 or (self.num_weight_steps > 0) != (self.num_weight_start is not None):
+            raise ValueError(f"loss.num_weight_start={self.num_weight_start} and loss.num_weight_steps="
+                             f"{self.num_weight_steps}: set both (a start weight and a positive step count) or neither")
+
+    def at(self, step: int) -> "LossConfig":
+        """The weights in force at optimizer step ``step`` (the warm-up applied)."""
+        if self.num_weight_start is None:
+            return self
+        f = min(step / self.num_weight_steps, 1.0)
+        return replace(self, num_weight=self.num_weight_start + f * (self.num_weight - self.num_weight_start),
+                       num_weight_start=None, num_weight_steps=0)

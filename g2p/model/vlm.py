@@ -124,10 +124,14 @@ class Goal2PixelVLM(InternVLForConditionalGeneration):
         few hundred tokens a batch holds) instead of a dense zero-filled copy of the 151k-row
         table that autograd then adds to the tied output head's dense gradient. The summed
         gradient is the same dense tensor (the optimizer sees no difference); on one CPU core
-        a ``tiny`` step is 11-20 % faster. Off on GPUs (ZeRO and DDP take dense gradients only)."""
+        a ``tiny`` step is 11-20 % faster. Off on GPUs (ZeRO and DDP take dense gradients only), and
+        where the table is not tied to the head (an untied table's gradient would stay sparse,
+        which gradient clipping and fused AdamW refuse)."""
         self.model.vision_tower.requires_grad_(not freeze_vision)
         self.get_input_embeddings().requires_grad_(not freeze_embeddings)
-        self.get_input_embeddings().sparse = sparse_lookup_grad and not freeze_embeddings
+        tied = self.get_output_embeddings() is not None and \
+            self.get_output_embeddings().weight is self.get_input_embeddings().weight
+        self.get_input_embeddings().sparse = sparse_lookup_grad and tied and not freeze_embeddings
         self.semantic.directive.requires_grad_(directive)
         self.semantic.trajectory.requires_grad_(trajectory)
 
