@@ -5,14 +5,15 @@
   oracle_pixel_sr               its success rate
   harness_overhead_ms           per decision, excluding simulator and policy time (goal <= 1 ms)
   eval_batched_speedup          decisions per second of policy time of the tiny VLM (random weights) with
-                                batch=8 episodes in lock-step over batch=1: same episodes and answers, one
-                                process, one thread (goal >= 3)
+                                batch=8 episodes in lock-step over batch=1: same episodes and answers, each
+                                in a fresh process (no memo carried over), one thread (goal >= 3)
   vlm_decisions_per_s           decisions per second of policy time at batch=1 (inputs built, forward, decode)
 """
 from __future__ import annotations
 
 import tempfile
 import time
+from multiprocessing import get_context
 from pathlib import Path
 
 import pandas as pd
@@ -36,7 +37,9 @@ def run() -> dict[str, tuple[float, str]]:
         summary = evaluate(cfg)
         wall = time.perf_counter() - t0
     assert summary["complete"] and summary["episodes"] == EPISODES
-    one, eight = vlm_decisions_per_s(1), vlm_decisions_per_s(8)
+    with get_context("spawn").Pool(1, maxtasksperchild=1) as pool:  # each in a fresh process: the second
+        # would otherwise find the first's frames drawn and preprocessed (the same episodes, the same answers)
+        one, eight = (pool.apply(vlm_decisions_per_s, (batch,)) for batch in (1, 8))
     return {
         "oracle_eval_1000_episodes_s": (wall, "s"),
         "oracle_pixel_sr": (summary["success"]["mean"], "SR"),
