@@ -38,13 +38,30 @@ class ByContent:
         self.hits = self.misses = 0
 
     def __call__(self, key: bytes, compute: Callable[[], object]):
+        out = self.get(key)
+        if out is None:
+            out = compute()
+            self.put(key, out)
+        return out
+
+    def get(self, key: bytes):
+        """The result kept for ``key``, or ``None`` (counted as a miss): for callers that
+        compute their misses together (one batched forward pass)."""
         if key in self.items:
             self.hits += 1
             self.items.move_to_end(key)
             return self.items[key]
         self.misses += 1
-        out = self.items[key] = compute()
+        return None
+
+    def put(self, key: bytes, out) -> None:
+        if key in self.items:
+            self.bytes -= self.size(self.items.pop(key))
+        self.items[key] = out
         self.bytes += self.size(out)
         while self.bytes > self.max_bytes and len(self.items) > 1:
             self.bytes -= self.size(self.items.popitem(last=False)[1])
-        return out
+
+    def clear(self) -> None:
+        self.items.clear()
+        self.bytes = 0

@@ -34,6 +34,7 @@ from g2p.agent import View
 from g2p.canvas import DIRECTIVE_COORDS, FORWARD_FALLBACK, Canvas, Region
 from g2p.data.episodes import Episode
 from g2p.labels import Action, LabelConfig, pixel_target_at
+from g2p.memo import ByContent
 from g2p.paradigms import ACTION_PARADIGMS, ACTION_WORDS, DIGIT, PIXEL_PARADIGMS, output_forms, pixel_answer
 from g2p.registry import Registry
 from g2p.sim.protocol import Simulator
@@ -274,6 +275,7 @@ class VLMPolicy:
         self.grammars: dict[int, object] = {}
         self._prompt_prefix, self.prefix_ids = PromptPrefix, prompt_prefix(self.tok, self.input_cfg)
         self.prefix = None  # the prompt prefix's cached states, built at the first decision
+        self.features = ByContent(lambda t: t.element_size() * t.nelement(), 128 << 20)  # shared by forks
 
     def reset(self, episode: Episode, sim: Simulator) -> None:
         self.episode = episode
@@ -301,9 +303,29 @@ class VLMPolicy:
 
     def weights_changed(self) -> None:
         """The model was trained since the last decision (the held-out curve): the cached prefix
-        states are of the old weights. Said explicitly: parameter version counters cannot tell,
-        as a fused optimizer step updates the weights without bumping them."""
+        states and visual features are of the old weights. Said explicitly: parameter version
+        counters cannot tell, as a fused optimizer step updates the weights without bumping them."""
         self.prefix = None
+        self.features.clear()
+
+    def visual_features(self, samples: list, pixel_values) -> object:
+        """The batch's visual features in image order: a keyed image (a history frame with its
+        dots, :attr:`g2p.model.inputs.Encoded.image_keys`) whose features are kept is not put
+        through the vision tower again (three in four history frames repeat from one decision
+        to the next); the rest go through it together."""
+        import torch
+
+        keys = [k for s in samples for k in (s.image_keys or (None,) * s.n_images)]
+        feats = [self.features.get(k) if k is not None else None for k in keys]
+        todo = [i for i, f in enumerate(feats) if f is None]
+        if todo:
+            with torch.no_grad():
+                new = self.model.visual_features(pixel_values[todo].to(self.model.device))
+            for i, f in zip(todo, new):
+                feats[i] = f.clone()  # not a view: a kept view would hold the whole batch's tensor
+                if keys[i] is not None:
+                    self.features.put(keys[i], feats[i])
+        return torch.stack(feats)
 
     def decide(self, samples: list, round_: int) -> list[str]:
         """Greedy answers to encoded samples of one round, in one left-padded batch (also
@@ -311,6 +333,7 @@ class VLMPolicy:
         if self.constrained and round_ not in self.grammars:
             self.grammars[round_] = self._grammar(self.tok, self.input_cfg.paradigm, round_)
         batch = self._collate(samples, self.tok.pad_token_id, left_pad=True)
+        batch["image_features"] = self.visual_features(samples, batch["pixel_values"])
         grammar = self.grammars.get(round_) if self.constrained else None
         if self.prefix is None:
             self.prefix = self._prompt_prefix(self.model, self.prefix_ids)

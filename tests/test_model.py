@@ -221,6 +221,7 @@ def test_a_chat_with_frame_keys_encodes_exactly_as_one_without(tok, tiny_input, 
     e_plain, e_keyed = (inputs.encode_chat(tok, tiny_input, c, generate=True) for c in (plain, keyed))
     for field in ("input_ids", "labels", "pixel_values", "image_flags"):
         np.testing.assert_array_equal(getattr(e_plain, field), getattr(e_keyed, field))
+    assert e_plain.image_keys is None and e_keyed.image_keys == tuple(keyed.keys)  # what the policy keeps features by
     assert e_keyed.image_flags[1:, :, TRAJECTORY].any()
     # asked again (the next decision shows the same frames with the same dots): nothing is drawn or digested
     drawn, hashed = [], []
@@ -236,6 +237,37 @@ def test_a_chat_with_frame_keys_encodes_exactly_as_one_without(tok, tiny_input, 
     np.testing.assert_array_equal(again.image_flags[1:], e_keyed.image_flags[1:])
     with pytest.raises(ValueError, match="one dot array \\(and frame key\\) per history frame"):
         inputs.chat(tiny_input, "go", _rgb(7), frames, dots, frame_keys=keys[:1])
+
+
+def test_kept_visual_features_decide_as_recomputed_ones_and_skip_the_tower(tok, tiny_input):
+    """A policy keeps a keyed history frame's visual features: the next decisions that show the
+    same frames with the same dots put only their new canvases through the vision tower, and
+    embed and decide as a policy that computes every image afresh."""
+    import g2p.model.inputs as inputs
+    from g2p.memo import digest
+    from g2p.policies import VLMPolicy
+
+    m = load_model(ModelConfig(), seed=2).eval()
+    frames, dots = [_rgb(5), _rgb(6)], [np.array([[10.0, 20.0]]), np.array([[128.0, 128.0], [30.0, 90.0]])]
+    keys = [digest(f, f.shape, str(f.dtype)) for f in frames]
+
+    def sample(current: int, instruction: str = "go to the sofa"):
+        c = inputs.chat(tiny_input, instruction, _rgb(current), frames, dots, generate=True, frame_keys=keys)
+        return inputs.encode_chat(tok, tiny_input, c, generate=True)
+
+    kept, fresh = (VLMPolicy(m, tok, tiny_input, build_history("none")) for _ in range(2))
+    towered, real = [], m.visual_features
+    m.visual_features = lambda px: towered.append(len(px)) or real(px)
+    kept.decide([sample(7)], 1)
+    assert towered == [3] and len(kept.features.items) == 2  # the canvas is never kept
+    batch = [sample(8), sample(9, "turn left and stop at the door")]
+    pixels = collate(batch, tok.pad_token_id, left_pad=True)["pixel_values"]
+    feats = kept.visual_features(batch, pixels)
+    assert towered == [3, 2] and kept.features.hits == 4  # the two new canvases only
+    torch.testing.assert_close(feats, real(pixels), rtol=1e-5, atol=1e-6)
+    del m.visual_features
+    fresh.features.max_bytes = 0  # keeps nothing: every image through the tower
+    assert kept.decide(batch, 1) == fresh.decide(batch, 1)
 
 
 # --- semantic embeddings ----------------------------------------------------------------------
@@ -394,6 +426,7 @@ def test_the_cached_prompt_prefix_and_forced_tokens_change_no_answer_and_save_pa
     policy.weights_changed()  # what the held-out curve says before each point
     assert policy.decide(samples, 1) == changed.texts and policy.prefix is not first  # the states of the new weights
     assert torch.allclose(policy.prefix.states[0][0], PromptPrefix(m, ids).states[0][0])
+    assert not policy.features.items  # the visual features of the old weights went with them
     x = preprocessed(samples[0].pixel_values[0].transpose(1, 2, 0).astype(np.uint8), 112)
     assert preprocessed(samples[0].pixel_values[0].transpose(1, 2, 0).astype(np.uint8), 112)[0] is x[0]  # by content
 

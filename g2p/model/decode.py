@@ -86,9 +86,10 @@ class Generation:
 @torch.no_grad()
 def prefill(model, batch: dict[str, torch.Tensor], prefix: PromptPrefix | None = None):
     """The prompt through the model: ``(attention mask, position ids, cache, last hidden state
-    per row)``, from ``prefix``'s cached states when every row begins with it."""
+    per row)``, from ``prefix``'s cached states when every row begins with it; the images'
+    visual features from ``batch["image_features"]`` where the caller has them."""
     mask = batch["attention_mask"]
-    embeds = model.embed(batch["input_ids"], batch["pixel_values"], batch["image_flags"])
+    embeds = model.embed(batch["input_ids"], batch["pixel_values"], batch["image_flags"], batch.get("image_features"))
     begin = prefix.starts(batch["input_ids"], mask) if prefix is not None else None
     if begin is None:
         pos = (mask.cumsum(-1) - 1).clamp(min=0)

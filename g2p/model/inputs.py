@@ -175,12 +175,14 @@ def directive_flags(canvas: Canvas, tokens_per_side: int) -> np.ndarray:
 @dataclass
 class Encoded:
     """One tokenised sample: ``input_ids``/``labels (L,)``, ``pixel_values (N, 3, S, S)``,
-    ``image_flags (N, tokens_per_image, 2)`` (directive, trajectory)."""
+    ``image_flags (N, tokens_per_image, 2)`` (directive, trajectory), and per image the
+    :class:`Chat`'s content key (``None``: not known; the current canvas never has one)."""
 
     input_ids: np.ndarray
     labels: np.ndarray
     pixel_values: np.ndarray
     image_flags: np.ndarray
+    image_keys: tuple[bytes | None, ...] | None = None
 
     @property
     def n_images(self) -> int:
@@ -304,7 +306,7 @@ def encode_chat(tok, cfg: InputConfig, c: Chat, generate: bool = False) -> Encod
     input_ids = _insert_image_tokens(np.array(ids, dtype=np.int64), tok, cfg.tokens_per_image, len(images))
     lab = np.full(len(input_ids), IGNORE, dtype=np.int64)
     lab[input_ids != IMAGE_TOKEN_ID] = labels
-    return Encoded(input_ids, lab, np.stack(images), np.stack(flags))
+    return Encoded(input_ids, lab, np.stack(images), np.stack(flags), tuple(c.keys) if c.keys is not None else None)
 
 
 def prompt_prefix(tok, cfg: InputConfig) -> list[int]:

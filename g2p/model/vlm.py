@@ -135,18 +135,26 @@ class Goal2PixelVLM(InternVLForConditionalGeneration):
         self.semantic.directive.requires_grad_(directive)
         self.semantic.trajectory.requires_grad_(trajectory)
 
-    def embed(self, input_ids: torch.Tensor, pixel_values: torch.Tensor, image_flags: torch.Tensor) -> torch.Tensor:
+    def embed(self, input_ids: torch.Tensor, pixel_values: torch.Tensor, image_flags: torch.Tensor,
+              image_features: torch.Tensor | None = None) -> torch.Tensor:
         """Token embeddings with every ``<IMG_CONTEXT>`` replaced by its visual token plus its
         semantic embeddings. Images (and ``image_flags`` rows) are in the order their tokens
-        appear in the row-major flattened batch (:func:`g2p.model.inputs.collate`)."""
+        appear in the row-major flattened batch (:func:`g2p.model.inputs.collate`).
+        ``image_features``: the images' :meth:`visual_features`, already computed (the
+        evaluation's cache of repeated history frames); else they are computed here."""
         embeds = self.get_input_embeddings()(input_ids)
-        feats = self.get_image_features(pixel_values=pixel_values.to(self.dtype)).pooler_output
+        feats = self.visual_features(pixel_values) if image_features is None else image_features
         feats = feats.reshape(-1, feats.shape[-1]) + self.semantic(image_flags)
         slots = input_ids == self.config.image_token_id
         if int(slots.sum()) != len(feats):
             raise ValueError(f"{int(slots.sum())} image-token slots for {len(feats)} visual tokens; the prompt and the "
                              f"model's image size disagree")
         return embeds.masked_scatter(slots.unsqueeze(-1), feats.to(embeds.dtype))
+
+    def visual_features(self, pixel_values: torch.Tensor) -> torch.Tensor:
+        """``(N, tokens_per_image, hidden)``: the vision tower and projector on ``N`` images,
+        before the semantic embeddings (which depend on the prompt's layout, not the image)."""
+        return self.get_image_features(pixel_values=pixel_values.to(self.dtype)).pooler_output
 
     def answer_logits(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Next-token logits at every supervised position only (the vocabulary is 151k wide,
