@@ -38,9 +38,10 @@ class LossConfig:
     """``loss=full|no_angular|no_numeric`` (Table 3b); weights of App. B.
 
     ``num_weight_start`` / ``num_weight_steps``: a warm-up on ``lambda_num`` (not the paper's;
-    a CPU-scale research option, docs/cpu_instrument.md section 12): the weight starts at
-    ``num_weight_start`` and falls linearly to ``num_weight`` over the first
-    ``num_weight_steps`` optimizer steps, so a run ends on the paper's objective."""
+    a CPU-scale research option): the weight starts at ``num_weight_start`` and falls linearly
+    to ``num_weight`` over the first ``num_weight_steps`` optimizer steps, so a run ends on the
+    paper's objective. Measured in docs/cpu_instrument.md section 13: from 3.0 to 0.3 over
+    2,000 steps, the coordinate the tiny model had begun to read is lost again at 0.3."""
 
     name: str = "full"
     num_weight: float = 0.3
