@@ -17,6 +17,7 @@ import shutil
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from multiprocessing import get_context
@@ -282,17 +283,12 @@ def artefacts(runs: Path, out: Path, mixed: bool = False, best_of_seeds: bool = 
     ctx = Context(runs, out, tables.paper_numbers(), mixed, best_of_seeds)
     found = [read_manifest(p) for p in sorted((runs / "experiments").glob("*.json"))]
     ordered = sorted(found, key=lambda m: (m["exp"].order, m["experiment"], m["scale"]))
-    if jobs > 1 and len(ordered) > 1:
-        with ProcessPoolExecutor(min(jobs, len(ordered)), mp_context=get_context("fork")) as pool:
-            done = [pool.submit(_render, m, ctx) for m in ordered]
-            results = []
-            for m, future in zip(ordered, done):
-                results.append(future.result())
-                print(f"wrote {m['exp'].name} ({m['scale']})")
-    else:
+    parallel = jobs > 1 and len(ordered) > 1
+    pool = ProcessPoolExecutor(min(jobs, len(ordered)), mp_context=get_context("fork")) if parallel else nullcontext()
+    with pool:
         results = []
-        for m in ordered:
-            results.append(_render(m, ctx))
+        for m, result in zip(ordered, (pool.map if parallel else map)(_render, ordered, [ctx] * len(ordered))):
+            results.append(result)
             print(f"wrote {m['exp'].name} ({m['scale']})")
     for _, _, loaded in results:
         ctx.loaded.update(loaded)

@@ -115,7 +115,7 @@ def run() -> dict[str, tuple[float, str]]:
     import torch
     from openai import OpenAI
 
-    from g2p.memo import digest
+    from g2p.memo import array_key
     from g2p.model.inputs import chat, encode_chat
     from g2p.remote import messages, post_completion
 
@@ -126,7 +126,7 @@ def run() -> dict[str, tuple[float, str]]:
     frames, currents = frames[:4], frames[4:]  # every request a new current frame; the history frames repeat
     taken = itertools.count()  # atomic under the GIL: the concurrent clients take frames from it too
 
-    keys = [digest(f, f.shape, str(f.dtype)) for f in frames[1:]]  # as an agent's trajectory keys its frames
+    keys = [array_key(f) for f in frames[1:]]  # as an agent's trajectory keys its frames
 
     def fresh():
         return chat(icfg, "walk to the kitchen and stop by the table", currents[next(taken)], frames[1:],

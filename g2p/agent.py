@@ -51,7 +51,7 @@ from g2p.canvas import FORWARD_FALLBACK, Canvas, Region
 from g2p.data.episodes import Episode
 from g2p.geometry import Camera, back_project, camera_to_world
 from g2p.labels import Action
-from g2p.memo import digest
+from g2p.memo import array_key
 from g2p.paradigms import ACTION_PARADIGMS, PARADIGMS, Decision, parse_output
 from g2p.sim.protocol import Obs, Simulator
 from g2p.track import Track
@@ -98,11 +98,10 @@ class Trajectory:
             self._depths.append(obs.depth)
 
     def frame_key(self, k: int) -> bytes:
-        """A content digest of frame ``k`` (:func:`g2p.memo.digest`), computed once: the history
+        """A content digest of frame ``k`` (:func:`g2p.memo.array_key`), computed once: the history
         frames an agent shows come back decision after decision."""
         if k not in self._keys:
-            frame = self.rgb[k]
-            self._keys[k] = digest(frame, frame.shape, str(frame.dtype))
+            self._keys[k] = array_key(self.rgb[k])
         return self._keys[k]
 
     def track(self) -> Track:

@@ -29,6 +29,11 @@ def digest(*parts) -> bytes:
     return h.digest()[:16]
 
 
+def array_key(a: np.ndarray) -> bytes:
+    """An array's content key: its bytes, shape and dtype (an agent's frames, an endpoint's PNGs)."""
+    return digest(a, a.shape, str(a.dtype))
+
+
 class ByContent:
     """``memo(key, compute)``: ``compute()``'s result for ``key`` (a :func:`digest`), kept while
     the results held stay within ``max_bytes`` (as ``size(result)`` counts them)."""

@@ -322,8 +322,9 @@ class VLMPolicy:
             with torch.no_grad():
                 new = self.model.visual_features(pixel_values[todo].to(self.model.device))
             for i, f in zip(todo, new):
-                feats[i] = f.clone()  # not a view: a kept view would hold the whole batch's tensor
-                if keys[i] is not None:
+                feats[i] = f
+                if keys[i] is not None:  # a copy, not a view: a kept view would hold the whole batch's tensor
+                    feats[i] = f.clone()
                     self.features.put(keys[i], feats[i])
         return torch.stack(feats)
 

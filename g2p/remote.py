@@ -39,7 +39,7 @@ from urllib.parse import urlsplit, urlunsplit
 import numpy as np
 from PIL import Image
 
-from g2p.memo import ByContent, digest
+from g2p.memo import ByContent, array_key, digest
 from g2p.paradigms import output_forms
 from g2p.store import atomic_write
 
@@ -58,7 +58,7 @@ _DECODED = ByContent(lambda a: a.nbytes, 64 << 20)  # ... and come in again and 
 def png_data_url(img: np.ndarray, key: bytes | None = None) -> str:
     """An RGB frame as a lossless PNG data URL, by content (:class:`g2p.memo.ByContent`;
     ``key``: a digest known to fix the frame, else its bytes are digested)."""
-    return _PNGS(digest(img, img.shape, str(img.dtype)) if key is None else key, lambda: _png_data_url(img))
+    return _PNGS(array_key(img) if key is None else key, lambda: _png_data_url(img))
 
 
 def _png_data_url(img: np.ndarray) -> str:
@@ -136,9 +136,11 @@ def messages(users: list[str], answers: tuple[str, ...], images: list[np.ndarray
     every call) is encoded without being kept."""
     if keys is not None and len(keys) != len(images):
         raise ValueError(f"{len(keys)} image keys for {len(images)} images")
-    urls = [png_data_url(img) if keys is None else png_data_url(img, keys[k]) if keys[k] is not None
-            else _png_data_url(img) for k, img in enumerate(images)]
-    out, queue = [], urls
+    if keys is None:  # by the images' own digests
+        queue = [png_data_url(img) for img in images]
+    else:  # by the keys given; an unkeyed image is not kept
+        queue = [png_data_url(img, k) if k is not None else _png_data_url(img) for img, k in zip(images, keys)]
+    out = []
     for i, text in enumerate(users):
         parts = []
         for j, piece in enumerate(text.split("<image>")):

@@ -208,11 +208,11 @@ def test_a_chat_with_frame_keys_encodes_exactly_as_one_without(tok, tiny_input, 
     encoding as a chat of bare arrays, and a frame drawn with the same dots before is neither
     drawn nor digested again."""
     import g2p.model.inputs as inputs
-    from g2p.memo import digest
+    from g2p.memo import array_key
 
     frames = [_rgb(5), _rgb(6)]
     dots = [np.array([[10.0, 20.0], [40.5, 200.0]]), np.array([[128.0, 128.0]])]
-    keys = [digest(f, f.shape, str(f.dtype)) for f in frames]
+    keys = [array_key(f) for f in frames]
     plain = inputs.chat(tiny_input, "go to the sofa", _rgb(7), frames, dots, generate=True)
     keyed = inputs.chat(tiny_input, "go to the sofa", _rgb(7), frames, dots, generate=True, frame_keys=keys)
     assert plain.keys is None and keyed.keys[0] is None and len(set(keyed.keys[1:])) == 2
@@ -244,12 +244,12 @@ def test_kept_visual_features_decide_as_recomputed_ones_and_skip_the_tower(tok, 
     same frames with the same dots put only their new canvases through the vision tower, and
     embed and decide as a policy that computes every image afresh."""
     import g2p.model.inputs as inputs
-    from g2p.memo import digest
+    from g2p.memo import array_key
     from g2p.policies import VLMPolicy
 
     m = load_model(ModelConfig(), seed=2).eval()
     frames, dots = [_rgb(5), _rgb(6)], [np.array([[10.0, 20.0]]), np.array([[128.0, 128.0], [30.0, 90.0]])]
-    keys = [digest(f, f.shape, str(f.dtype)) for f in frames]
+    keys = [array_key(f) for f in frames]
 
     def sample(current: int, instruction: str = "go to the sofa"):
         c = inputs.chat(tiny_input, instruction, _rgb(current), frames, dots, generate=True, frame_keys=keys)

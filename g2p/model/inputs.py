@@ -219,15 +219,17 @@ def chat(cfg: InputConfig, instruction: str, current: np.ndarray, history: list[
                          f"({len(frame_keys) if frame_keys is not None else 'no'} keys) for {len(history)} frames")
     images, masks, keys = [cfg.canvas.pad(current)], [None], [None]
     for k, (frame, d) in enumerate(zip(history, dots)):
-        if frame_keys is None:
-            drawn, touched = draw_dots(frame, d, cfg.dot_radius) if cfg.overlay else (frame, None)
+        key = None if frame_keys is None else \
+            digest(frame_keys[k], np.asarray(d, dtype=np.float64), cfg.dot_radius) if cfg.overlay else frame_keys[k]
+        if not cfg.overlay:
+            drawn, touched = frame, None
+        elif key is None:
+            drawn, touched = draw_dots(frame, d, cfg.dot_radius)
         else:
-            keys.append(digest(frame_keys[k], np.asarray(d, dtype=np.float64), cfg.dot_radius) if cfg.overlay
-                        else frame_keys[k])
-            drawn, touched = _DRAWN(keys[-1], lambda f=frame, d=d: _drawn(f, d, cfg.dot_radius)) if cfg.overlay \
-                else (frame, None)
+            drawn, touched = _DRAWN(key, lambda f=frame, d=d: _drawn(f, d, cfg.dot_radius))
         images.append(drawn)
         masks.append(touched)
+        keys.append(key)
     users = [render_prompt(load_template(cfg.paradigm, cfg.prompt_version), instruction, len(history))]
     if cfg.paradigm == "action_pixel_seq" and (answers[:1] == (SELECT_PIXEL,) and (len(answers) > 1 or generate)):
         users.append(load_template(cfg.paradigm, cfg.prompt_version, round=2))
