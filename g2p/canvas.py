@@ -105,11 +105,11 @@ class Canvas:
         waypoint 1.25 m ahead projects to v = 255.98) would otherwise take a cell whose centre
         lies in the pad, and "forward" would decode as STOP; it takes the last RGB cell instead."""
         uv = self.canvas_to_normalized(np.asarray(xy, dtype=np.float64) + np.array([self.side_pad, 0.0]))
-        lo, hi = self._rgb_cells
+        lo, hi = self.rgb_cells
         return np.clip(uv, lo, hi)
 
     @cached_property
-    def _rgb_cells(self) -> tuple[np.ndarray, np.ndarray]:
+    def rgb_cells(self) -> tuple[np.ndarray, np.ndarray]:
         """The first and last coordinates (X, Y) whose cell centres lie in the RGB image."""
         codes = np.arange(COORD_MAX + 1)
         cx = np.floor((codes + 0.5) * self.width / 1000)

@@ -78,6 +78,7 @@ class HeldOut:
     dataset: object
     table: pd.DataFrame
     batch_size: int = 16
+    decode: dict = field(default_factory=dict)  # VLMPolicy's decision rule (decode, thresholds); greedy if empty
     _policy: VLMPolicy | None = field(default=None, repr=False)  # built once per model (its grammars kept)
 
     @classmethod
@@ -100,7 +101,7 @@ class HeldOut:
         was_training = model.training
         model.eval()
         if self._policy is None or self._policy.model is not model:
-            self._policy = VLMPolicy(model, tok, self.dataset.cfg, self.dataset.strategy)
+            self._policy = VLMPolicy(model, tok, self.dataset.cfg, self.dataset.strategy, **self.decode)
         policy = self._policy
         policy.weights_changed()  # trained since the last point
         regions, coords, fails = [], [], 0

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from g2p.agent import View
-from g2p.canvas import DIRECTIVE_COORDS, FORWARD_FALLBACK, Canvas, Region
+from g2p.canvas import DIRECTIVE_COORDS, FORWARD_FALLBACK, Canvas, Region, format_coordinate
 from g2p.data.episodes import Episode
 from g2p.labels import Action, LabelConfig, pixel_target_at
 from g2p.memo import ByContent
@@ -221,19 +221,30 @@ class ForwardOnly(_Base):
 class VLMPolicy:
     """The trained model: the current view plus history frames chosen by ``history`` (the
     strategy training used, :meth:`g2p.history.HistoryConfig.build`) from the executed
-    trajectory, with its dots, encoded exactly as in training, greedy-decoded."""
+    trajectory, with its dots, encoded exactly as in training, greedy-decoded.
+
+    ``decode="region"`` (pixel paradigm, constrained) decides by
+    :func:`g2p.model.decode.region_first` instead: STOP where its exact answer's probability is
+    at least ``stop_threshold``, a turn where its answer's is at least ``turn_threshold``, else
+    the greedy pixel inside the RGB image; a deviation from greedy decoding that every row
+    using it must state, its thresholds chosen on val_seen."""
 
     model: object
     tok: object
     input_cfg: object  # g2p.model.inputs.InputConfig
     history: object  # g2p.history.HistoryStrategy
     constrained: bool = True
+    decode: str = "greedy"  # greedy | region
+    stop_threshold: float = 0.5
+    turn_threshold: float = 0.5
+    digits: str = "argmax"  # with decode=region: argmax | mean (g2p.model.decode._decode's mean_digits)
     name = "vlm"
     needs_frames = True
     parallel = False  # one model per process; batch episodes instead (batch=N)
 
     @classmethod
-    def from_config(cls, cfg, checkpoint: str, constrained: bool = True) -> "VLMPolicy":
+    def from_config(cls, cfg, checkpoint: str, constrained: bool = True, decode: str = "greedy",
+                    stop_threshold: float = 0.5, turn_threshold: float = 0.5, digits: str = "argmax") -> "VLMPolicy":
         import torch
 
         from g2p.model.tokenizer import load_tokenizer
@@ -245,7 +256,8 @@ class VLMPolicy:
         icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=cfg.history.overlay,
                                       directive_embedding=cfg.embedding.directive,
                                       trajectory_embedding=cfg.embedding.trajectory)
-        return cls(model, load_tokenizer(), icfg, cfg.history.build(cfg.max_images), constrained)
+        return cls(model, load_tokenizer(), icfg, cfg.history.build(cfg.max_images), constrained, decode,
+                   stop_threshold, turn_threshold, digits)
 
     @classmethod
     def check(cls, checkpoint: str | None = None, **_) -> None:
@@ -270,6 +282,18 @@ class VLMPolicy:
         from g2p.model.decode import OutputGrammar, PromptPrefix, greedy
         from g2p.model.inputs import collate, encode_chat, prompt_prefix, trajectory_chat
 
+        if self.decode not in ("greedy", "region"):
+            raise ValueError(f"policy.params.decode={self.decode!r}: choose greedy or region")
+        if self.digits not in ("argmax", "mean") or (self.digits == "mean" and self.decode != "region"):
+            raise ValueError(f"policy.params.digits={self.digits!r}: argmax, or mean with decode=region")
+        if self.decode == "region":
+            if self.input_cfg.paradigm != "pixel" or not self.constrained:
+                raise ValueError(f"policy.params.decode=region decides the pixel paradigm's regions under constrained "
+                                 f"decoding; this run is paradigm {self.input_cfg.paradigm!r}, constrained="
+                                 f"{self.constrained}: use decode=greedy")
+            for key in ("stop_threshold", "turn_threshold"):
+                if not 0 < getattr(self, key) <= 1:
+                    raise ValueError(f"policy.params.{key}={getattr(self, key)!r} must be a probability in (0, 1]")
         self._grammar, self._greedy, self._collate = OutputGrammar, greedy, collate
         self._encode, self._chat = encode_chat, trajectory_chat
         self.grammars: dict[int, object] = {}
@@ -338,7 +362,22 @@ class VLMPolicy:
         grammar = self.grammars.get(round_) if self.constrained else None
         if self.prefix is None:
             self.prefix = self._prompt_prefix(self.model, self.prefix_ids)
+        if self.decode == "region":
+            return self._region_first(batch, grammar)
         return self._greedy(self.model, batch, self.tok, grammar, scores=False, prefix=self.prefix).texts
+
+    def _region_first(self, batch, grammar) -> list[str]:
+        from g2p.model.decode import DigitWindow, region_first
+        from g2p.model.tokenizer import digit_token_ids
+
+        lo, hi = self.input_cfg.canvas.rgb_cells
+        codes = [Region.LEFT, Region.RIGHT, Region.STOP]
+        return region_first(self.model, batch, self.tok, grammar,
+                            [format_coordinate(DIRECTIVE_COORDS[c]) for c in codes],
+                            [self.turn_threshold, self.turn_threshold, self.stop_threshold],
+                            DigitWindow(tuple(int(x) for x in lo), tuple(int(x) for x in hi),
+                                        tuple(digit_token_ids(self.tok))), self.prefix,
+                            mean_digits=self.digits == "mean").texts
 
 
 def policy_class(cfg) -> type:

@@ -1,6 +1,7 @@
 """The VLM adapter: tokenizer, prompt, inputs and semantic-token flags, losses, decoding, training."""
 from __future__ import annotations
 
+import copy
 import json
 import os
 import signal
@@ -21,9 +22,10 @@ from transformers import InternVLForConditionalGeneration
 from g2p.canvas import Canvas, Region
 from g2p.history import build_history
 from g2p.model.dataset import CorpusDataset
-from g2p.model.decode import OutputGrammar, PromptPrefix, greedy, prefill
+from g2p.model.decode import (DigitWindow, OutputGrammar, PromptPrefix, answer_scores, greedy, prefill,
+                              region_first)
 from g2p.model.inputs import (DIRECTIVE, IGNORE, TRAJECTORY, InputConfig, collate, encode, load_template, preprocess,
-                              render_prompt, token_flags)
+                              prompt_prefix, render_prompt, token_flags)
 from g2p.model.losses import (LossConfig, angular_loss, coordinate_digits, goal2pixel_loss, numeric_loss,
                               soft_coordinate)
 from g2p.model.tokenizer import IMAGE_TOKEN_ID, VOCAB_SIZE, digit_token_ids, load_tokenizer
@@ -386,7 +388,7 @@ def test_constrained_decoding_always_parses(tok, paradigm, round):
 
 
 def test_the_cached_prompt_prefix_and_forced_tokens_change_no_answer_and_save_passes(tok, tiny_input):
-    from g2p.model.inputs import preprocessed, prompt_prefix
+    from g2p.model.inputs import preprocessed
     from g2p.policies import VLMPolicy
 
     m = load_model(ModelConfig(), seed=1).eval()
@@ -429,6 +431,92 @@ def test_the_cached_prompt_prefix_and_forced_tokens_change_no_answer_and_save_pa
     assert not policy.features.items  # the visual features of the old weights went with them
     x = preprocessed(samples[0].pixel_values[0].transpose(1, 2, 0).astype(np.uint8), 112)
     assert preprocessed(samples[0].pixel_values[0].transpose(1, 2, 0).astype(np.uint8), 112)[0] is x[0]  # by content
+
+
+def test_digit_window_keeps_only_the_digits_a_number_in_bounds_can_start_with():
+    w = DigitWindow(lo=(100, 0), hi=(899, 976), digit_ids=tuple(range(100, 110)))
+    digits, comma = list(range(100, 110)), 7
+    assert w.filter(digits, []) == list(range(101, 109))  # X's hundreds: 1-8
+    assert w.filter(digits, [8]) == digits and w.filter(digits, [1, 0]) == digits
+    assert w.filter([comma], [8, 9, 9]) == [comma]  # not a digit node: untouched
+    assert w.filter(digits, [8, 9, 9]) == digits  # Y's hundreds: 900 <= 976
+    assert w.filter(digits, [8, 9, 9, 9]) == list(range(100, 108))  # 90x-97x
+    assert w.filter(digits, [8, 9, 9, 9, 7]) == list(range(100, 107))  # 970-976
+    assert w.filter(digits, [8, 9, 9, 9, 7, 6]) == digits  # every number written: nothing left to bound
+
+
+def _decode_batch(tok, cfg):
+    samples = [encode(tok, cfg, f"go {w} now", _rgb(i), [_rgb(i + 9)] * (i % 3), [np.zeros((0, 2))] * (i % 3),
+                      generate=True) for i, w in enumerate(["left", "right past the sofa and stop", "up"])]
+    return collate(samples, tok.pad_token_id, left_pad=True)
+
+
+def test_answer_scores_are_each_whole_answers_probability_under_the_grammar(tok, tiny_input):
+    m = load_model(ModelConfig(), seed=3).eval()
+    b = _decode_batch(tok, tiny_input)
+    grammar, digits = OutputGrammar(tok, "pixel"), digit_token_ids(tok)
+    codes = ["000, 500", "999, 500", "500, 999"]
+    got = answer_scores(m, prefill(m, b, PromptPrefix(m, prompt_prefix(tok, tiny_input))), tok, grammar, codes)
+    for c, code in enumerate(codes):  # the reference: the prompt and the whole answer in one plain forward pass
+        ids = torch.tensor(tok(code, add_special_tokens=False)["input_ids"])
+        full = torch.cat([b["input_ids"], ids.repeat(3, 1)], 1)
+        mask = torch.cat([b["attention_mask"], torch.ones(3, len(ids), dtype=b["attention_mask"].dtype)], 1)
+        with torch.no_grad():
+            out = m.model.language_model(inputs_embeds=m.embed(full, b["pixel_values"], b["image_flags"]),
+                                         attention_mask=mask, position_ids=(mask.cumsum(-1) - 1).clamp(min=0))
+            logits = m.lm_head(out.last_hidden_state[:, -len(ids) - 1:-1]).float()
+        want = torch.zeros(3)
+        for t, token in enumerate(ids.tolist()):
+            if token in digits:  # "," and " " are forced: certain under the grammar
+                want += logits[:, t, digits].log_softmax(-1)[:, digits.index(token)]
+        assert torch.allclose(got[:, c], want, atol=1e-4), (code, got[:, c], want)
+    assert bool((got < 0).all())
+
+
+def test_region_first_answers_a_directive_above_its_threshold_and_else_a_pixel_in_the_image(tok, tiny_input):
+    m = load_model(ModelConfig(), seed=3).eval()
+    b = _decode_batch(tok, tiny_input)
+    grammar, digits = OutputGrammar(tok, "pixel"), tuple(digit_token_ids(tok))
+    codes = ["000, 500", "999, 500", "500, 999"]
+    logp = answer_scores(m, prefill(m, b), tok, grammar, codes)
+    everywhere, image = DigitWindow((0, 0), (999, 999), digits), DigitWindow((100, 0), (899, 976), digits)
+    low = region_first(m, b, tok, grammar, codes, [1e-12] * 3, image)  # every directive above its threshold
+    assert low.texts == [codes[c] for c in logp.argmax(-1).tolist()]
+    assert region_first(m, b, tok, grammar, codes, [1.0] * 3, everywhere).texts == \
+        greedy(m, b, tok, grammar, scores=False).texts  # none above: greedy itself
+    inside = region_first(m, b, tok, grammar, codes, [1.0] * 3, image)
+    coords = [parse_output("pixel", t).coord for t in inside.texts]
+    assert all(tiny_input.canvas.region_of(c) == Region.RGB for c in coords), coords
+    stop_only = [1.0, 1.0, float(logp[:, 2].exp().min()) * 0.5]  # below every row's P(STOP), turns unreachable
+    assert region_first(m, b, tok, grammar, codes, stop_only, image).texts == [codes[2]] * 3
+    mean = region_first(m, b, tok, grammar, codes, [1.0] * 3, image, mean_digits=True)
+    hidden = prefill(m, b)[3]  # X: the mean of its hundreds digit over the 1-8 the image allows, as a number
+    p = (hidden @ m.lm_head.weight[list(digits[1:9])].T).float().softmax(-1)
+    want_x = (p @ (torch.arange(1, 9) * 100.0 + 50)).int().clamp(100, 899).tolist()
+    assert [parse_output("pixel", t).coord[0] for t in mean.texts] == want_x
+    assert all(tiny_input.canvas.region_of(parse_output("pixel", t).coord) == Region.RGB for t in mean.texts)
+    flat = copy.deepcopy(m)  # every digit scored alike: the mean of X's hundreds over 4-6 is 550, Y's over 0-9 500
+    with torch.no_grad():
+        flat.lm_head.weight[list(digits)] = 0.0
+    narrow = DigitWindow((400, 0), (699, 999), digits)
+    assert region_first(flat, b, tok, grammar, codes, [1.0] * 3, narrow, mean_digits=True).texts == ["550, 500"] * 3
+
+
+def test_the_region_rule_is_checked_where_it_is_configured(tok, tiny_input):
+    from g2p.policies import VLMPolicy
+
+    m = load_model(ModelConfig(), seed=3).eval()
+    with pytest.raises(ValueError, match="decode='beam'"):
+        VLMPolicy(m, tok, tiny_input, build_history("none"), decode="beam")
+    with pytest.raises(ValueError, match="pixel paradigm"):
+        VLMPolicy(m, tok, InputConfig(image_size=112, paradigm="one_action"), build_history("none"), decode="region")
+    with pytest.raises(ValueError, match="stop_threshold=0"):
+        VLMPolicy(m, tok, tiny_input, build_history("none"), decode="region", stop_threshold=0)
+    with pytest.raises(ValueError, match="digits='mean'"):
+        VLMPolicy(m, tok, tiny_input, build_history("none"), digits="mean")
+    samples = [encode(tok, tiny_input, "go", _rgb(0), [], [], generate=True)]
+    policy = VLMPolicy(m, tok, tiny_input, build_history("none"), decode="region", stop_threshold=1e-12)
+    assert policy.decide(samples, 1) == ["500, 999"]  # P(STOP) above any threshold this low, turns at 0.5 are not
 
 
 def test_grammar_allows_only_the_next_legal_tokens(tok):

@@ -3,3 +3,10 @@ name: vlm
 params:
   checkpoint: ${runs}/train/${dataset.name}-${scale.name}/${model.name}-${paradigm.name}-${history.name}-${loss.name}-${embedding.name}/model
   constrained: true
+  # greedy (the default), or region: a directive where its exact answer's probability reaches its
+  # threshold, else the pixel inside the RGB image (g2p/model/decode.py region_first; pixel paradigm;
+  # a deviation from greedy decoding: choose thresholds on val_seen, never on the reported split)
+  decode: greedy
+  stop_threshold: 0.5
+  turn_threshold: 0.5
+  digits: argmax  # with decode=region: argmax, or mean (each number the mean of its leading digit)

@@ -6,6 +6,15 @@ step takes the best-scoring token the trie allows, so the text always parses; wi
 ``constrained=False`` decoding is free greedy up to ``max_new_tokens`` and the caller's parser
 validates (and counts) what came out. The semantic embeddings act here exactly as in
 training, because the prompt is embedded by :meth:`Goal2PixelVLM.embed` before prefill.
+
+:func:`region_first` is a second decision rule for the pixel paradigm (the paper does not say
+how it decodes; greedy is this suite's default): each directive code's exact answer is scored
+as a whole, a directive is answered where its probability crosses a threshold, and otherwise
+the pixel is decoded greedily inside the RGB image (:class:`DigitWindow`). Digit-by-digit
+greedy follows the one string that holds the most mass, and a directive code is one string
+while a forward answer spreads over many: a model with 84 % of its mass on forward pixels and
+2 % on STOP's string answered STOP for 41 % of a held-out sample (docs/cpu_instrument.md,
+sections 13-14).
 """
 from __future__ import annotations
 
@@ -74,6 +83,31 @@ class PromptPrefix:
 
 
 @dataclass(frozen=True)
+class DigitWindow:
+    """Bounds on each number of a digit answer: ``lo[j] <= number j <= hi[j]`` (each number
+    ``width`` digits, the pixel paradigm's ``XXX, YYY``). :meth:`filter` keeps the digits of
+    ``allowed`` that a prefix of ``typed`` digits can still complete inside the bounds."""
+
+    lo: tuple[int, ...]
+    hi: tuple[int, ...]
+    digit_ids: tuple[int, ...]  # the token of "0" .. "9"
+    width: int = 3
+
+    def filter(self, allowed: list[int], typed: list[int]) -> list[int]:
+        k = len(typed)
+        if k >= self.width * len(self.lo) or not set(self.digit_ids) & set(allowed):
+            return allowed
+        j, p = divmod(k, self.width)
+        prefix = 0
+        for d in typed[j * self.width:]:
+            prefix = prefix * 10 + d
+        span = 10 ** (self.width - p - 1)  # the numbers one more digit leaves open: [x * span, x * span + span)
+        keep = {self.digit_ids[d] for d in range(10)
+                if (prefix * 10 + d) * span <= self.hi[j] and (prefix * 10 + d + 1) * span > self.lo[j]}
+        return [t for t in allowed if t in keep or t not in self.digit_ids]
+
+
+@dataclass(frozen=True)
 class Generation:
     """Per sample: the answer text, its tokens, and each token's log-probability under the
     model's unconstrained distribution (low values flag answers the grammar forced)."""
@@ -107,7 +141,8 @@ def prefill(model, batch: dict[str, torch.Tensor], prefix: PromptPrefix | None =
 
 @torch.no_grad()
 def greedy(model, batch: dict[str, torch.Tensor], tok, grammar: OutputGrammar | None,
-           max_new_tokens: int = 32, scores: bool = True, prefix: PromptPrefix | None = None) -> Generation:
+           max_new_tokens: int = 32, scores: bool = True, prefix: PromptPrefix | None = None,
+           window: DigitWindow | None = None) -> Generation:
     """Greedy answers for a left-padded batch (:func:`g2p.model.inputs.collate` with
     ``left_pad=True``); ``grammar=None`` decodes freely.
 
@@ -117,8 +152,21 @@ def greedy(model, batch: dict[str, torch.Tensor], tok, grammar: OutputGrammar | 
     then forces on every row (the ``, `` of a pixel answer) go into the next forward pass with
     the chosen one, so "XXX, YYY" takes five forward passes after the prefill instead of eight,
     and the forced ``<|im_end|>`` none. With ``prefix`` the prefill starts from its cached
-    states when every row begins with it."""
-    mask, pos, cache, hidden = prefill(model, {k: v.to(model.device) for k, v in batch.items()}, prefix)
+    states when every row begins with it; with ``window`` (and a grammar) the digits keep each
+    number inside its bounds."""
+    state = prefill(model, {k: v.to(model.device) for k, v in batch.items()}, prefix)
+    return _decode(model, state, tok, grammar, max_new_tokens, scores, window)
+
+
+def _decode(model, state, tok, grammar: OutputGrammar | None, max_new_tokens: int, scores: bool,
+            window: DigitWindow | None, mean_digits: bool = False) -> Generation:
+    """:func:`greedy`'s token loop from a :func:`prefill` state. ``mean_digits`` (with a window
+    and ``scores=False``) writes each number as the mean of its leading digit's distribution
+    (renormalised over the digits the window allows, each digit standing for the middle of the
+    numbers it begins) instead of digit-by-digit argmax, clamped to the window: the expected
+    number under the model's coarse distribution, which is what a coordinate error rewards;
+    its remaining digits follow as forced tokens."""
+    mask, pos, cache, hidden = state
     n = len(mask)
     nodes, done = [0] * n, [False] * n
     tokens: list[list[int]] = [[] for _ in range(n)]
@@ -127,22 +175,44 @@ def greedy(model, batch: dict[str, torch.Tensor], tok, grammar: OutputGrammar | 
     steps = grammar.depth if grammar is not None else max_new_tokens
     head = model.lm_head.weight
     jump = grammar is not None and not scores  # forced tokens go in without being scored
+    value = {t: d for d, t in enumerate(window.digit_ids)} if window is not None else {}
+    planned: list[list[int]] = [[] for _ in range(n)]  # mean_digits: the digits of a number being written
+
+    def options(i: int) -> list[int]:
+        if done[i]:
+            return [eos]
+        if planned[i]:
+            return planned[i][:1]
+        a = grammar.allowed(nodes[i])
+        return a if window is None else window.filter(a, [value[t] for t in tokens[i] if t in value])
+
     for _ in range(steps):
         if jump:
             nxt = torch.empty(n, dtype=torch.long, device=hidden.device)
             groups: dict[tuple[int, ...], list[int]] = {}
             for i in range(n):
-                groups.setdefault(tuple(grammar.allowed(nodes[i])) if not done[i] else (eos,), []).append(i)
+                groups.setdefault(tuple(options(i)), []).append(i)
             for allowed, rows in groups.items():  # the rows at one grammar node: one small matmul
                 a = torch.tensor(allowed, device=hidden.device)
-                nxt[rows] = a[(hidden[rows] @ head[a].T).argmax(-1)]
+                z = hidden[rows] @ head[a].T
+                if mean_digits and len(allowed) > 1 and all(t in value for t in allowed):
+                    span = 10 ** (window.width - 1)
+                    d = torch.tensor([value[t] for t in allowed], dtype=z.dtype, device=z.device)
+                    mean = (z.softmax(-1) @ (d * span + span / 2)).tolist()
+                    for i, m in zip(rows, mean):
+                        j = sum(t in value for t in tokens[i]) // window.width
+                        number = f"{min(max(int(m), window.lo[j]), window.hi[j]):0{window.width}d}"
+                        planned[i] = [window.digit_ids[int(c)] for c in number]  # each popped as it is fed
+                        nxt[i] = planned[i][0]
+                else:
+                    nxt[rows] = a[z.argmax(-1)]
         else:
             logits = model.lm_head(hidden).float()
             logp = logits.log_softmax(-1)
             if grammar is not None:
                 allow = torch.full_like(logits, float("-inf"))
                 for i in range(n):
-                    allow[i, grammar.allowed(nodes[i]) if not done[i] else [eos]] = 0.0
+                    allow[i, options(i)] = 0.0
                 logits = logits + allow
             nxt = logits.argmax(-1)
         feed = [nxt.tolist()]
@@ -154,13 +224,15 @@ def greedy(model, batch: dict[str, torch.Tensor], tok, grammar: OutputGrammar | 
                     done[i] = True
                     continue
                 tokens[i].append(t)
+                if planned[i] and planned[i][0] == t:
+                    planned[i].pop(0)
                 if scores or grammar is None:
                     logprobs[i].append(float(logp[i, t]))
                 if grammar is not None:
                     nodes[i] = grammar.advance(nodes[i], t)
             if all(done) or not jump:
                 break
-            forced = [grammar.allowed(nodes[i]) if not done[i] else [eos] for i in range(n)]
+            forced = [options(i) for i in range(n)]
             if any(len(a) != 1 for a in forced):
                 break
             feed.append([a[0] for a in forced])
@@ -173,3 +245,61 @@ def greedy(model, batch: dict[str, torch.Tensor], tok, grammar: OutputGrammar | 
                                          use_cache=True)
         cache, hidden = out.cache, out.last_hidden_state[:, -1]
     return Generation([tok.decode(t) for t in tokens], tokens, logprobs)
+
+
+@torch.no_grad()
+def answer_scores(model, state, tok, grammar: OutputGrammar, answers: list[str]) -> torch.Tensor:
+    """``(rows, len(answers))``: each answer's log-probability as the whole answer under the
+    grammar (at each node the model's distribution renormalised over the tokens the trie
+    allows, so a forced token is certain), all rows and answers in one forward pass from the
+    :func:`prefill` state."""
+    mask, pos, cache, hidden = state
+    n, k = len(mask), len(answers)
+    seqs = [tok(a, add_special_tokens=False)["input_ids"] for a in answers]
+    if len({len(q) for q in seqs}) != 1:
+        raise ValueError(f"answers {answers!r} must be of one token length to be scored together")
+    ids = torch.tensor(seqs, device=hidden.device).repeat(n, 1)  # row-major: row r's answers at r*k .. r*k+k-1
+    rep = torch.arange(n, device=hidden.device).repeat_interleave(k)
+    grown = torch.cat([mask[rep], mask.new_ones((n * k, ids.shape[1] - 1))], dim=1)
+    steps = pos[rep, -1:] + torch.arange(1, ids.shape[1], device=pos.device)
+    out = model.model.language_model(input_ids=ids[:, :-1], attention_mask=grown, position_ids=steps,
+                                     cache=DynamicCache(ddp_cache_data=[(kk[rep], vv[rep]) for kk, vv, *_ in cache]),
+                                     use_cache=True)
+    states = torch.cat([hidden[rep, None], out.last_hidden_state], dim=1)  # the state predicting each answer token
+    logits = model.lm_head(states).float()
+    total = torch.zeros(n * k, device=hidden.device)
+    for a, seq in enumerate(seqs):
+        node = 0
+        for t, token in enumerate(seq):
+            options = grammar.allowed(node)
+            if token not in options and WILDCARD not in grammar.nodes[node]:
+                raise ValueError(f"answer {answers[a]!r} is outside the paradigm's output language")
+            if len(options) > 1:
+                rows = torch.arange(a, n * k, k, device=hidden.device)
+                lp = logits[rows, t][:, options].log_softmax(-1)
+                total[rows] += lp[:, options.index(token)]
+            node = grammar.advance(node, token)
+    return total.view(n, k)
+
+
+@torch.no_grad()
+def region_first(model, batch: dict[str, torch.Tensor], tok, grammar: OutputGrammar, directives: list[str],
+                 thresholds: list[float], window: DigitWindow, prefix: PromptPrefix | None = None,
+                 mean_digits: bool = False) -> Generation:
+    """The answer of :func:`greedy` inside ``window`` (the RGB image), unless a directive's
+    exact answer (``directives[c]``, scored by :func:`answer_scores`) has probability at least
+    ``thresholds[c]``; where several do, the one furthest above its threshold (by ratio).
+    ``mean_digits``: the pixel's digits by :func:`_decode`'s posterior-mean rule.
+    A directive answer's ``logprobs`` hold its whole-answer log-probability."""
+    state = prefill(model, {k: v.to(model.device) for k, v in batch.items()}, prefix)
+    logp = answer_scores(model, state, tok, grammar, directives)
+    ratio = logp - torch.tensor(thresholds, device=logp.device).log()
+    best = ratio.argmax(-1)
+    pick = [int(c) if float(ratio[r, c]) >= 0 else None for r, c in enumerate(best.tolist())]
+    forward = _decode(model, state, tok, grammar, 0, False, window, mean_digits)
+    texts, tokens, logprobs = list(forward.texts), list(forward.tokens), list(forward.logprobs)
+    for r, c in enumerate(pick):
+        if c is not None:
+            texts[r], tokens[r] = directives[c], tok(directives[c], add_special_tokens=False)["input_ids"]
+            logprobs[r] = [float(logp[r, c])]
+    return Generation(texts, tokens, logprobs)
