@@ -12,10 +12,12 @@ never val_unseen, the split results are reported on) against the best constant a
 * ``coord_err``: over samples whose label is a forward pixel, the distance in 000-999 units
   between the answered coordinate and the label (paradigms that answer pixels);
 * ``parse_fail``: answers that do not parse (0 under constrained decoding);
-* ``soft_coord_err``: the same distance for the *soft* coordinate (Eq. 1-2: each digit's
-  expectation under the model, teacher-forced on the label; the quantity ``L_num`` trains).
-  It shows a model that reads its inputs when greedy digit-by-digit decoding still lands on
-  one directive code (docs/cpu_instrument.md section 12).
+* ``mean_coord_err``: the same distance for the pixel decoded inside the RGB image with each
+  number the mean of its leading digit (:func:`g2p.model.decode.region_first`, no directive
+  allowed; the pixel paradigm): the model's coordinate where greedy digit-by-digit decoding lands on a directive
+  code, with no digit of the label given. (The teacher-forced soft coordinate that ``L_num``
+  trains is no such measure: its lower digits are conditioned on the label's higher ones, and
+  at a large ``λ_num`` they learn to follow them, docs/cpu_instrument.md section 14.)
 
 The constant baseline answers the training corpus' most frequent decision, with the
 per-axis median of its forward pixels: a model below it in ``coord_err`` (or above it in
@@ -34,9 +36,6 @@ import torch
 
 from g2p.canvas import DIRECTIVE_COORDS, Region
 from g2p.labels import Action
-from g2p.model.inputs import collate
-from g2p.model.losses import coordinate_digits, soft_coordinate
-from g2p.model.tokenizer import digit_token_ids
 from g2p.paradigms import PARADIGMS, SELECT_PIXEL, parse_output
 from g2p.policies import VLMPolicy
 
@@ -128,22 +127,23 @@ class HeldOut:
             gt = self.table.loc[fw, ["u", "v"]].to_numpy(dtype=float)
             ok = ~np.isnan(pred[:, 0])
             out["coord_err"] = float(np.linalg.norm(pred[ok] - gt[ok], axis=1).mean()) if ok.any() else float("nan")
-            out["soft_coord_err"] = self._soft_coord_err(model, tok, fw)
+            if self.paradigm == "pixel":  # the rule's directives are the pixel paradigm's codes
+                out["mean_coord_err"] = self._mean_coord_err(model, tok, fw)
         out["answered"] = {r.name: int(np.sum(np.array(regions) == r)) for r in Region}
         return out
 
-    def _soft_coord_err(self, model, tok, forward: np.ndarray) -> float:
-        """Mean distance of the teacher-forced soft coordinate to the label over the samples
-        whose label is a forward pixel (NaN when there are none)."""
-        digits, errs = digit_token_ids(tok), []
-        for start in range(0, len(self.table), self.batch_size):
-            idx = list(range(start, min(start + self.batch_size, len(self.table))))
-            batch = collate([self.dataset[i] for i in idx], tok.pad_token_id)
-            logits, targets, rows = model.answer_logits({k: v.to(model.device) for k, v in batch.items()})
-            z, gt, which = coordinate_digits(logits, targets, rows, digits, with_rows=True)
-            keep = forward[np.asarray(idx)[which.cpu().numpy()]]
-            errs.extend(torch.linalg.norm(soft_coordinate(z) - gt, dim=-1).cpu().numpy()[keep].tolist())
-        return float(np.mean(errs)) if errs else float("nan")
+    def _mean_coord_err(self, model, tok, forward: np.ndarray) -> float:
+        """Mean distance of the leading-digit-mean pixel inside the image to the label over the
+        samples whose label is a forward pixel (NaN when there are none)."""
+        if not forward.any():
+            return float("nan")
+        policy = VLMPolicy(model, tok, self.dataset.cfg, self.dataset.strategy, decode="region", stop_threshold=1.0,
+                           turn_threshold=1.0, digits="mean")  # no answer reaches probability 1: always a pixel
+        rows = np.flatnonzero(forward)
+        texts = [t for start in range(0, len(rows), self.batch_size)
+                 for t in policy.decide([self.dataset.prompt(int(i)) for i in rows[start:start + self.batch_size]], 1)]
+        pred = np.array([parse_output("pixel", t).coord for t in texts], dtype=float)
+        return float(np.linalg.norm(pred - self.table.loc[forward, ["u", "v"]].to_numpy(dtype=float), axis=1).mean())
 
     def _decision(self, d) -> tuple[int, tuple[float, float]]:
         """A parsed answer as (region code, coordinate; NaN where it names none)."""

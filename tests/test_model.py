@@ -363,6 +363,28 @@ def test_objective_combines_parts_over_coordinate_answers_only(tok):
 
 
 
+def test_leading_coord_grad_keeps_the_loss_and_sends_its_gradient_to_the_leading_digits_only(tok):
+    digits = digit_token_ids(tok)
+    targets = torch.tensor(tok("987, 050<|im_end|>")["input_ids"])
+    rows = torch.zeros(len(targets), dtype=torch.long)
+    base = torch.randn(len(targets), VOCAB_SIZE, generator=torch.Generator().manual_seed(0))
+    grads = {}
+    for mode, weight in (("ce", 0.0), ("all", 10.0), ("leading", 10.0)):
+        logits = base.clone().requires_grad_()
+        cfg = LossConfig(num_weight=weight, ang_weight=weight / 10, coord_grad="all" if mode == "ce" else mode)
+        parts = goal2pixel_loss(logits, targets, rows, digits, cfg)
+        parts["loss"].backward()
+        grads[mode] = (float(parts["num"]), logits.grad[:, digits])
+    for mode in ("all", "leading"):  # the auxiliary terms' share of the gradient
+        grads[mode] = (grads[mode][0], (grads[mode][1] - grads["ce"][1]).abs().sum(-1))
+    assert grads["all"][0] == grads["leading"][0]  # the same loss value, Eq. 1-2
+    at = [k for k, t in enumerate(targets.tolist()) if t in digits]  # positions predicting each of the six digits
+    assert bool((grads["all"][1][at] > 0).all())
+    assert [bool(g > 0) for g in grads["leading"][1][at]] == [True, False, False, True, False, False]
+    with pytest.raises(ValueError, match="coord_grad='tens'"):
+        LossConfig(coord_grad="tens")
+
+
 def test_numeric_weight_warm_up_falls_linearly_to_the_papers_weight():
     warm = LossConfig(num_weight=0.3, num_weight_start=3.0, num_weight_steps=100)
     assert [round(warm.at(s).num_weight, 6) for s in (0, 50, 100, 5000)] == [3.0, 1.65, 0.3, 0.3]
@@ -615,16 +637,24 @@ def test_heldout_scores_the_greedy_answers_against_the_labels(corpus, tok):
     fw = (h.table["region"] == Region.RGB).to_numpy()
     want = np.linalg.norm(coords[fw] - h.table.loc[fw, ["u", "v"]].to_numpy(), axis=1).mean()
     assert out["coord_err"] == pytest.approx(want)
-    # the soft coordinate, one sample at a time: each answer digit's expectation under the model
-    m, digits, soft = load_model(ModelConfig()).eval(), digit_token_ids(tok), []
+    # the mean pixel, one sample at a time: each number the mean of its leading digit inside the image
+    m, digits, err = load_model(ModelConfig()).eval(), digit_token_ids(tok), []
+    (lo_x, lo_y), (hi_x, hi_y) = icfg.canvas.rgb_cells
     for i in np.flatnonzero(fw):
+        b = collate([h.dataset.prompt(int(i))], tok.pad_token_id, left_pad=True)
         with torch.no_grad():
-            logits, targets, _ = m.answer_logits(collate([h.dataset[int(i)]], tok.pad_token_id))
-        at = [k for k, t in enumerate(targets.tolist()) if t in digits]
-        d = (logits[at][:, digits].softmax(-1) * torch.arange(10.0)).sum(-1).tolist()
-        uv = np.array([100 * d[0] + 10 * d[1] + d[2], 100 * d[3] + 10 * d[4] + d[5]])
-        soft.append(np.linalg.norm(uv - h.table.loc[i, ["u", "v"]].to_numpy(dtype=float)))
-    assert len(soft) == fw.sum() > 0 and out["soft_coord_err"] == pytest.approx(np.mean(soft), rel=1e-4)
+            z = m.lm_head(prefill(m, b)[3])[0, digits]
+            x = int(z[lo_x // 100:hi_x // 100 + 1].softmax(-1) @ (torch.arange(lo_x // 100, hi_x // 100 + 1) * 100.0 + 50))
+            x = min(max(x, lo_x), hi_x)
+            ids = torch.tensor(tok(f"{x:03d}, ", add_special_tokens=False)["input_ids"])
+            whole = {k: v for k, v in b.items()}
+            whole["input_ids"] = torch.cat([b["input_ids"], ids[None]], 1)
+            whole["attention_mask"] = torch.cat([b["attention_mask"], torch.ones(1, len(ids), dtype=torch.long)], 1)
+            zy = m.lm_head(prefill(m, whole)[3])[0, digits]
+            y = int(zy[lo_y // 100:hi_y // 100 + 1].softmax(-1) @ (torch.arange(lo_y // 100, hi_y // 100 + 1) * 100.0 + 50))
+            y = min(max(y, lo_y), hi_y)
+        err.append(np.linalg.norm(np.array([x, y]) - h.table.loc[i, ["u", "v"]].to_numpy(dtype=float)))
+    assert len(err) == fw.sum() > 0 and out["mean_coord_err"] == pytest.approx(np.mean(err), rel=1e-6)
 
 
 # --- training entry point ---------------------------------------------------------------------

@@ -41,15 +41,24 @@ class LossConfig:
     a CPU-scale research option): the weight starts at ``num_weight_start`` and falls linearly
     to ``num_weight`` over the first ``num_weight_steps`` optimizer steps, so a run ends on the
     paper's objective. Measured in docs/cpu_instrument.md section 13: from 3.0 to 0.3 over
-    2,000 steps, the coordinate the tiny model had begun to read is lost again at 0.3."""
+    2,000 steps, the coordinate the tiny model had begun to read is lost again at 0.3.
+
+    ``coord_grad``: ``all`` (Eq. 1-2) or ``leading`` (not the paper's; a research option): the
+    auxiliary losses' gradient reaches only each number's leading digit, the tens and units
+    detached. The digits are teacher-forced, so the lower digits see the label's higher ones;
+    under a large ``lambda_num`` they learn to follow them and make up the numeric loss there,
+    while the leading digit, the one decoding has to get right, learns little (section 14)."""
 
     name: str = "full"
     num_weight: float = 0.3
     ang_weight: float = 0.03
     num_weight_start: float | None = None
     num_weight_steps: int = 0
+    coord_grad: str = "all"
 
     def __post_init__(self) -> None:
+        if self.coord_grad not in ("all", "leading"):
+            raise ValueError(f"loss.coord_grad={self.coord_grad!r}: choose all (Eq. 1-2) or leading")
         if self.num_weight_steps < 0 or (self.num_weight_steps > 0) != (self.num_weight_start is not None):
             raise ValueError(f"loss.num_weight_start={self.num_weight_start} and loss.num_weight_steps="
                              f"{self.num_weight_steps}: set both (a start weight and a positive step count) or neither")

@@ -12,7 +12,8 @@ six digit positions of ``"XXX, YYY"`` restricted to the ten digit tokens,
 ``L_CE`` is the token-level cross-entropy over every answer token. The auxiliary terms apply
 to every sample whose answer holds a coordinate (exactly six digit tokens: the pixel
 paradigm, ``Forward,XXX,YYY`` and action_pixel_seq's second round), averaged over those
-samples; action-only answers train with ``L_CE`` alone.
+samples; action-only answers train with ``L_CE`` alone. ``loss.coord_grad=leading`` (a research
+option, :class:`g2p.model.configs.LossConfig`) lets their gradient reach only the leading digits.
 """
 from __future__ import annotations
 
@@ -72,6 +73,8 @@ def goal2pixel_loss(logits: torch.Tensor, targets: torch.Tensor, rows: torch.Ten
     z, gt = coordinate_digits(logits, targets, rows, digit_ids)
     zero = ce.new_zeros(())
     if len(z):
+        if cfg.coord_grad == "leading":  # each number's tens and units detached: only its leading digit learns here
+            z = torch.cat([z[:, :1], z[:, 1:3].detach(), z[:, 3:4], z[:, 4:].detach()], dim=1)
         pred = soft_coordinate(z)
         num, ang = numeric_loss(pred, gt).mean(), angular_loss(pred, gt).mean()
     else:
