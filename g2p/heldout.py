@@ -91,6 +91,35 @@ class HeldOut:
         rows = np.sort(np.random.default_rng(seed).permutation(len(table))[:n])
         return cls(make_dataset(rows), table.iloc[rows].reset_index(drop=True))
 
+    @classmethod
+    def of_training(cls, cfg, tok, icfg, strategy) -> tuple["HeldOut", dict]:
+        """The sample a training config (:class:`g2p.config.TrainConfig`) draws, and its
+        :func:`constant_baseline` from the training corpus."""
+        from g2p.model.dataset import CorpusDataset
+
+        held = cls.sample(cfg.heldout_corpus, cfg.train.heldout_samples, cfg.train.seed,
+                          lambda rows: CorpusDataset(cfg.heldout_corpus, tok, icfg, strategy, rows))
+        base = constant_baseline(pd.read_parquet(Path(cfg.corpus) / "index.parquet",
+                                                 columns=["region", "u", "v", "action"]), held.table, cfg.paradigm.name)
+        return held, base
+
+    @classmethod
+    def of_run(cls, run: str | Path, tok) -> tuple["HeldOut", dict, object]:
+        """A finished or running training folder's sample and baseline, and its config (from its
+        ``train.json``): what research scripts score checkpoints on."""
+        import json
+
+        from omegaconf import OmegaConf
+
+        from g2p.config import TrainConfig
+
+        saved = json.loads((Path(run) / "train.json").read_text())["config"]
+        cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), saved))
+        icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=cfg.history.overlay,
+                                      directive_embedding=cfg.embedding.directive,
+                                      trajectory_embedding=cfg.embedding.trajectory)
+        return (*cls.of_training(cfg, tok, icfg, cfg.history.build(cfg.max_images)), cfg)
+
     @property
     def paradigm(self) -> str:
         return self.dataset.cfg.paradigm

@@ -31,14 +31,13 @@ from dataclasses import asdict
 from pathlib import Path
 
 import hydra
-import pandas as pd
 import torch
 from omegaconf import OmegaConf
 from transformers import Trainer, TrainerCallback, TrainingArguments
 from transformers.trainer_callback import ExportableState
 
 from g2p.config import TrainConfig, register_configs, stage_key
-from g2p.heldout import HeldOut, constant_baseline
+from g2p.heldout import HeldOut
 from g2p.model.dataset import CorpusDataset
 from g2p.model.inputs import collate
 from g2p.model.losses import goal2pixel_loss
@@ -215,11 +214,7 @@ def train(cfg: TrainConfig) -> dict:
     )
     callbacks, baseline = [Tally(), NoFinalCheckpoint()], None
     if s.heldout_samples > 0:
-        heldout = HeldOut.sample(cfg.heldout_corpus, s.heldout_samples, s.seed,
-                                 lambda rows: CorpusDataset(cfg.heldout_corpus, tok, icfg, strategy, rows))
-        baseline = constant_baseline(pd.read_parquet(Path(cfg.corpus) / "index.parquet",
-                                                     columns=["region", "u", "v", "action"]),
-                                     heldout.table, cfg.paradigm.name)
+        heldout, baseline = HeldOut.of_training(cfg, tok, icfg, strategy)
         callbacks.append(HeldOutCurve(heldout, tok, s.heldout_points, out / HELDOUT))
     trainer = Goal2PixelTrainer(
         model=model, args=args, train_dataset=data, callbacks=callbacks,

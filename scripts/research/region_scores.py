@@ -11,7 +11,6 @@ paradigm (its directives are coordinates of the same length as a forward answer)
 
     python scripts/research/region_scores.py RUN_FOLDER [CHECKPOINT_SUBFOLDER ...]
 """
-import json
 import sys
 from pathlib import Path
 
@@ -19,13 +18,10 @@ import numpy as np
 import pandas as pd
 import torch
 import torch.nn.functional as F
-from omegaconf import OmegaConf
 
 from g2p.canvas import DIRECTIVE_COORDS, Region
-from g2p.config import TrainConfig
-from g2p.heldout import HeldOut, constant_baseline
-from g2p.model.dataset import CorpusDataset
-from g2p.model.inputs import IGNORE, collate
+from g2p.heldout import HeldOut
+from g2p.model.inputs import collate
 from g2p.model.tokenizer import digit_token_ids, load_tokenizer
 from g2p.model.vlm import Goal2PixelVLM
 
@@ -42,20 +38,11 @@ def auc(scores: np.ndarray, positive: np.ndarray) -> float:
 def main() -> None:
     torch.set_num_threads(1)
     run = Path(sys.argv[1])
-    saved = json.loads((run / "train.json").read_text())["config"]
-    cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), saved))
-    if cfg.paradigm.name != "pixel":
-        raise SystemExit(f"{run} trained paradigm {cfg.paradigm.name}; this script scores the pixel paradigm's codes")
     tok = load_tokenizer()
     digits = torch.tensor(digit_token_ids(tok))
-    icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=cfg.history.overlay,
-                                  directive_embedding=cfg.embedding.directive,
-                                  trajectory_embedding=cfg.embedding.trajectory)
-    strategy = cfg.history.build(cfg.max_images)
-    held = HeldOut.sample(cfg.heldout_corpus, cfg.train.heldout_samples, cfg.train.seed,
-                          lambda rows: CorpusDataset(cfg.heldout_corpus, tok, icfg, strategy, rows))
-    base = constant_baseline(pd.read_parquet(Path(cfg.corpus) / "index.parquet",
-                                             columns=["region", "u", "v", "action"]), held.table, cfg.paradigm.name)
+    held, base, cfg = HeldOut.of_run(run, tok)
+    if cfg.paradigm.name != "pixel":
+        raise SystemExit(f"{run} trained paradigm {cfg.paradigm.name}; this script scores the pixel paradigm's codes")
     region = held.table["region"].to_numpy()
     batch = collate([held.dataset[i] for i in range(len(held.table))], tok.pad_token_id)
     is_digit = torch.isin(batch["labels"], digits)

@@ -15,17 +15,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import torch
 
 from g2p.canvas import Region
-import json
-
-from omegaconf import OmegaConf
-
-from g2p.config import TrainConfig
-from g2p.heldout import HeldOut, constant_baseline
-from g2p.model.dataset import CorpusDataset
+from g2p.heldout import HeldOut
 from g2p.model.inputs import collate
 from g2p.model.losses import coordinate_digits, soft_coordinate
 from g2p.model.tokenizer import digit_token_ids, load_tokenizer
@@ -33,15 +26,8 @@ from g2p.model.vlm import Goal2PixelVLM
 
 torch.set_num_threads(1)
 run = Path(sys.argv[1])
-cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), json.loads((run / "train.json").read_text())["config"]))
 tok = load_tokenizer()
-icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=cfg.history.overlay,
-                              directive_embedding=cfg.embedding.directive, trajectory_embedding=cfg.embedding.trajectory)
-strategy = cfg.history.build(cfg.max_images)
-held = HeldOut.sample(cfg.heldout_corpus, cfg.train.heldout_samples, cfg.train.seed,
-                      lambda rows: CorpusDataset(cfg.heldout_corpus, tok, icfg, strategy, rows))
-base = constant_baseline(pd.read_parquet(Path(cfg.corpus) / "index.parquet", columns=["region", "u", "v", "action"]),
-                         held.table, cfg.paradigm.name)
+held, base, _ = HeldOut.of_run(run, tok)
 m = Goal2PixelVLM.from_pretrained(run / (sys.argv[2] if len(sys.argv) > 2 else "model")).eval()
 with torch.no_grad():
     b = collate([held.dataset[i] for i in range(len(held.table))], tok.pad_token_id)
