@@ -53,6 +53,7 @@ def load(manifest: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
                      expected=summary["expected"] if summary else None, commits=_commits(out, *([Path(r["train_out"])] if r["train_out"] else [])))
         prov = json.loads((out / "provenance.json").read_text()) if (out / "provenance.json").exists() else {}
         facts["comparable"] = json.dumps(comparability(prov), sort_keys=True) if prov else None
+        facts["decoding"] = _decoding(out)
         if facts["complete"]:
             stored = set(pq.read_schema(out / "records.parquet").names)
             table = pd.read_parquet(out / "records.parquet", columns=["episode_id", *(m for m in METRICS if m in stored)])
@@ -105,6 +106,17 @@ class IncomparableRows(ValueError):
     """Rows of one benchmark evaluated on different episodes or simulator settings."""
 
 
+def _decoding(out: Path) -> str:
+    """How a learned policy's answers were decoded, where it is not the default greedy rule
+    (``policy.params.decode``, :func:`g2p.model.decode.region_first`): the label says so."""
+    claim = out / "eval.json"
+    params = json.loads(claim.read_text())["config"]["policy"].get("params") or {} if claim.exists() else {}
+    if params.get("decode", "greedy") == "greedy":
+        return ""
+    return (f"{params['decode']} decoding: STOP at p >= {params.get('stop_threshold')}, turns at "
+            f"{params.get('turn_threshold')}, {params.get('digits', 'argmax')} digits")
+
+
 def _mismatched(spec: TableSpec, rows: pd.DataFrame, allow_mixed: bool) -> dict[tuple[str, str], str]:
     """(row, model) -> what differs, for rows whose provenance does not match the reference
     row's on the same benchmark; raises unless ``allow_mixed``."""
@@ -149,6 +161,9 @@ def build(exp: Experiment, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
         for row, label in ((name, r.label) for name, r in exp.rows.items()):
             cells = [_cell(spec, c, row, model, episodes, rows, resamples, best_of_seeds) for c in spec.columns]
             mark = f" ‡ ({odd[(row, model)]})" if (row, model) in odd else ""
+            decoding = sorted(set(rows[(rows.row == row) & (rows.model == model)].get("decoding", pd.Series()))
+                              - {""}) if len(rows) else []
+            mark = "".join(f" ({d})" for d in decoding) + mark
             n = rows[(rows.row == row) & (rows.model == model)].seed.nunique()
             seeds = "" if n < 2 else f", best of {n} seeds" if best_of_seeds else f", {n} seeds"
             ours.append(Line(f"{label} [{model}{seeds}]{mark}", cells, _checks(rows, row, model)))

@@ -11,7 +11,8 @@ user turn's text with its ``image_url`` parts in order is the App. A prompt with
 layout of the first image and the trajectory flags from the overlay's dot colour on the
 others, so a stock OpenAI client needs nothing special and ``policy=openai`` pointed here
 makes ``policy=vlm``'s decisions. Decoding is greedy and constrained to the paradigm's
-output language (``policy.params.constrained``).
+output language (``policy.params.constrained``), or the region rule where
+``policy.params.decode=region`` says so (:class:`g2p.policies.VLMPolicy`).
 
 Concurrent requests are batched: the first request opens a window of ``batch_wait_ms``;
 everything that arrives in it (up to ``max_batch``) runs in one left-padded forward pass and

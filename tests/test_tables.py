@@ -144,6 +144,21 @@ def test_rows_differing_in_turn_angle_are_refused_unless_asked_and_then_marked(t
     assert "‡" in tables.markdown(t) and r"$\ddagger$" in tables.latex(t)
 
 
+def test_a_row_decoded_by_the_region_rule_says_so_in_its_label(tmp_path):
+    write_runs(tmp_path)
+    params = {"checkpoint": "x", "constrained": True, "decode": "region", "stop_threshold": 0.15,
+              "turn_threshold": 0.5, "digits": "mean"}
+    for dataset in ("embedded_r2r", "embedded_rxr"):
+        (tmp_path / "eval" / f"{dataset}-no_angular" / "eval.json").write_text(
+            json.dumps({"config": {"policy": {"name": "vlm", "params": params}}}))
+        (tmp_path / "eval" / f"{dataset}-full" / "eval.json").write_text(
+            json.dumps({"config": {"policy": {"name": "vlm", "params": {**params, "decode": "greedy"}}}}))
+    labels = [line.label for line in _table(tmp_path).blocks[1][1]]
+    assert labels[:2] == ["Full Model [tiny]", "w/o Angular Loss [tiny] (region decoding: STOP at p >= 0.15, turns at "
+                                               "0.5, mean digits)"]
+    assert not any("decoding" in label for label in labels[2:])  # rows that did not run
+
+
 def test_unreachable_goal_gives_finite_values_and_a_visible_count(tmp_path):
     rows = {"t5": {"embedded_r2r": [(1, 0.9, 1.0, 1, 0.8), (0, 0.0, float("inf"), 0, 0.0), (1, 0.5, 2.0, 1, 0.6)]}}
     write_runs(tmp_path, rows, experiment="horizon")

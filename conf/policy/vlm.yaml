@@ -5,7 +5,8 @@ params:
   constrained: true
   # greedy (the default), or region: a directive where its exact answer's probability reaches its
   # threshold, else the pixel inside the RGB image (g2p/model/decode.py region_first; pixel paradigm;
-  # a deviation from greedy decoding: choose thresholds on val_seen, never on the reported split)
+  # a deviation from greedy decoding, named in the report's row label: choose thresholds on val_seen,
+  # never on the reported split)
   decode: greedy
   stop_threshold: 0.5
   turn_threshold: 0.5
