@@ -581,6 +581,22 @@ def test_dataset_sample_matches_the_corpus(tok, corpus):
         assert e.image_flags[1:, :, TRAJECTORY].any() == overlay
 
 
+def test_the_tiny_language_model_widens_and_deepens_and_a_checkpoint_must_match(tok, tiny_input, tmp_path):
+    m = load_model(ModelConfig(text_hidden=192, text_layers=3))
+    t = m.config.text_config
+    assert (t.hidden_size, t.num_hidden_layers, t.num_attention_heads, t.num_key_value_heads, t.intermediate_size) == \
+        (192, 3, 6, 3, 768)
+    b = collate([encode(tok, tiny_input, "go", _rgb(0), [], [], generate=True)], tok.pad_token_id, left_pad=True)
+    assert parse_output("pixel", greedy(m, b, tok, OutputGrammar(tok, "pixel")).texts[0]).ok
+    m.save_pretrained(tmp_path)
+    again = load_model(ModelConfig(path=str(tmp_path), text_hidden=192, text_layers=3))
+    assert again.config.text_config.hidden_size == 192
+    with pytest.raises(ValueError, match="hidden 192 but the config says model.text_hidden=128"):
+        load_model(ModelConfig(path=str(tmp_path), text_hidden=128))
+    with pytest.raises(ValueError, match="multiple of 64"):
+        ModelConfig(text_hidden=100)
+
+
 def test_save_load_round_trip_and_plain_internvl_checkpoints(tok, tiny_input, tmp_path):
     m = load_model(ModelConfig())
     with torch.no_grad():

@@ -26,6 +26,16 @@ class ModelConfig:
     dtype: str = "float32"
     lr: float = 1e-3
     deepspeed: str | None = None
+    # the tiny architecture's language model (None: tiny_config's 128 wide, 2 layers); a checkpoint
+    # loaded with them set must have those sizes
+    text_hidden: int | None = None  # a multiple of 64: heads of 32 dimensions, half as many KV heads
+    text_layers: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.text_hidden is not None and (self.text_hidden < 64 or self.text_hidden % 64):
+            raise ValueError(f"model.text_hidden={self.text_hidden} must be a positive multiple of 64")
+        if self.text_layers is not None and self.text_layers < 1:
+            raise ValueError(f"model.text_layers={self.text_layers} must be at least 1")
 
     def input_config(self, **kw) -> "InputConfig":
         from g2p.model.inputs import InputConfig  # torch: only where a stage builds inputs

@@ -14,7 +14,8 @@ Presets (``conf/model/*.yaml``):
 ============  ===============================================================  ==========
 ``tiny``      built offline by :func:`tiny_config`: 2-layer ViT (hidden 64, patch  CPU tests,
               14, 112 px -> 16 tokens per image), 2-layer Qwen2 (hidden 128, GQA    laptop runs
-              4/2 heads); 0.68 M parameters besides the 19.4 M of (tied) token
+              4/2 heads; ``model.text_hidden`` / ``model.text_layers`` widen or deepen it);
+              0.68 M parameters besides the 19.4 M of (tied) token
               embeddings; the real 151,674-token vocabulary
 ``internvl3_2b``  ``OpenGVLab/InternVL3-2B-hf`` (or a local copy): 448 px, 256       cluster
               tokens per image, vision encoder frozen, LLM + projector trained, bf16
@@ -76,13 +77,16 @@ def check_architecture(name: str, config: InternVLConfig) -> None:
                          + ", ".join(f"{k} {a} (expected {b})" for k, (a, b) in diff.items()))
 
 
-def tiny_config(image_size: int = 112, patch_size: int = 14) -> InternVLConfig:
-    """The InternVL3 architecture at toy width (see the module table)."""
+def tiny_config(image_size: int = 112, patch_size: int = 14, text_hidden: int | None = None,
+                text_layers: int | None = None) -> InternVLConfig:
+    """The InternVL3 architecture at toy width (see the module table); ``text_hidden`` /
+    ``text_layers`` widen or deepen its language model (heads of 32 dimensions, GQA 2:1, MLP 4x)."""
     vision = dict(hidden_size=64, num_hidden_layers=2, num_attention_heads=2, intermediate_size=256,
                   image_size=image_size, patch_size=patch_size)
-    text = dict(model_type="qwen2", vocab_size=VOCAB_SIZE, hidden_size=128, num_hidden_layers=2,
-                num_attention_heads=4, num_key_value_heads=2, intermediate_size=512, max_position_embeddings=8192,
-                tie_word_embeddings=True)
+    hidden = text_hidden or 128
+    text = dict(model_type="qwen2", vocab_size=VOCAB_SIZE, hidden_size=hidden, num_hidden_layers=text_layers or 2,
+                num_attention_heads=hidden // 32, num_key_value_heads=hidden // 64, intermediate_size=4 * hidden,
+                max_position_embeddings=8192, tie_word_embeddings=True)
     tokens = (image_size // patch_size // 2) ** 2
     return InternVLConfig(vision_config=vision, text_config=text, image_token_id=IMAGE_TOKEN_ID,
                           image_seq_length=tokens, tie_word_embeddings=True)
@@ -174,7 +178,7 @@ def load_model(cfg: ModelConfig, seed: int = 0) -> Goal2PixelVLM:
     dtype = getattr(torch, cfg.dtype)
     if cfg.path is None:
         torch.manual_seed(seed)
-        model = Goal2PixelVLM(tiny_config(cfg.image_size, cfg.patch_size)).to(dtype)
+        model = Goal2PixelVLM(tiny_config(cfg.image_size, cfg.patch_size, cfg.text_hidden, cfg.text_layers)).to(dtype)
         if cfg.freeze_embeddings:  # frozen random rows must separate the tokens at the tied output head by themselves
             nn.init.normal_(model.get_input_embeddings().weight, std=model.config.text_config.hidden_size ** -0.5)
         return model
@@ -184,6 +188,11 @@ def load_model(cfg: ModelConfig, seed: int = 0) -> Goal2PixelVLM:
                                 f"folder (or a hub id such as OpenGVLab/InternVL3-2B-hf where the hub is reachable)")
     config = InternVLConfig.from_pretrained(cfg.path)
     check_architecture(cfg.name, config)  # before reading gigabytes of weights
+    for key, want, have in (("text_hidden", cfg.text_hidden, config.text_config.hidden_size),
+                            ("text_layers", cfg.text_layers, config.text_config.num_hidden_layers)):
+        if want is not None and want != have:
+            raise ValueError(f"checkpoint {cfg.path} has a language model of {key.split('_')[1]} {have} but the config "
+                             f"says model.{key}={want}; point at the checkpoint trained with it or drop the override")
     model = Goal2PixelVLM.from_pretrained(cfg.path, config=config, dtype=dtype)
     if model.config.vision_config.image_size[0] != cfg.image_size:
         raise ValueError(f"checkpoint {cfg.path} uses {model.config.vision_config.image_size[0]} px images but the "
