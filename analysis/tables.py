@@ -160,11 +160,10 @@ def build(exp: Experiment, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
     for model in models:
         for row, label in ((name, r.label) for name, r in exp.rows.items()):
             cells = [_cell(spec, c, row, model, episodes, rows, resamples, best_of_seeds) for c in spec.columns]
-            mark = f" ‡ ({odd[(row, model)]})" if (row, model) in odd else ""
-            decoding = sorted(set(rows[(rows.row == row) & (rows.model == model)].get("decoding", pd.Series()))
-                              - {""}) if len(rows) else []
-            mark = "".join(f" ({d})" for d in decoding) + mark
-            n = rows[(rows.row == row) & (rows.model == model)].seed.nunique()
+            mine = rows[(rows.row == row) & (rows.model == model)]
+            decoding = "".join(f" ({d})" for d in sorted(set(mine.decoding) - {""}))
+            mark = decoding + (f" ‡ ({odd[(row, model)]})" if (row, model) in odd else "")
+            n = mine.seed.nunique()
             seeds = "" if n < 2 else f", best of {n} seeds" if best_of_seeds else f", {n} seeds"
             ours.append(Line(f"{label} [{model}{seeds}]{mark}", cells, _checks(rows, row, model)))
     blocks = [("published in the paper", published)] if published else []

@@ -230,6 +230,15 @@ def stored_eval_config(out: str | Path) -> EvalConfig:
                                                json.loads(claim.read_text())["config"]))
 
 
+def model_inputs(cfg: TrainConfig | EvalConfig):
+    """How a training or evaluation config renders its samples (a
+    :class:`g2p.model.inputs.InputConfig`): the model preset's image size and prompt, the
+    paradigm, the history overlay and the semantic embeddings."""
+    return cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=cfg.history.overlay,
+                                  directive_embedding=cfg.embedding.directive,
+                                  trajectory_embedding=cfg.embedding.trajectory)
+
+
 def identity(obj):
     """A config as plain data without its :func:`volatile` fields (what :func:`stage_key` hashes)."""
     if is_dataclass(obj):

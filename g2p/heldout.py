@@ -14,8 +14,8 @@ never val_unseen, the split results are reported on) against the best constant a
 * ``parse_fail``: answers that do not parse (0 under constrained decoding);
 * ``mean_coord_err``: the same distance for the pixel decoded inside the RGB image with each
   number the mean of its leading digit (:func:`g2p.model.decode.region_first`, no directive
-  allowed; the pixel paradigm): the model's coordinate where greedy digit-by-digit decoding lands on a directive
-  code, with no digit of the label given. (The teacher-forced soft coordinate that ``L_num``
+  allowed; the pixel paradigm): the model's coordinate where greedy digit-by-digit decoding
+  lands on a directive code, with no digit of the label given. (The teacher-forced soft coordinate that ``L_num``
   trains is no such measure: its lower digits are conditioned on the label's higher ones, and
   at a large ``λ_num`` they learn to follow them, docs/cpu_instrument.md section 14.)
 
@@ -78,7 +78,7 @@ class HeldOut:
     table: pd.DataFrame
     batch_size: int = 16
     decode: dict = field(default_factory=dict)  # VLMPolicy's decision rule (decode, thresholds); greedy if empty
-    _policy: VLMPolicy | None = field(default=None, repr=False)  # built once per model (its grammars kept)
+    _policies: dict = field(default_factory=dict, repr=False)  # (model, rule) -> VLMPolicy, its grammars kept
 
     @classmethod
     def sample(cls, corpus: str | Path, n: int, seed: int, make_dataset) -> "HeldOut":
@@ -111,14 +111,11 @@ class HeldOut:
 
         from omegaconf import OmegaConf
 
-        from g2p.config import TrainConfig
+        from g2p.config import TrainConfig, model_inputs
 
         saved = json.loads((Path(run) / "train.json").read_text())["config"]
         cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), saved))
-        icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=cfg.history.overlay,
-                                      directive_embedding=cfg.embedding.directive,
-                                      trajectory_embedding=cfg.embedding.trajectory)
-        return (*cls.of_training(cfg, tok, icfg, cfg.history.build(cfg.max_images)), cfg)
+        return (*cls.of_training(cfg, tok, model_inputs(cfg), cfg.history.build(cfg.max_images)), cfg)
 
     @property
     def paradigm(self) -> str:
@@ -128,10 +125,7 @@ class HeldOut:
     def evaluate(self, model, tok) -> dict:
         was_training = model.training
         model.eval()
-        if self._policy is None or self._policy.model is not model:
-            self._policy = VLMPolicy(model, tok, self.dataset.cfg, self.dataset.strategy, **self.decode)
-        policy = self._policy
-        policy.weights_changed()  # trained since the last point
+        policy = self._policy(model, tok, **self.decode)
         regions, coords, fails = [], [], 0
         for start in range(0, len(self.table), self.batch_size):
             idx = range(start, min(start + self.batch_size, len(self.table)))
@@ -166,13 +160,22 @@ class HeldOut:
         samples whose label is a forward pixel (NaN when there are none)."""
         if not forward.any():
             return float("nan")
-        policy = VLMPolicy(model, tok, self.dataset.cfg, self.dataset.strategy, decode="region", stop_threshold=1.0,
-                           turn_threshold=1.0, digits="mean")  # no answer reaches probability 1: always a pixel
+        # no answer reaches probability 1: always a pixel
+        policy = self._policy(model, tok, decode="region", stop_threshold=1.0, turn_threshold=1.0, digits="mean")
         rows = np.flatnonzero(forward)
         texts = [t for start in range(0, len(rows), self.batch_size)
                  for t in policy.decide([self.dataset.prompt(int(i)) for i in rows[start:start + self.batch_size]], 1)]
         pred = np.array([parse_output("pixel", t).coord for t in texts], dtype=float)
         return float(np.linalg.norm(pred - self.table.loc[forward, ["u", "v"]].to_numpy(dtype=float), axis=1).mean())
+
+    def _policy(self, model, tok, **rule) -> VLMPolicy:
+        """The policy answering with ``rule`` for ``model``, built once per model and rule, its
+        cached states dropped: the model has been trained since the last point."""
+        key = tuple(sorted(rule.items()))
+        if key not in self._policies or self._policies[key].model is not model:
+            self._policies[key] = VLMPolicy(model, tok, self.dataset.cfg, self.dataset.strategy, **rule)
+        self._policies[key].weights_changed()
+        return self._policies[key]
 
     def _decision(self, d) -> tuple[int, tuple[float, float]]:
         """A parsed answer as (region code, coordinate; NaN where it names none)."""

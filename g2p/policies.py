@@ -247,15 +247,14 @@ class VLMPolicy:
                     stop_threshold: float = 0.5, turn_threshold: float = 0.5, digits: str = "argmax") -> "VLMPolicy":
         import torch
 
+        from g2p.config import model_inputs
         from g2p.model.tokenizer import load_tokenizer
         from g2p.model.vlm import load_model
 
         model = load_model(replace(cfg.model, path=str(cls._checkpoint(checkpoint)))).eval()
         if torch.cuda.is_available():
             model = model.cuda()
-        icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=cfg.history.overlay,
-                                      directive_embedding=cfg.embedding.directive,
-                                      trajectory_embedding=cfg.embedding.trajectory)
+        icfg = model_inputs(cfg)
         return cls(model, load_tokenizer(), icfg, cfg.history.build(cfg.max_images), constrained, decode,
                    stop_threshold, turn_threshold, digits)
 
@@ -294,6 +293,7 @@ class VLMPolicy:
             for key in ("stop_threshold", "turn_threshold"):
                 if not 0 < getattr(self, key) <= 1:
                     raise ValueError(f"policy.params.{key}={getattr(self, key)!r} must be a probability in (0, 1]")
+            self._region = self._region_rule()
         self._grammar, self._greedy, self._collate = OutputGrammar, greedy, collate
         self._encode, self._chat = encode_chat, trajectory_chat
         self.grammars: dict[int, object] = {}
@@ -366,18 +366,24 @@ class VLMPolicy:
             return self._region_first(batch, grammar)
         return self._greedy(self.model, batch, self.tok, grammar, scores=False, prefix=self.prefix).texts
 
-    def _region_first(self, batch, grammar) -> list[str]:
-        from g2p.model.decode import DigitWindow, region_first
+    def _region_rule(self) -> dict:
+        """:func:`g2p.model.decode.region_first`'s fixed arguments: the directive codes, their
+        thresholds and the RGB image's digit window."""
+        from g2p.model.decode import DigitWindow
         from g2p.model.tokenizer import digit_token_ids
 
         lo, hi = self.input_cfg.canvas.rgb_cells
         codes = [Region.LEFT, Region.RIGHT, Region.STOP]
-        return region_first(self.model, batch, self.tok, grammar,
-                            [format_coordinate(DIRECTIVE_COORDS[c]) for c in codes],
-                            [self.turn_threshold, self.turn_threshold, self.stop_threshold],
-                            DigitWindow(tuple(int(x) for x in lo), tuple(int(x) for x in hi),
-                                        tuple(digit_token_ids(self.tok))), self.prefix,
-                            mean_digits=self.digits == "mean").texts
+        return dict(directives=[format_coordinate(DIRECTIVE_COORDS[c]) for c in codes],
+                    thresholds=[self.turn_threshold, self.turn_threshold, self.stop_threshold],
+                    window=DigitWindow(tuple(int(x) for x in lo), tuple(int(x) for x in hi),
+                                       tuple(digit_token_ids(self.tok))),
+                    mean_digits=self.digits == "mean")
+
+    def _region_first(self, batch, grammar) -> list[str]:
+        from g2p.model.decode import region_first
+
+        return region_first(self.model, batch, self.tok, grammar, prefix=self.prefix, **self._region).texts
 
 
 def policy_class(cfg) -> type:

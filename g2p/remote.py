@@ -235,10 +235,9 @@ class OpenAIPolicy:
 
     @classmethod
     def from_config(cls, cfg, base_url: str, model: str, **params) -> "OpenAIPolicy":
-        icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=cfg.history.overlay,
-                                      directive_embedding=cfg.embedding.directive,
-                                      trajectory_embedding=cfg.embedding.trajectory)
-        return cls(icfg, cfg.history.build(cfg.max_images), base_url, model, **params)
+        from g2p.config import model_inputs
+
+        return cls(model_inputs(cfg), cfg.history.build(cfg.max_images), base_url, model, **params)
 
     @classmethod
     def check(cls, base_url: str | None = None, model: str | None = None, timeout: float = 60.0, **_) -> None:

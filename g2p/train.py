@@ -36,7 +36,7 @@ from omegaconf import OmegaConf
 from transformers import Trainer, TrainerCallback, TrainingArguments
 from transformers.trainer_callback import ExportableState
 
-from g2p.config import TrainConfig, register_configs, stage_key
+from g2p.config import TrainConfig, model_inputs, register_configs, stage_key
 from g2p.heldout import HeldOut
 from g2p.model.dataset import CorpusDataset
 from g2p.model.inputs import collate
@@ -186,9 +186,7 @@ def train(cfg: TrainConfig) -> dict:
     if not 0 <= s.warmup_ratio < 1:  # transformers reads warmup_steps < 1 as a ratio, >= 1 as a step count
         raise ValueError(f"train.warmup_ratio={s.warmup_ratio} must be a fraction of the steps in [0, 1)")
     tok = load_tokenizer()
-    icfg = cfg.model.input_config(paradigm=cfg.paradigm.name, overlay=cfg.history.overlay,
-                                  directive_embedding=cfg.embedding.directive,
-                                  trajectory_embedding=cfg.embedding.trajectory)
+    icfg = model_inputs(cfg)
     strategy = cfg.history.build(cfg.max_images)
     data = CorpusDataset(cfg.corpus, tok, icfg, strategy)
     model = load_model(cfg.model, s.seed)

@@ -141,8 +141,7 @@ def prefill(model, batch: dict[str, torch.Tensor], prefix: PromptPrefix | None =
 
 @torch.no_grad()
 def greedy(model, batch: dict[str, torch.Tensor], tok, grammar: OutputGrammar | None,
-           max_new_tokens: int = 32, scores: bool = True, prefix: PromptPrefix | None = None,
-           window: DigitWindow | None = None) -> Generation:
+           max_new_tokens: int = 32, scores: bool = True, prefix: PromptPrefix | None = None) -> Generation:
     """Greedy answers for a left-padded batch (:func:`g2p.model.inputs.collate` with
     ``left_pad=True``); ``grammar=None`` decodes freely.
 
@@ -152,15 +151,15 @@ def greedy(model, batch: dict[str, torch.Tensor], tok, grammar: OutputGrammar | 
     then forces on every row (the ``, `` of a pixel answer) go into the next forward pass with
     the chosen one, so "XXX, YYY" takes five forward passes after the prefill instead of eight,
     and the forced ``<|im_end|>`` none. With ``prefix`` the prefill starts from its cached
-    states when every row begins with it; with ``window`` (and a grammar) the digits keep each
-    number inside its bounds."""
+    states when every row begins with it."""
     state = prefill(model, {k: v.to(model.device) for k, v in batch.items()}, prefix)
-    return _decode(model, state, tok, grammar, max_new_tokens, scores, window)
+    return _decode(model, state, tok, grammar, max_new_tokens, scores, None)
 
 
 def _decode(model, state, tok, grammar: OutputGrammar | None, max_new_tokens: int, scores: bool,
             window: DigitWindow | None, mean_digits: bool = False) -> Generation:
-    """:func:`greedy`'s token loop from a :func:`prefill` state. ``mean_digits`` (with a window
+    """:func:`greedy`'s token loop from a :func:`prefill` state; with ``window`` (and a grammar)
+    the digits keep each number inside its bounds. ``mean_digits`` (with a window
     and ``scores=False``) writes each number as the mean of its leading digit's distribution
     (renormalised over the digits the window allows, each digit standing for the middle of the
     numbers it begins) instead of digit-by-digit argmax, clamped to the window: the expected
@@ -298,8 +297,8 @@ def region_first(model, batch: dict[str, torch.Tensor], tok, grammar: OutputGram
     pick = [int(c) if float(ratio[r, c]) >= 0 else None for r, c in enumerate(best.tolist())]
     forward = _decode(model, state, tok, grammar, 0, False, window, mean_digits)
     texts, tokens, logprobs = list(forward.texts), list(forward.tokens), list(forward.logprobs)
+    ids = [tok(d, add_special_tokens=False)["input_ids"] for d in directives]
     for r, c in enumerate(pick):
         if c is not None:
-            texts[r], tokens[r] = directives[c], tok(directives[c], add_special_tokens=False)["input_ids"]
-            logprobs[r] = [float(logp[r, c])]
+            texts[r], tokens[r], logprobs[r] = directives[c], ids[c], [float(logp[r, c])]
     return Generation(texts, tokens, logprobs)

@@ -25,7 +25,7 @@ def main() -> None:
           f"{np.bincount(held.table['region'], minlength=4) / len(held.table)} (forward, left, right, stop)", flush=True)
     model = Goal2PixelVLM.from_pretrained(run / ckpt).eval()
     for decode in [{}] + [{"decode": "region", "stop_threshold": t, "digits": d} for t in thresholds for d in ("mean",)]:
-        held.decode, held._policy = decode, None
+        held.decode = decode
         out = held.evaluate(model, tok)
         print(f"{decode or 'greedy'}: region_acc {out['region_acc']:.3f} coord_err {out['coord_err']:.1f} "
               f"answered {out['answered']}", flush=True)
