@@ -12,9 +12,13 @@ paradigm's language, so the agent parses every policy's answers the same way.
                    restores the pose)
 ``noisy_oracle``   an oracle with Gaussian pixel noise (``pixel_sigma``, in 000-999 units) and a
                    ``flip_rate``: a directive (or, for action paradigms, an action) is replaced by a
-                   uniformly chosen different one; seeded by the episode id
+                   uniformly chosen different one; seeded by the episode id. ``window=canvas``
+                   lets a jittered pixel land on a directive pad (a forward answer near the
+                   image's bottom edge can become STOP), ``window=rgb`` keeps it in the image
 ``random``         a uniformly random well-formed answer, seeded by the episode id
 ``forward_only``   always forward: the pixel (500, 970), or ``Forward``
+``half_oracle``    a diagnostic (pixel paradigm): ``oracle=region`` takes the GT region and the
+                   VLM's forward pixel, ``oracle=pixel`` the VLM's region and the GT forward pixel
 =================  ===========================================================================
 
 A ``conf/policy/*.yaml`` option names its class (registered here, or a dotted class path)
@@ -35,7 +39,8 @@ from g2p.canvas import DIRECTIVE_COORDS, FORWARD_FALLBACK, Canvas, Region, forma
 from g2p.data.episodes import Episode
 from g2p.labels import Action, LabelConfig, pixel_target_at
 from g2p.memo import ByContent
-from g2p.paradigms import ACTION_PARADIGMS, ACTION_WORDS, DIGIT, PIXEL_PARADIGMS, output_forms, pixel_answer
+from g2p.paradigms import (ACTION_PARADIGMS, ACTION_WORDS, DIGIT, PIXEL_PARADIGMS, output_forms, parse_output,
+                            pixel_answer)
 from g2p.registry import Registry
 from g2p.sim.protocol import Simulator
 
@@ -155,11 +160,16 @@ class OracleAction(_Base):
 class NoisyOracle(_Base):
     name, paradigms = "noisy_oracle", PIXEL_PARADIGMS + ACTION_PARADIGMS
 
-    def __init__(self, paradigm: str, canvas: Canvas = Canvas(), pixel_sigma: float = 20.0, flip_rate: float = 0.1) -> None:
+    def __init__(self, paradigm: str, canvas: Canvas = Canvas(), pixel_sigma: float = 20.0, flip_rate: float = 0.1,
+                 window: str = "canvas") -> None:
         super().__init__(paradigm, canvas)
         if pixel_sigma < 0 or not 0 <= flip_rate <= 1:
             raise ValueError(f"noisy_oracle needs pixel_sigma >= 0 and flip_rate in [0, 1], got {pixel_sigma}, {flip_rate}")
+        if window not in ("canvas", "rgb"):
+            raise ValueError(f"noisy_oracle window={window!r}: choose canvas (a jittered pixel may land on a directive "
+                             f"pad) or rgb (it is kept inside the RGB image)")
         self.sigma, self.flip = pixel_sigma, flip_rate
+        self.lo, self.hi = canvas.rgb_cells if window == "rgb" else (np.zeros(2), np.full(2, 999))
         self.inner = (OracleAction if paradigm in ACTION_PARADIGMS else OraclePixel)(paradigm, canvas)
 
     def reset(self, episode: Episode, sim: Simulator) -> None:
@@ -183,7 +193,7 @@ class NoisyOracle(_Base):
 
     def _jitter(self, coord: tuple[int, int]) -> tuple[int, int]:
         noisy = np.rint(np.asarray(coord) + self.rng.normal(0.0, self.sigma, 2))
-        return tuple(int(x) for x in np.clip(noisy, 0, 999))
+        return tuple(int(x) for x in np.clip(noisy, self.lo, self.hi))
 
     def _flip(self, value, choices: list):
         if self.rng.random() >= self.flip:
@@ -384,6 +394,79 @@ class VLMPolicy:
         from g2p.model.decode import region_first
 
         return region_first(self.model, batch, self.tok, grammar, prefix=self.prefix, **self._region).texts
+
+
+@POLICIES.register("half_oracle")
+class HalfOracle(_Base):
+    """A diagnostic of the pixel paradigm: one half of every decision from ``oracle_pixel``, the
+    other from the trained VLM, to tell which half a learned policy fails at.
+
+    ``oracle="region"``: the oracle's region decides (its directive is answered as it is); where
+    it says forward, the VLM's pixel, decoded inside the RGB image (the region rule with no
+    directive allowed; ``digits`` as for ``vlm``). ``oracle="pixel"``: the VLM's answer as it
+    decodes it (``decode`` etc. as for ``vlm``), except that a forward pixel is replaced by the
+    oracle's where the oracle also says forward. Every other parameter is ``vlm``'s."""
+
+    name, paradigms = "half_oracle", ("pixel",)
+    needs_frames, parallel = True, False
+
+    @classmethod
+    def from_config(cls, cfg, oracle: str, **params) -> "HalfOracle":
+        cls._check_oracle(oracle)
+        if oracle == "region":  # a directive only where its probability is 1: the pixel inside the image
+            params = {**params, "decode": "region", "stop_threshold": 1.0, "turn_threshold": 1.0}
+        learned = VLMPolicy.from_config(cfg, **params)
+        return cls(cfg.paradigm.name, learned, oracle, learned.input_cfg.canvas)
+
+    @classmethod
+    def check(cls, oracle: str | None = None, **params) -> None:
+        cls._check_oracle(oracle)
+        VLMPolicy.check(**params)
+
+    @classmethod
+    def identity(cls, oracle: str | None = None, **params) -> dict:
+        return VLMPolicy.identity(**params)
+
+    @staticmethod
+    def _check_oracle(oracle) -> None:
+        if oracle not in ("region", "pixel"):
+            raise ValueError(f"policy.params.oracle={oracle!r}: choose region (the oracle's region, the VLM's "
+                             f"forward pixel) or pixel (the VLM's region, the oracle's forward pixel)")
+
+    def __init__(self, paradigm: str, learned: "VLMPolicy", oracle: str, canvas: Canvas = Canvas()) -> None:
+        super().__init__(paradigm, canvas)
+        self.learned, self.oracle, self.gt = learned, oracle, OraclePixel(paradigm, canvas)
+
+    def reset(self, episode: Episode, sim: Simulator) -> None:
+        super().reset(episode, sim)
+        self.gt.reset(episode, sim)
+        self.learned.reset(episode, sim)
+
+    def fork(self) -> "HalfOracle":
+        return HalfOracle(self.paradigm, self.learned.fork(), self.oracle, self.canvas)
+
+    def answer(self, view: View) -> str:
+        return self.answer_all([self], [view])[0]
+
+    @staticmethod
+    def answer_all(policies: list["HalfOracle"], views: list[View]) -> list[str]:
+        learned = VLMPolicy.answer_all([p.learned for p in policies], views)
+        return [p.combine(view, text) for p, view, text in zip(policies, views, learned)]
+
+    def combine(self, view: View, learned: str) -> str:
+        """The answer from the oracle's coordinate and the VLM's (a text of the pixel paradigm)."""
+        gt, decision = self.gt.coord(view), parse_output(self.paradigm, learned)
+        mine = decision.coord if decision.ok else None
+        gt_forward = self.canvas.region_of(gt) == Region.RGB
+        if self.oracle == "region":
+            if not gt_forward:
+                return render_pixel_answer(self.paradigm, view.round, gt, self.canvas)
+            lo, hi = self.canvas.rgb_cells
+            coord = FORWARD_FALLBACK if mine is None else tuple(int(x) for x in np.clip(mine, lo, hi))
+            return render_pixel_answer(self.paradigm, view.round, coord, self.canvas)
+        if mine is not None and gt_forward and self.canvas.region_of(mine) == Region.RGB:
+            return render_pixel_answer(self.paradigm, view.round, gt, self.canvas)
+        return learned
 
 
 def policy_class(cfg) -> type:

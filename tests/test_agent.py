@@ -360,3 +360,79 @@ def test_a_policy_blind_to_the_text_scores_the_same_under_the_controls(unseen, t
     ra, rb = (pd.read_parquet(tmp_path / r / "records.parquet") for r in ("a", "b"))
     assert ra.success.tolist() == rb.success.tolist() and ra.steps.tolist() == rb.steps.tolist()
     assert json.loads((tmp_path / "b" / "provenance.json").read_text())["config"]["instructions"] == "shuffled"
+
+
+def test_noisy_oracle_window_keeps_a_jittered_forward_pixel_in_the_image():
+    """A forward pixel at the image's bottom edge (v 976, the last RGB cell; STOP's pad starts
+    at 977): jittered on the canvas, about half the draws land on the pad and would answer
+    STOP; with window=rgb every one stays in the image and answers forward."""
+    canvas = Canvas()
+    lo, hi = canvas.rgb_cells
+    assert (int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])) == (100, 0, 899, 976)
+    edge = (500, 976)
+    drawn = {}
+    for window in ("canvas", "rgb"):
+        p = make_policy("noisy_oracle", "pixel", pixel_sigma=30.0, flip_rate=0.0, window=window)
+        p.rng = np.random.default_rng(0)
+        drawn[window] = np.array([p._jitter(edge) for _ in range(400)])
+    on_pad = drawn["canvas"][:, 1] > 976
+    assert 0.3 < on_pad.mean() < 0.7
+    assert {canvas.region_of(tuple(c)) for c in drawn["canvas"][on_pad]} == {canvas.region_of((500, 999))}
+    assert (drawn["rgb"] >= lo).all() and (drawn["rgb"] <= hi).all()
+    with pytest.raises(ValueError, match="window='image'"):
+        make_policy("noisy_oracle", "pixel", window="image")
+
+
+class _FixedOracle:
+    def __init__(self, coord):
+        self.c = coord
+
+    def coord(self, view):
+        return self.c
+
+
+@pytest.mark.parametrize("oracle,gt,learned,answer", [
+    ("region", (0, 500), "500, 700", "000, 500"),  # the oracle's directive, whatever the model says
+    ("region", (400, 600), "500, 700", "500, 700"),  # the oracle says forward: the model's pixel
+    ("region", (400, 600), "500, 999", "500, 976"),  # ... kept inside the image (976: the last RGB row)
+    ("region", (400, 600), "050, 500", "100, 500"),  # ... (100: the first RGB column)
+    ("pixel", (400, 600), "500, 700", "400, 600"),  # both forward: the oracle's pixel
+    ("pixel", (400, 600), "500, 999", "500, 999"),  # the model's STOP stands
+    ("pixel", (999, 500), "500, 700", "500, 700"),  # the oracle turns, the model goes forward: the model's
+])
+def test_half_oracle_takes_one_half_of_the_decision_from_each(oracle, gt, learned, answer):
+    from g2p.agent import View
+    from g2p.policies import HalfOracle
+
+    p = HalfOracle("pixel", learned=None, oracle=oracle)
+    p.gt = _FixedOracle(gt)
+    view = View(episode=None, obs=None, trajectory=None, paradigm="pixel")
+    assert p.combine(view, learned) == answer
+
+
+def test_half_oracle_drives_episodes_with_the_oracles_region(unseen, tmp_path):
+    """End to end with a random-weight model. oracle=region: every answer is a directive code or
+    a pixel inside the RGB image, and the agent stops only where the oracle does (at the goal);
+    oracle=pixel: the model decides the region."""
+    from g2p.model.vlm import ModelConfig, load_model
+
+    load_model(ModelConfig()).save_pretrained(tmp_path / "model")
+    canvas = Canvas()
+    lo, hi = canvas.rgb_cells
+    codes = {"000, 500", "999, 500", "500, 999"}
+    out = {}
+    for oracle in ("region", "pixel"):
+        cfg = _eval(unseen, tmp_path / oracle, policy="half_oracle", max_steps=40, episodes_subset=3)
+        cfg.policy.params.update(checkpoint=str(tmp_path / "model"), oracle=oracle)
+        summary = evaluate(cfg)
+        assert summary["complete"] and summary["parse_failure_rate"] == 0
+        out[oracle] = pd.read_parquet(tmp_path / oracle / "records.parquet")
+    region = out["region"]
+    for answers in region.answers:
+        for _, text in json.loads(answers):
+            xy = np.array([int(x) for x in text.split(", ")])
+            assert text in codes or ((xy >= lo) & (xy <= hi)).all(), text
+    assert (region.success >= region.called_stop).all() and (out["pixel"].calls > 0).all()
+    with pytest.raises(ValueError, match="policy.params.oracle='both'"):
+        cfg.policy.params["oracle"] = "both"
+        evaluate(cfg)
