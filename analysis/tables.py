@@ -21,6 +21,7 @@ import pyarrow.parquet as pq
 from g2p.experiment import Column, Experiment, TableSpec
 from g2p.metrics import METRICS, bootstrap_ci, bootstrap_ci_grouped, paired_p_value
 from g2p.provenance import comparability, describe_difference
+from g2p.records import policy_s_per_call
 
 PAPER_NUMBERS = Path(__file__).resolve().parent / "paper_numbers.csv"
 BENCHMARK = {"embedded_r2r": "r2r", "r2r_ce": "r2r", "embedded_rxr": "rxr", "rxr_ce": "rxr"}
@@ -56,9 +57,10 @@ def load(manifest: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
         facts["decoding"] = _decoding(out)
         if facts["complete"]:
             stored = set(pq.read_schema(out / "records.parquet").names)
-            table = pd.read_parquet(out / "records.parquet", columns=["episode_id", *(m for m in METRICS if m in stored)])
+            extra = [c for c in ("calls_repeated",) if c in stored]
+            table = pd.read_parquet(out / "records.parquet", columns=["episode_id", *(m for m in METRICS if m in stored), *extra])
             episodes.append(table.assign(row=r["row"], dataset=facts["dataset"], model=r["model"], seed=facts["seed"]))
-            facts.update(policy_s=float(table.policy_s.sum() / max(table.calls.sum(), 1)),
+            facts.update(policy_s=policy_s_per_call(table),
                          parse_failure_rate=summary.get("parse_failure_rate", 0.0),
                          fallbacks=sum(summary.get("fallbacks", {}).values()), unreachable=summary.get("unreachable", 0),
                          dtw=",".join(summary.get("dtw", ["exact"])), languages=",".join(prov.get("languages") or []))

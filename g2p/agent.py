@@ -25,6 +25,13 @@ Fallbacks, each counted in the result and never raised:
   already within ``waypoint_radius``): no action is executed; every decision counts against
   ``max_steps`` as well, so an episode always ends.
 
+A decision that executes no action leaves the next call's view exactly as this one's (the
+pose, the frames, the history). A policy that says it is ``deterministic`` (the same view, the
+same answer: the oracles, ``forward_only``, the greedy or region-decoded VLM) would then give
+the same answer until ``max_steps`` decisions: the rest of such an episode is written as those
+repeats without asking (:func:`_repeat`; ``EpisodeResult.repeated`` counts the calls so
+answered), and its record is the one the loop would have made, timings aside.
+
 An episode is a coroutine (:func:`episode_steps`): it yields each policy call's
 :class:`View` and is sent the answer. :func:`run_episode` answers one call at a time;
 :func:`run_episodes` runs several episodes in lock-step and answers each tick's calls
@@ -136,6 +143,9 @@ class Policy(Protocol):
 
     name: str
     needs_frames: bool  # keep every frame of the executed trajectory (history images)
+    # optional, default False: the same view always gets the same answer (no rng, no state
+    # carried from call to call); an episode stuck on one view is then completed without asking
+    deterministic: bool
 
     def reset(self, episode: Episode, sim: Simulator) -> None: ...
 
@@ -157,6 +167,7 @@ class EpisodeResult:
     sim_s: float = 0.0
     wall_s: float = 0.0
     decisions: int = 0
+    repeated: int = 0  # calls answered by repeating the last one (see _repeat), included in calls
 
     @property
     def steps(self) -> int:
@@ -291,7 +302,10 @@ def episode_steps(sim: Simulator, episode: Episode, policy: Policy,
         return False
 
     done, since_override = False, 0
+    deterministic = bool(getattr(policy, "deterministic", False))
     while not done and res.decisions < cfg.max_steps:
+        state = (res.steps, since_override)
+        mark = (len(res.answers), Counter(res.calls), Counter(res.failures), Counter(res.fallbacks))
         res.decisions += 1
         text = yield from ask(1, ())
         res.answers.append((res.steps, text))
@@ -311,10 +325,26 @@ def episode_steps(sim: Simulator, episode: Episode, policy: Policy,
             decision = Decision(coord=FORWARD_FALLBACK)
             since_override = res.steps  # a new window must fill before the next override
         done = run(decision)
+        if not done and deterministic and (res.steps, since_override) == state:
+            _repeat(res, mark, cfg.max_steps - res.decisions)
     res.positions, res.headings = np.stack(traj.positions), [float(h) for h in traj.headings]
     res.sim_s = tsim.seconds
     res.wall_s = active + time.perf_counter() - since + answering
     return res
+
+
+def _repeat(res: EpisodeResult, mark: tuple, k: int) -> None:
+    """``k`` more of the decision just made, as the loop would have made them: its answers
+    and its counts (calls, failures, fallbacks) again ``k`` times. For a deterministic policy
+    whose decision executed nothing: the next view is this one, so is every later one."""
+    answers, calls, failures, fallbacks = mark
+    again = res.answers[answers:]
+    res.answers.extend(again * k)
+    for now, before in ((res.calls, calls), (res.failures, failures), (res.fallbacks, fallbacks)):
+        for key, n in (now - before).items():
+            now[key] += k * n
+    res.repeated += k * len(again)
+    res.decisions += k
 
 
 def run_episode(sim: Simulator, episode: Episode, policy: Policy, cfg: AgentConfig) -> EpisodeResult:

@@ -60,6 +60,7 @@ def _seed(name: str, episode: Episode) -> int:
 class _Base:
     name = "base"
     needs_frames = False
+    deterministic = False  # the same view, the same answer (g2p.agent: a stuck episode is completed unasked)
     parallel = True  # may run in forked evaluation workers
     paradigms: tuple[str, ...] = ()
 
@@ -91,6 +92,7 @@ class _Base:
 @POLICIES.register("oracle_pixel")
 class OraclePixel(_Base):
     name, paradigms = "oracle_pixel", PIXEL_PARADIGMS
+    deterministic = True
 
     def __init__(self, paradigm: str, canvas: Canvas = Canvas(), label: LabelConfig = LabelConfig()) -> None:
         super().__init__(paradigm, canvas)
@@ -137,6 +139,7 @@ def resample(path: np.ndarray, spacing: float) -> np.ndarray:
 @POLICIES.register("oracle_action")
 class OracleAction(_Base):
     name, paradigms = "oracle_action", ACTION_PARADIGMS
+    deterministic = True
 
     def actions(self, view: View) -> list[Action]:
         goal, sim = self.episode.goal, self.sim
@@ -219,6 +222,7 @@ class RandomPolicy(_Base):
 @POLICIES.register("forward_only")
 class ForwardOnly(_Base):
     name, paradigms = "forward_only", PIXEL_PARADIGMS + ACTION_PARADIGMS
+    deterministic = True
 
     def answer(self, view: View) -> str:
         if self.paradigm in ACTION_PARADIGMS:
@@ -250,6 +254,7 @@ class VLMPolicy:
     digits: str = "argmax"  # with decode=region: argmax | mean (g2p.model.decode._decode's mean_digits)
     name = "vlm"
     needs_frames = True
+    deterministic = True  # greedy and the region rule are argmax decisions of the same input
     parallel = False  # one model per process; batch episodes instead (batch=N)
 
     @classmethod
@@ -408,7 +413,7 @@ class HalfOracle(_Base):
     oracle's where the oracle also says forward. Every other parameter is ``vlm``'s."""
 
     name, paradigms = "half_oracle", ("pixel",)
-    needs_frames, parallel = True, False
+    needs_frames, parallel, deterministic = True, False, True
 
     @classmethod
     def from_config(cls, cfg, oracle: str, **params) -> "HalfOracle":

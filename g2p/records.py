@@ -85,6 +85,7 @@ def episode_record(res: EpisodeResult, e: Episode, reference: np.ndarray, sim, d
     return {
         "episode_id": e.episode_id, "scene_id": e.scene_id, **asdict(m), "called_stop": res.called_stop,
         "steps": res.steps, "decisions": res.decisions, "calls": int(sum(res.calls.values())), **calls,
+        "calls_repeated": res.repeated,
         "parse_failures": int(sum(res.failures.values())), "failures": json.dumps(dict(res.failures)),
         "fallbacks": json.dumps(dict(res.fallbacks)), "policy_s": res.policy_s, "sim_s": res.sim_s,
         "wall_s": res.wall_s, "harness_s": max(res.wall_s - res.policy_s - res.sim_s, 0.0),
@@ -142,6 +143,13 @@ def merge(out: Path, episodes: EpisodeSet, published: dict[str, int], split: str
     return summary
 
 
+def policy_s_per_call(table: pd.DataFrame) -> float:
+    """Policy seconds per call actually made: calls answered by repetition (``calls_repeated``,
+    absent from records written before it) took none."""
+    repeated = table["calls_repeated"].sum() if "calls_repeated" in table else 0
+    return float(table["policy_s"].sum() / max(table["calls"].sum() - repeated, 1))
+
+
 def summarise(table: pd.DataFrame, resamples: int = 1000, seed: int = 0) -> dict:
     """Means and 95% bootstrap intervals of the episode metrics; NE over reachable episodes
     only (an unreachable goal has NE = inf: counted in ``unreachable`` instead)."""
@@ -158,7 +166,7 @@ def summarise(table: pd.DataFrame, resamples: int = 1000, seed: int = 0) -> dict
         for name, n in json.loads(f).items():
             fallbacks[name] = fallbacks.get(name, 0) + n
     out["fallbacks"] = fallbacks
-    out["policy_s_per_call"] = float(table["policy_s"].sum() / max(table["calls"].sum(), 1))
+    out["policy_s_per_call"] = policy_s_per_call(table)
     out["policy_s_per_episode"] = float(table["policy_s"].mean())
     out["harness_ms_per_decision"] = float(1000 * table["harness_s"].sum() / max(table["decisions"].sum(), 1))
     out["success_distance_m"] = SUCCESS_DISTANCE_M

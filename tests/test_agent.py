@@ -436,3 +436,34 @@ def test_half_oracle_drives_episodes_with_the_oracles_region(unseen, tmp_path):
     with pytest.raises(ValueError, match="policy.params.oracle='both'"):
         cfg.policy.params["oracle"] = "both"
         evaluate(cfg)
+
+
+@pytest.mark.parametrize("policy", ["forward_only", "vlm"])
+def test_a_stuck_deterministic_episode_is_completed_unasked_with_the_same_record(unseen, tmp_path, monkeypatch, policy):
+    """A deterministic policy whose decision executed nothing is asked the same view again until
+    max_steps decisions: the agent writes those repeats without asking. The record is the one
+    the loop makes when it does ask (everything but timings and calls_repeated)."""
+    import g2p.policies as policies
+
+    if policy == "vlm":
+        from g2p.model.vlm import ModelConfig, load_model
+
+        load_model(ModelConfig()).save_pretrained(tmp_path / "model")
+    tables = {}
+    for deterministic in (True, False):
+        cls = policies.POLICIES.get(policy)
+        monkeypatch.setattr(cls, "deterministic", deterministic)
+        cfg = _eval(unseen, tmp_path / str(deterministic), policy=policy, max_steps=40, episodes_subset=6)
+        if policy == "vlm":
+            cfg.policy.params["checkpoint"] = str(tmp_path / "model")
+        assert evaluate(cfg)["complete"]
+        tables[deterministic] = pd.read_parquet(tmp_path / str(deterministic) / "records.parquet").sort_values("episode_id")
+    fast, slow = tables[True], tables[False]
+    assert (slow.calls_repeated == 0).all() and fast.calls_repeated.sum() > 0
+    assert (fast.calls_repeated <= fast.calls).all() and (fast.decisions == 40).any()
+    keep = [c for c in fast.columns if not c.endswith("_s") and c != "calls_repeated"]
+    for c in keep:
+        assert fast[c].astype(str).tolist() == slow[c].astype(str).tolist(), c
+    summary = json.loads((tmp_path / "True" / "summary.json").read_text())
+    made = fast.calls.sum() - fast.calls_repeated.sum()
+    assert summary["policy_s_per_call"] == pytest.approx(fast.policy_s.sum() / made)
