@@ -3,10 +3,12 @@ VLN-CE seq2seq shape: an instruction GRU, a GRU over the frames with attention o
 instruction) trained on every step of the cpu corpus's GT rollouts, scored on val_seen's.
 docs/cpu_instrument.md section 15.
 
-    OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/research/seq_probe.py [--blind] [--frame-only] [--side 16]
+    OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/research/seq_probe.py [--blind] [--frame-only] [--no-prev]
+        [--side 16] [--episodes N] [--epochs 40]
 
 ``--blind``: the instruction replaced by one constant word (what the frames alone tell);
 ``--frame-only``: no recurrence over time (each step on its own, as section 7's probes);
+``--episodes N``: train on the first N train episodes only (a learning curve);
 ``--no-prev``: the GRU is not told the previous step's GT region (else it is: an agent knows
 what it did last, and in a GT rollout that is the previous label).
 Frames are the RGB downsampled to ``side`` x ``side`` by area means (colours are what the
@@ -27,15 +29,18 @@ from g2p.data.corpus import load_frames
 torch.set_num_threads(1)
 torch.manual_seed(0)
 ROOT = "runs/data/embedded_r2r/cpu/corpus"
-SIDE = int(sys.argv[sys.argv.index("--side") + 1]) if "--side" in sys.argv else 16
+arg = lambda name, default: int(sys.argv[sys.argv.index(name) + 1]) if name in sys.argv else default
+SIDE, EPISODES, EPOCHS = arg("--side", 16), arg("--episodes", 0), arg("--epochs", 40)
 BLIND, FRAME_ONLY, NO_PREV = "--blind" in sys.argv, "--frame-only" in sys.argv, "--no-prev" in sys.argv
 words = lambda s: re.findall(r"[a-z]+", s.lower())
 
 
-def load(split):
+def load(split, limit=0):
     ix = pd.read_parquet(f"{ROOT}/{split}/index.parquet", columns=["episode_id", "step", "region", "instruction"])
     eps = []
     for e, g in ix.groupby("episode_id", sort=True):
+        if limit and len(eps) == limit:
+            break
         g = g.sort_values("step")
         f = load_frames(f"{ROOT}/{split}/episodes/{e}.npz", g.step.tolist()).astype(np.float32) / 255
         n, h, w, _ = f.shape
@@ -45,7 +50,7 @@ def load(split):
 
 
 t0 = time.time()
-train, val = load("train"), load("val_seen")
+train, val = load("train", EPISODES), load("val_seen")  # EPISODES: the first train episodes by id (a learning curve)
 print(f"loaded {len(train)} / {len(val)} episodes, {sum(len(e[1]) for e in train)} / {sum(len(e[1]) for e in val)} "
       f"steps in {time.time() - t0:.0f} s", flush=True)
 vocab = {w: i + 1 for i, w in enumerate(sorted({w for *_, s in train for w in words(s)}))}
@@ -109,8 +114,8 @@ def score(model, eps):
 model = Probe()
 opt = torch.optim.AdamW(model.parameters(), lr=2e-3, weight_decay=1e-2)
 rng = np.random.default_rng(0)
-print(f"blind={BLIND} frame_only={FRAME_ONLY} no_prev={NO_PREV} side={SIDE}; region codes 0 forward, 1 left, 2 right, 3 stop", flush=True)
-for epoch in range(1, 41):
+print(f"blind={BLIND} frame_only={FRAME_ONLY} no_prev={NO_PREV} side={SIDE} episodes={len(train)}; region codes 0 forward, 1 left, 2 right, 3 stop", flush=True)
+for epoch in range(1, EPOCHS + 1):
     model.train()
     order = rng.permutation(len(train))
     total = 0.0
@@ -122,7 +127,7 @@ for epoch in range(1, 41):
         nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
         total += loss.item()
-    if epoch % 4 == 0 or epoch == 1:
+    if epoch % max(1, EPOCHS // 10) == 0 or epoch == 1:
         model.eval()
         tr, va = score(model, train[:60]), score(model, val)
         print(f"epoch {epoch:2d} loss {total / (len(order) / 16):.3f} | train acc {tr[0]:.3f} | val_seen acc {va[0]:.3f} "
