@@ -87,14 +87,20 @@ def learning_curves(runs: dict[str, dict], stem: Path) -> dict:
                 ax.plot(*zip(*pts), c=c, marker=".", label=label)
             if base.get(key) is not None:
                 ax.axhline(base[key], c=c, ls="--", lw=0.8)
-        mean = [(p["step"], p["mean_coord_err"]) for p in held if p.get("mean_coord_err") is not None]
-        if mean:  # the pixel as the mean of each number's leading digit: what greedy decoding may hide
-            axes[0].plot(*zip(*mean), c=c, ls=":", marker="x", ms=3)
+        for ax, key in ((axes[0], "mean_coord_err"), (axes[1], "region_balanced")):
+            # the pixel as the mean of each number's leading digit (what greedy decoding may hide);
+            # the region accuracy balanced over the four regions (what a forward-heavy mix hides)
+            pts = [(p["step"], p[key]) for p in held if p.get(key) is not None]
+            if pts:
+                ax.plot(*zip(*pts), c=c, ls=":", marker="x", ms=3)
+        if base.get("region_balanced") is not None:
+            axes[1].axhline(base["region_balanced"], c=c, ls="-.", lw=0.6)
 
     fig = _against_step(runs, ("training loss", "val_seen coordinate error (000-999 units; lower is better)",
                                "val_seen region accuracy (higher is better)"), (12, 3.6), draw)
     fig.suptitle("dashed: the constant answer (the training corpus' most frequent decision); dotted (x): the error of the "
-                 "pixel decoded as each number's leading-digit mean, inside the image", fontsize=8)
+                 "pixel decoded as each number's leading-digit mean, inside the image, and the region accuracy balanced "
+                 "over the four regions (dash-dot: the constant's)", fontsize=8)
     fig.tight_layout()
     _save(fig, stem)
     return {label: {"steps": [p["step"] for p in rec.get("heldout") or []]} for label, rec in runs.items()}

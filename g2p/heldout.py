@@ -11,6 +11,16 @@ never val_unseen, the split results are reported on) against the best constant a
   action paradigms the first action, forward = move forward) agrees with the label's;
 * ``coord_err``: over samples whose label is a forward pixel, the distance in 000-999 units
   between the answered coordinate and the label (paradigms that answer pixels);
+* ``region_balanced``: the mean over the label regions present of the share of each answered
+  in its own region (a constant answer scores one over their number: it is the measure that
+  moves when a model starts to turn and stop, which ``region_acc`` at a forward-heavy label
+  mix hides);
+* ``stop_auc``, ``turn_auc`` (the pixel paradigm): how well the model's probability of STOP's
+  exact answer (of either turn's, summed) ranks the samples labelled STOP (a turn) above the
+  rest, threshold-free (ROC AUC; 0.5 is chance, and the constant answer's); the scores are the
+  region rule's (:func:`g2p.model.decode.answer_scores`). The benchmark decides episodes by
+  these decisions: a policy's every wrong STOP ends its episode (docs/cpu_instrument.md
+  section 15);
 * ``parse_fail``: answers that do not parse (0 under constrained decoding);
 * ``mean_coord_err``: the same distance for the pixel decoded inside the RGB image with each
   number the mean of its leading digit (:func:`g2p.model.decode.region_first`, no directive
@@ -51,6 +61,23 @@ def label_regions(table: pd.DataFrame, paradigm: str) -> np.ndarray:
     return table["region"].to_numpy().astype(np.int8)
 
 
+def roc_auc(scores: np.ndarray, positive: np.ndarray) -> float:
+    """ROC AUC by ranks (ties averaged): the chance that a positive outscores a negative; NaN
+    without both."""
+    positive = np.asarray(positive, dtype=bool)
+    n1, n0 = int(positive.sum()), int((~positive).sum())
+    if not n1 or not n0:
+        return float("nan")
+    ranks = pd.Series(np.asarray(scores, dtype=float)).rank().to_numpy()
+    return float((ranks[positive].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
+
+
+def balanced_accuracy(answered: np.ndarray, labels: np.ndarray) -> float:
+    """The mean over the label values present of the share of their samples answered with them."""
+    answered, labels = np.asarray(answered), np.asarray(labels)
+    return float(np.mean([np.mean(answered[labels == c] == c) for c in np.unique(labels)]))
+
+
 def constant_baseline(train: pd.DataFrame, heldout: pd.DataFrame, paradigm: str) -> dict:
     """The best constant answer, fitted on the training corpus' index, scored on the held-out rows."""
     regions = label_regions(train, paradigm)
@@ -59,7 +86,10 @@ def constant_baseline(train: pd.DataFrame, heldout: pd.DataFrame, paradigm: str)
     coord = np.median(forward[["u", "v"]].to_numpy(), axis=0) if len(forward) else np.array([500.0, 500.0])
     guess = coord if mode == Region.RGB else np.array(DIRECTIVE_COORDS[Region(mode)], dtype=float)
     held = label_regions(heldout, paradigm)
-    out = {"region": Region(mode).name, "coord": [float(c) for c in coord], "region_acc": float(np.mean(held == mode))}
+    out = {"region": Region(mode).name, "coord": [float(c) for c in coord], "region_acc": float(np.mean(held == mode)),
+           "region_balanced": balanced_accuracy(np.full(len(held), mode), held)}
+    if paradigm == "pixel":
+        out["stop_auc"] = out["turn_auc"] = 0.5
     if PARADIGMS[paradigm][0] == "pixel":
         fw = heldout[heldout["region"] == Region.RGB][["u", "v"]].to_numpy(dtype=float)
         out["coord_err"] = float(np.linalg.norm(fw - guess, axis=1).mean()) if len(fw) else float("nan")
@@ -143,6 +173,7 @@ class HeldOut:
             model.train()
         labels = label_regions(self.table, self.paradigm)
         out = {"samples": len(self.table), "region_acc": float(np.mean(np.array(regions) == labels)),
+               "region_balanced": balanced_accuracy(np.array(regions), labels),
                "parse_fail": fails / max(len(self.table), 1)}
         if PARADIGMS[self.paradigm][0] == "pixel":
             fw = (self.table["region"] == Region.RGB).to_numpy()
@@ -152,6 +183,7 @@ class HeldOut:
             out["coord_err"] = float(np.linalg.norm(pred[ok] - gt[ok], axis=1).mean()) if ok.any() else float("nan")
             if self.paradigm == "pixel":  # the rule's directives are the pixel paradigm's codes
                 out["mean_coord_err"] = self._mean_coord_err(model, tok, fw)
+                out.update(self._directive_aucs(policy, labels))
         out["answered"] = {r.name: int(np.sum(np.array(regions) == r)) for r in Region}
         return out
 
@@ -167,6 +199,15 @@ class HeldOut:
                  for t in policy.decide([self.dataset.prompt(int(i)) for i in rows[start:start + self.batch_size]], 1)]
         pred = np.array([parse_output("pixel", t).coord for t in texts], dtype=float)
         return float(np.linalg.norm(pred - self.table.loc[forward, ["u", "v"]].to_numpy(dtype=float), axis=1).mean())
+
+    def _directive_aucs(self, policy: VLMPolicy, labels: np.ndarray) -> dict:
+        """``stop_auc`` and ``turn_auc`` from the directive answers' probabilities."""
+        n = len(self.table)
+        p = np.exp(np.concatenate([policy.directive_logprobs([self.dataset.prompt(i) for i in
+                                                              range(s, min(s + self.batch_size, n))])
+                                   for s in range(0, n, self.batch_size)]))
+        return {"stop_auc": roc_auc(p[:, 2], labels == Region.STOP),
+                "turn_auc": roc_auc(p[:, 0] + p[:, 1], np.isin(labels, [Region.LEFT, Region.RIGHT]))}
 
     def _policy(self, model, tok, **rule) -> VLMPolicy:
         """The policy answering with ``rule`` for ``model``, built once per model and rule, its

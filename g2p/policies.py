@@ -45,6 +45,8 @@ from g2p.registry import Registry
 from g2p.sim.protocol import Simulator
 
 GOAL_RADIUS = 0.25  # where the oracles stop, as the GT rollouts do
+# the pixel paradigm's directive answers, in the order the region rule and its scores use
+DIRECTIVE_ANSWERS = [format_coordinate(DIRECTIVE_COORDS[c]) for c in (Region.LEFT, Region.RIGHT, Region.STOP)]
 POLICIES = Registry("policy")
 
 
@@ -370,16 +372,36 @@ class VLMPolicy:
     def decide(self, samples: list, round_: int) -> list[str]:
         """Greedy answers to encoded samples of one round, in one left-padded batch (also
         :mod:`g2p.serve`'s batched forward pass)."""
+        batch, grammar = self._batch(samples, round_)
+        if self.decode == "region":
+            return self._region_first(batch, grammar)
+        return self._greedy(self.model, batch, self.tok, grammar, scores=False, prefix=self.prefix).texts
+
+    def directive_logprobs(self, samples: list) -> "np.ndarray":
+        """``(samples, 3)``: the log-probability of TURN_LEFT's, TURN_RIGHT's and STOP's exact
+        answer to each encoded sample (pixel paradigm, round 1), as the region rule scores them
+        (:func:`g2p.model.decode.answer_scores`; a forward pixel holds the rest)."""
+        from g2p.model.decode import OutputGrammar, answer_scores, prefill
+
+        if self.input_cfg.paradigm != "pixel":
+            raise ValueError(f"directive scores are the pixel paradigm's codes; this policy answers "
+                             f"{self.input_cfg.paradigm!r}")
+        batch, grammar = self._batch(samples, 1)
+        state = prefill(self.model, {k: v.to(self.model.device) for k, v in batch.items()}, self.prefix)
+        if grammar is None:  # unconstrained decoding: the scores are still the grammar's
+            grammar = self.grammars.setdefault(1, OutputGrammar(self.tok, "pixel"))
+        return answer_scores(self.model, state, self.tok, grammar, DIRECTIVE_ANSWERS).cpu().numpy()
+
+    def _batch(self, samples: list, round_: int) -> tuple[dict, object]:
+        """The samples as one left-padded batch with their visual features, and the round's
+        grammar (None when unconstrained)."""
         if self.constrained and round_ not in self.grammars:
             self.grammars[round_] = self._grammar(self.tok, self.input_cfg.paradigm, round_)
         batch = self._collate(samples, self.tok.pad_token_id, left_pad=True)
         batch["image_features"] = self.visual_features(samples, batch["pixel_values"])
-        grammar = self.grammars.get(round_) if self.constrained else None
         if self.prefix is None:
             self.prefix = self._prompt_prefix(self.model, self.prefix_ids)
-        if self.decode == "region":
-            return self._region_first(batch, grammar)
-        return self._greedy(self.model, batch, self.tok, grammar, scores=False, prefix=self.prefix).texts
+        return batch, self.grammars.get(round_) if self.constrained else None
 
     def _region_rule(self) -> dict:
         """:func:`g2p.model.decode.region_first`'s fixed arguments: the directive codes, their
@@ -388,8 +410,7 @@ class VLMPolicy:
         from g2p.model.tokenizer import digit_token_ids
 
         lo, hi = self.input_cfg.canvas.rgb_cells
-        codes = [Region.LEFT, Region.RIGHT, Region.STOP]
-        return dict(directives=[format_coordinate(DIRECTIVE_COORDS[c]) for c in codes],
+        return dict(directives=DIRECTIVE_ANSWERS,
                     thresholds=[self.turn_threshold, self.turn_threshold, self.stop_threshold],
                     window=DigitWindow(tuple(int(x) for x in lo), tuple(int(x) for x in hi),
                                        tuple(digit_token_ids(self.tok))),

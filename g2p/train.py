@@ -148,8 +148,9 @@ class HeldOutCurve(TrainerCallback):
     def _point(self, step: int, model) -> None:
         t0 = time.perf_counter()
         point = {"step": step, **self.heldout.evaluate(model, self.tok), "eval_s": time.perf_counter() - t0}
-        log.info("held-out at step %d: region_acc %.3f coord_err %s mean_coord_err %s", step, point["region_acc"],
-                 point.get("coord_err"), point.get("mean_coord_err"))
+        log.info("held-out at step %d: region_acc %.3f region_balanced %.3f coord_err %s mean_coord_err %s stop_auc %s "
+                 "turn_auc %s", step, point["region_acc"], point["region_balanced"], point.get("coord_err"),
+                 point.get("mean_coord_err"), point.get("stop_auc"), point.get("turn_auc"))
         with self.path.open("a") as f:
             f.write(json.dumps(point) + "\n")
 

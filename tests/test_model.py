@@ -30,7 +30,7 @@ from g2p.model.losses import (LossConfig, angular_loss, coordinate_digits, goal2
                               soft_coordinate)
 from g2p.model.tokenizer import IMAGE_TOKEN_ID, VOCAB_SIZE, digit_token_ids, load_tokenizer
 from g2p.model.vlm import Goal2PixelVLM, ModelConfig, load_model, tiny_config
-from g2p.heldout import HeldOut, constant_baseline
+from g2p.heldout import HeldOut, balanced_accuracy, constant_baseline, roc_auc
 from g2p.paradigms import PARADIGMS, parse_output
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -636,6 +636,19 @@ def test_constant_baseline_answers_the_training_mode_with_the_median_forward_pix
     assert b["coord_err"] == pytest.approx((0 + 500) / 2)  # |(500,700)-(500,700)| = 0, |(500,700)-(800,300)| = 500
     a = constant_baseline(train, held, "one_action")  # decisions from the next action: Forward x3 of 5
     assert a["region"] == "RGB" and a["region_acc"] == 0.5 and "coord_err" not in a
+    # three label regions present (RGB, RIGHT, STOP): the constant recalls one of them fully
+    assert b["region_balanced"] == pytest.approx(1 / 3) and b["stop_auc"] == b["turn_auc"] == 0.5
+    assert "stop_auc" not in a
+
+
+def test_roc_auc_and_balanced_accuracy_by_hand():
+    # positives 0.9, 0.4; negatives 0.8, 0.1, 0.4: pairs won 0.9>0.8, 0.9>0.1, 0.9>0.4, 0.4>0.1, 0.4=0.4 (half)
+    assert roc_auc(np.array([0.9, 0.8, 0.4, 0.1, 0.4]), np.array([1, 0, 1, 0, 0])) == pytest.approx(4.5 / 6)
+    assert roc_auc(np.array([3.0, 2.0]), np.array([True, False])) == 1.0
+    assert np.isnan(roc_auc(np.array([1.0, 2.0]), np.array([False, False])))
+    assert roc_auc(np.full(4, 0.2), np.array([1, 0, 0, 1])) == 0.5  # a constant score: chance
+    # labels 0,0,0,1,3: class 0 recall 2/3, class 1 recall 1, class 3 recall 0
+    assert balanced_accuracy(np.array([0, 0, 1, 1, 1]), np.array([0, 0, 0, 1, 3])) == pytest.approx((2 / 3 + 1 + 0) / 3)
 
 
 def test_heldout_scores_the_greedy_answers_against_the_labels(corpus, tok):
@@ -671,6 +684,14 @@ def test_heldout_scores_the_greedy_answers_against_the_labels(corpus, tok):
             y = min(max(y, lo_y), hi_y)
         err.append(np.linalg.norm(np.array([x, y]) - h.table.loc[i, ["u", "v"]].to_numpy(dtype=float)))
     assert len(err) == fw.sum() > 0 and out["mean_coord_err"] == pytest.approx(np.mean(err), rel=1e-6)
+    labels = h.table["region"].to_numpy()
+    assert out["region_balanced"] == pytest.approx(balanced_accuracy(regions, labels))
+    # the directive answers' probabilities, one sample at a time (no batch padding), as the region rule scores them
+    codes = ["000, 500", "999, 500", "500, 999"]
+    p = np.exp(np.stack([answer_scores(m, prefill(m, collate([h.dataset.prompt(i)], tok.pad_token_id, left_pad=True)),
+                                       tok, OutputGrammar(tok, "pixel"), codes)[0].numpy() for i in range(6)]))
+    assert out["stop_auc"] == pytest.approx(roc_auc(p[:, 2], labels == Region.STOP), nan_ok=True)
+    assert out["turn_auc"] == pytest.approx(roc_auc(p[:, 0] + p[:, 1], np.isin(labels, [1, 2])), nan_ok=True)
 
 
 # --- training entry point ---------------------------------------------------------------------

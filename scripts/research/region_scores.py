@@ -15,24 +15,16 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import torch
 import torch.nn.functional as F
 
 from g2p.canvas import DIRECTIVE_COORDS, Region
-from g2p.heldout import HeldOut
+from g2p.heldout import HeldOut, roc_auc
 from g2p.model.inputs import collate
 from g2p.model.tokenizer import digit_token_ids, load_tokenizer
 from g2p.model.vlm import Goal2PixelVLM
 
 CODES = [Region.LEFT, Region.RIGHT, Region.STOP]
-
-
-def auc(scores: np.ndarray, positive: np.ndarray) -> float:
-    """ROC AUC by ranks (ties averaged): the chance a positive outscores a negative."""
-    ranks = pd.Series(scores).rank().to_numpy()
-    n1, n0 = positive.sum(), (~positive).sum()
-    return float((ranks[positive].sum() - n1 * (n1 + 1) / 2) / (n1 * n0)) if n1 and n0 else float("nan")
 
 
 def main() -> None:
@@ -67,8 +59,8 @@ def main() -> None:
         print(f"{ckpt}: region acc. of the most massive region {np.mean(best == region):.3f} (constant "
               f"{base['region_acc']:.3f}); mean mass forward / left / right / stop "
               f"{' / '.join(f'{x:.3f}' for x in mass.mean(0))}; P(STOP) AUC stop vs rest "
-              f"{auc(p[:, 2], region == Region.STOP):.2f}, P(LEFT)+P(RIGHT) AUC turn vs rest "
-              f"{auc(p[:, 0] + p[:, 1], np.isin(region, [Region.LEFT, Region.RIGHT])):.2f}", flush=True)
+              f"{roc_auc(p[:, 2], region == Region.STOP):.2f}, P(LEFT)+P(RIGHT) AUC turn vs rest "
+              f"{roc_auc(p[:, 0] + p[:, 1], np.isin(region, [Region.LEFT, Region.RIGHT])):.2f}", flush=True)
 
 
 if __name__ == "__main__":
