@@ -54,7 +54,8 @@ def vlm_decisions_per_s(batch: int, episodes: int = 48, max_steps: int = 20) -> 
     simulator, no start-up) of ``policy=vlm`` (the tiny preset, random weights) on ``episodes``
     embedded episodes cut at ``max_steps`` actions, ``batch`` of them in lock-step (48 episodes:
     six per slot at batch 8, so the last episodes running alone weigh little, as in a shard of
-    hundreds)."""
+    hundreds). Only decisions the model was asked count: a stuck episode's repeats, answered
+    without asking (``calls_repeated``), take no policy time."""
     import torch
 
     from g2p.model.vlm import ModelConfig, load_model
@@ -72,4 +73,4 @@ def vlm_decisions_per_s(batch: int, episodes: int = 48, max_steps: int = 20) -> 
         summary = evaluate(cfg)
         records = pd.read_parquet(Path(tmp) / "eval" / "records.parquet")
     assert summary["complete"]
-    return records.decisions.sum() / records.policy_s.sum()
+    return (records.calls - records.calls_repeated).sum() / records.policy_s.sum()  # the pixel paradigm: a call each
