@@ -261,3 +261,18 @@ def test_warm_workers_run_tasks_in_long_lived_processes_each_with_its_log(tmp_pa
         assert sweep._error(jobs[0]) is None
     finally:
         pool.shutdown()
+
+
+def test_diagnostic_rows_evaluate_the_model_the_main_row_trains(tmp_path):
+    diag = next(e for e in CATALOGUE if e.name == "diagnostics")
+    assert not diag.default  # experiments=[all] leaves it out
+    p = sweep.plan([diag], "smoke", str(tmp_path), datasets=("embedded_r2r",))
+    assert sorted(s.kind for s in p.stages.values()) == ["data", "eval", "eval", "eval", "train"]
+    rows = {r["row"]: r for r in p.manifests["diagnostics"]["rows"]}
+    assert set(rows) == {"goal2pixel", "gt_regions", "gt_pixels"}
+    (train,) = {r["train"] for r in rows.values()}  # one training, three evaluations of its model
+    evals = {name: p.stages[r["eval"]].cfg for name, r in rows.items()}
+    assert {cfg.policy.params["checkpoint"] for cfg in evals.values()} == {f"{p.stages[train].cfg.out}/model"}
+    assert evals["goal2pixel"].policy.name == "vlm"
+    assert (evals["gt_regions"].policy.name, evals["gt_regions"].policy.params["oracle"]) == ("half_oracle", "region")
+    assert evals["gt_pixels"].policy.params["oracle"] == "pixel"
