@@ -57,8 +57,8 @@ def load(manifest: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
         facts["decoding"] = _decoding(out)
         if facts["complete"]:
             stored = set(pq.read_schema(out / "records.parquet").names)
-            extra = [c for c in ("calls_repeated",) if c in stored]
-            table = pd.read_parquet(out / "records.parquet", columns=["episode_id", *(m for m in METRICS if m in stored), *extra])
+            columns = ["episode_id", *(m for m in METRICS if m in stored), *({"calls_repeated"} & stored)]
+            table = pd.read_parquet(out / "records.parquet", columns=columns)
             episodes.append(table.assign(row=r["row"], dataset=facts["dataset"], model=r["model"], seed=facts["seed"]))
             facts.update(policy_s=policy_s_per_call(table),
                          parse_failure_rate=summary.get("parse_failure_rate", 0.0),

@@ -304,8 +304,9 @@ def episode_steps(sim: Simulator, episode: Episode, policy: Policy,
     done, since_override = False, 0
     deterministic = bool(getattr(policy, "deterministic", False))
     while not done and res.decisions < cfg.max_steps:
-        state = (res.steps, since_override)
-        mark = (len(res.answers), Counter(res.calls), Counter(res.failures), Counter(res.fallbacks))
+        if deterministic:  # what this decision adds, in case it executes nothing (_repeat)
+            state = (res.steps, since_override)
+            mark = (len(res.answers), Counter(res.calls), Counter(res.failures), Counter(res.fallbacks))
         res.decisions += 1
         text = yield from ask(1, ())
         res.answers.append((res.steps, text))

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from g2p.agent import View
-from g2p.canvas import DIRECTIVE_COORDS, FORWARD_FALLBACK, Canvas, Region, format_coordinate
+from g2p.canvas import COORD_MAX, DIRECTIVE_COORDS, FORWARD_FALLBACK, Canvas, Region, format_coordinate
 from g2p.data.episodes import Episode
 from g2p.labels import Action, LabelConfig, pixel_target_at
 from g2p.memo import ByContent
@@ -174,7 +174,7 @@ class NoisyOracle(_Base):
             raise ValueError(f"noisy_oracle window={window!r}: choose canvas (a jittered pixel may land on a directive "
                              f"pad) or rgb (it is kept inside the RGB image)")
         self.sigma, self.flip = pixel_sigma, flip_rate
-        self.lo, self.hi = canvas.rgb_cells if window == "rgb" else (np.zeros(2), np.full(2, 999))
+        self.lo, self.hi = canvas.rgb_cells if window == "rgb" else (0, COORD_MAX)
         self.inner = (OracleAction if paradigm in ACTION_PARADIGMS else OraclePixel)(paradigm, canvas)
 
     def reset(self, episode: Episode, sim: Simulator) -> None:
