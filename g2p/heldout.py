@@ -20,7 +20,10 @@ never val_unseen, the split results are reported on) against the best constant a
   rest, threshold-free (ROC AUC; 0.5 is chance, and the constant answer's); the scores are the
   region rule's (:func:`g2p.model.decode.answer_scores`). The benchmark decides episodes by
   these decisions: a policy's every wrong STOP ends its episode (docs/cpu_instrument.md
-  section 15);
+  section 15). ``stop_auc_ci`` / ``turn_auc_ci``: their 95 % intervals, resampling the
+  sample's episodes (an episode's steps are not independent); at the cpu curve's 128 samples
+  (~11 STOP, ~26 turns) they are about +-0.1 wide, so a single point's AUC says little
+  (section 16);
 * ``parse_fail``: answers that do not parse (0 under constrained decoding);
 * ``mean_coord_err``: the same distance for the pixel decoded inside the RGB image with each
   number the mean of its leading digit (:func:`g2p.model.decode.region_first`, no directive
@@ -70,6 +73,22 @@ def roc_auc(scores: np.ndarray, positive: np.ndarray) -> float:
         return float("nan")
     ranks = pd.Series(np.asarray(scores, dtype=float)).rank().to_numpy()
     return float((ranks[positive].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
+
+
+def auc_interval(scores: np.ndarray, positive: np.ndarray, groups: np.ndarray, resamples: int = 500,
+                 seed: int = 0) -> list[float]:
+    """95 % percentile interval of :func:`roc_auc` resampling whole ``groups`` (episodes) with
+    replacement; resamples lacking positives or negatives are skipped; NaNs if all are."""
+    scores, positive, groups = np.asarray(scores, dtype=float), np.asarray(positive, dtype=bool), np.asarray(groups)
+    ids, members = np.unique(groups, return_inverse=True)
+    rows = [np.flatnonzero(members == k) for k in range(len(ids))]
+    rng = np.random.default_rng(seed)
+    boots = []
+    for _ in range(resamples):
+        r = np.concatenate([rows[k] for k in rng.integers(0, len(ids), len(ids))])
+        if positive[r].any() and not positive[r].all():
+            boots.append(roc_auc(scores[r], positive[r]))
+    return [float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))] if boots else [float("nan")] * 2
 
 
 def balanced_accuracy(answered: np.ndarray, labels: np.ndarray) -> float:
@@ -201,13 +220,17 @@ class HeldOut:
         return float(np.linalg.norm(pred - self.table.loc[forward, ["u", "v"]].to_numpy(dtype=float), axis=1).mean())
 
     def _directive_aucs(self, policy: VLMPolicy, labels: np.ndarray) -> dict:
-        """``stop_auc`` and ``turn_auc`` from the directive answers' probabilities."""
+        """``stop_auc`` and ``turn_auc`` from the directive answers' probabilities, with intervals."""
         n = len(self.table)
         p = np.exp(np.concatenate([policy.directive_logprobs([self.dataset.prompt(i) for i in
                                                               range(s, min(s + self.batch_size, n))])
                                    for s in range(0, n, self.batch_size)]))
-        return {"stop_auc": roc_auc(p[:, 2], labels == Region.STOP),
-                "turn_auc": roc_auc(p[:, 0] + p[:, 1], np.isin(labels, [Region.LEFT, Region.RIGHT]))}
+        episodes, out = self.table["episode_id"].to_numpy(), {}
+        for name, score, positive in (("stop", p[:, 2], labels == Region.STOP),
+                                      ("turn", p[:, 0] + p[:, 1], np.isin(labels, [Region.LEFT, Region.RIGHT]))):
+            out[f"{name}_auc"] = roc_auc(score, positive)
+            out[f"{name}_auc_ci"] = auc_interval(score, positive, episodes)
+        return out
 
     def _policy(self, model, tok, **rule) -> VLMPolicy:
         """The policy answering with ``rule`` for ``model``, built once per model and rule, its

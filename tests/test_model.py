@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import copy
+from dataclasses import replace
 import json
 import os
 import signal
@@ -26,11 +27,11 @@ from g2p.model.decode import (DigitWindow, OutputGrammar, PromptPrefix, answer_s
                               region_first)
 from g2p.model.inputs import (DIRECTIVE, IGNORE, TRAJECTORY, InputConfig, collate, encode, load_template, preprocess,
                               prompt_prefix, render_prompt, token_flags)
-from g2p.model.losses import (LossConfig, angular_loss, coordinate_digits, goal2pixel_loss, numeric_loss,
-                              soft_coordinate)
+from g2p.model.losses import (LossConfig, angular_loss, coordinate_digits, directive_rows, goal2pixel_loss,
+                              numeric_loss, soft_coordinate)
 from g2p.model.tokenizer import IMAGE_TOKEN_ID, VOCAB_SIZE, digit_token_ids, load_tokenizer
 from g2p.model.vlm import Goal2PixelVLM, ModelConfig, load_model, tiny_config
-from g2p.heldout import HeldOut, balanced_accuracy, constant_baseline, roc_auc
+from g2p.heldout import HeldOut, auc_interval, balanced_accuracy, constant_baseline, roc_auc
 from g2p.paradigms import PARADIGMS, parse_output
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -385,6 +386,27 @@ def test_leading_coord_grad_keeps_the_loss_and_sends_its_gradient_to_the_leading
         LossConfig(coord_grad="tens")
 
 
+def test_directive_weight_weighs_the_tokens_of_directive_answers_in_the_cross_entropy(tok):
+    digits = digit_token_ids(tok)
+    answers = ["000, 500", "987, 050", "500, 999", "500, 998"]  # TURN_LEFT, a pixel, STOP, a pixel beside it
+    ids = [tok(a + "<|im_end|>")["input_ids"] for a in answers]
+    targets = torch.tensor(sum(ids, []))
+    rows = torch.tensor(sum(([i] * len(x) for i, x in enumerate(ids)), []))
+    logits = torch.randn(len(targets), VOCAB_SIZE, generator=torch.Generator().manual_seed(1))
+    z, gt, coord_rows = coordinate_digits(logits, targets, rows, digits, with_rows=True)
+    assert directive_rows(gt, coord_rows).tolist() == [0, 2]
+    per_token = torch.nn.functional.cross_entropy(logits, targets, reduction="none")
+    directive = torch.isin(rows, torch.tensor([0, 2]))
+    n_dir, n_pix = int(directive.sum()), int((~directive).sum())
+    expected = (3 * per_token[directive].sum() + per_token[~directive].sum()) / (3 * n_dir + n_pix)
+    cfg = LossConfig(num_weight=0.0, ang_weight=0.0)
+    torch.testing.assert_close(goal2pixel_loss(logits, targets, rows, digits, replace(cfg, directive_weight=3.0))["ce"],
+                               expected)
+    torch.testing.assert_close(goal2pixel_loss(logits, targets, rows, digits, cfg)["ce"], per_token.mean())
+    with pytest.raises(ValueError, match="directive_weight=0"):
+        LossConfig(directive_weight=0)
+
+
 def test_numeric_weight_warm_up_falls_linearly_to_the_papers_weight():
     warm = LossConfig(num_weight=0.3, num_weight_start=3.0, num_weight_steps=100)
     assert [round(warm.at(s).num_weight, 6) for s in (0, 50, 100, 5000)] == [3.0, 1.65, 0.3, 0.3]
@@ -647,6 +669,13 @@ def test_roc_auc_and_balanced_accuracy_by_hand():
     assert roc_auc(np.array([3.0, 2.0]), np.array([True, False])) == 1.0
     assert np.isnan(roc_auc(np.array([1.0, 2.0]), np.array([False, False])))
     assert roc_auc(np.full(4, 0.2), np.array([1, 0, 0, 1])) == 0.5  # a constant score: chance
+    # resampling whole episodes: a separates (AUC 1), b inverts (0), both pooled 0.75 (3 of 4 pairs)
+    scores, pos, eps = np.array([0.9, 0.1, 0.2, 0.8]), np.array([1, 0, 1, 0]), np.array(["a", "a", "b", "b"])
+    assert roc_auc(scores, pos) == 0.75 and auc_interval(scores, pos, eps) == [0.0, 1.0]
+    assert auc_interval(scores[:2], pos[:2], eps[:2]) == [1.0, 1.0]
+    # an episode of positives alone: resamples of it alone are skipped, the rest separate perfectly
+    assert auc_interval(np.array([0.9, 0.7, 0.1]), np.array([1, 1, 0]), np.array(["a", "b", "b"])) == [1.0, 1.0]
+    assert np.isnan(auc_interval(np.array([0.3]), np.array([1]), np.array(["a"]))).all()
     # labels 0,0,0,1,3: class 0 recall 2/3, class 1 recall 1, class 3 recall 0
     assert balanced_accuracy(np.array([0, 0, 1, 1, 1]), np.array([0, 0, 0, 1, 3])) == pytest.approx((2 / 3 + 1 + 0) / 3)
 
@@ -692,6 +721,9 @@ def test_heldout_scores_the_greedy_answers_against_the_labels(corpus, tok):
                                        tok, OutputGrammar(tok, "pixel"), codes)[0].numpy() for i in range(6)]))
     assert out["stop_auc"] == pytest.approx(roc_auc(p[:, 2], labels == Region.STOP), nan_ok=True)
     assert out["turn_auc"] == pytest.approx(roc_auc(p[:, 0] + p[:, 1], np.isin(labels, [1, 2])), nan_ok=True)
+    for name in ("stop", "turn"):  # the interval resamples the sample's episodes
+        lo, hi = out[f"{name}_auc_ci"]
+        assert (np.isnan(lo) and np.isnan(hi)) or 0.0 <= lo <= hi <= 1.0
 
 
 # --- training entry point ---------------------------------------------------------------------

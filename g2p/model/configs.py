@@ -57,7 +57,13 @@ class LossConfig:
     auxiliary losses' gradient reaches only each number's leading digit, the tens and units
     detached. The digits are teacher-forced, so the lower digits see the label's higher ones;
     under a large ``lambda_num`` they learn to follow them and make up the numeric loss there,
-    while the leading digit, the one decoding has to get right, learns little (section 14)."""
+    while the leading digit, the one decoding has to get right, learns little (section 14).
+
+    ``directive_weight`` (not the paper's; a research option): the cross-entropy of a sample
+    whose answer is a directive code (TURN_LEFT, TURN_RIGHT, STOP: ``DIRECTIVE_COORDS``) counts
+    this many times a forward pixel's in the token mean; 1.0 (the paper's) counts every answer
+    token once. The benchmark's episodes turn on the region decision (section 15), while a
+    forward pixel's six spread-out digits carry most of the plain mean's gradient (section 16)."""
 
     name: str = "full"
     num_weight: float = 0.3
@@ -65,8 +71,12 @@ class LossConfig:
     num_weight_start: float | None = None
     num_weight_steps: int = 0
     coord_grad: str = "all"
+    directive_weight: float = 1.0
 
     def __post_init__(self) -> None:
+        if not self.directive_weight > 0:
+            raise ValueError(f"loss.directive_weight={self.directive_weight}: a positive factor (1.0 is the paper's "
+                             "unweighted cross-entropy)")
         if self.coord_grad not in ("all", "leading"):
             raise ValueError(f"loss.coord_grad={self.coord_grad!r}: choose all (Eq. 1-2) or leading")
         if self.num_weight_steps < 0 or (self.num_weight_steps > 0) != (self.num_weight_start is not None):

@@ -12,8 +12,10 @@ six digit positions of ``"XXX, YYY"`` restricted to the ten digit tokens,
 ``L_CE`` is the token-level cross-entropy over every answer token. The auxiliary terms apply
 to every sample whose answer holds a coordinate (exactly six digit tokens: the pixel
 paradigm, ``Forward,XXX,YYY`` and action_pixel_seq's second round), averaged over those
-samples; action-only answers train with ``L_CE`` alone. ``loss.coord_grad=leading`` (a research
-option, :class:`g2p.model.configs.LossConfig`) lets their gradient reach only the leading digits.
+samples; action-only answers train with ``L_CE`` alone. Two research options (not the paper's,
+:class:`g2p.model.configs.LossConfig`): ``loss.coord_grad=leading`` lets their gradient reach only
+the leading digits, ``loss.directive_weight`` weighs the tokens of directive-code answers in
+``L_CE``.
 """
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from g2p.canvas import DIRECTIVE_COORDS
 from g2p.model.configs import LossConfig
 
 ANCHOR = (0.5, 1.0)
@@ -66,11 +69,28 @@ def coordinate_digits(logits: torch.Tensor, targets: torch.Tensor, rows: torch.T
     return (z, gt, rows[sel].view(-1, 6)[:, 0]) if with_rows else (z, gt)
 
 
+def directive_rows(gt: torch.Tensor, coord_rows: torch.Tensor) -> torch.Tensor:
+    """The sample rows among ``coord_rows`` whose coordinate ``gt (K, 2)`` is a directive code."""
+    codes = torch.tensor(list(DIRECTIVE_COORDS.values()), dtype=gt.dtype, device=gt.device)
+    return coord_rows[(gt[:, None, :] == codes[None]).all(-1).any(-1)]
+
+
+def cross_entropy(logits: torch.Tensor, targets: torch.Tensor, rows: torch.Tensor, directives: torch.Tensor,
+                  directive_weight: float) -> torch.Tensor:
+    """``L_CE``: the mean over answer tokens, a directive answer's tokens weighted by
+    ``directive_weight`` (1.0: the plain token mean)."""
+    if directive_weight == 1.0:
+        return F.cross_entropy(logits.float(), targets)
+    weight = torch.ones(len(targets), device=targets.device)
+    weight[torch.isin(rows, directives)] = directive_weight
+    return (F.cross_entropy(logits.float(), targets, reduction="none") * weight).sum() / weight.sum()
+
+
 def goal2pixel_loss(logits: torch.Tensor, targets: torch.Tensor, rows: torch.Tensor, digit_ids: list[int],
                     cfg: LossConfig) -> dict[str, torch.Tensor]:
     """The objective and its parts: ``loss``, ``ce``, ``num``, ``ang`` and ``coord_samples``."""
-    ce = F.cross_entropy(logits.float(), targets)
-    z, gt = coordinate_digits(logits, targets, rows, digit_ids)
+    z, gt, coord_rows = coordinate_digits(logits, targets, rows, digit_ids, with_rows=True)
+    ce = cross_entropy(logits, targets, rows, directive_rows(gt, coord_rows), cfg.directive_weight)
     zero = ce.new_zeros(())
     if len(z):
         if cfg.coord_grad == "leading":  # each number's tens and units detached: only its leading digit learns here
