@@ -148,10 +148,13 @@ class HeldOutCurve(TrainerCallback):
     def _point(self, step: int, model) -> None:
         t0 = time.perf_counter()
         point = {"step": step, **self.heldout.evaluate(model, self.tok), "eval_s": time.perf_counter() - t0}
-        ci = {k: "[{:.2f}, {:.2f}]".format(*point[f"{k}_auc_ci"]) if f"{k}_auc_ci" in point else "" for k in ("stop", "turn")}
-        log.info("held-out at step %d: region_acc %.3f region_balanced %.3f coord_err %s mean_coord_err %s stop_auc %s "
-                 "%s turn_auc %s %s", step, point["region_acc"], point["region_balanced"], point.get("coord_err"),
-                 point.get("mean_coord_err"), point.get("stop_auc"), ci["stop"], point.get("turn_auc"), ci["turn"])
+        def show(key: str, digits: int) -> str:  # a measure is None where the sample has no case of it
+            v = point.get(key)
+            return "n/a" if v is None else f"{v:.{digits}f}"
+        ci = {k: " [{:.2f}, {:.2f}]".format(*point[f"{k}_auc_ci"]) if f"{k}_auc_ci" in point else "" for k in ("stop", "turn")}
+        log.info("held-out at step %d: region_acc %.3f region_balanced %.3f coord_err %s mean_coord_err %s "
+                 "stop_auc %s%s turn_auc %s%s", step, point["region_acc"], point["region_balanced"], show("coord_err", 1),
+                 show("mean_coord_err", 1), show("stop_auc", 3), ci["stop"], show("turn_auc", 3), ci["turn"])
         with self.path.open("a") as f:
             f.write(json.dumps(point) + "\n")
 
