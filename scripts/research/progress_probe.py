@@ -1,0 +1,89 @@
+"""Does a trained VLM know how far along the walk it is? (section 17) A ridge probe of the answer
+position's last hidden state (the state the first answer token is read from) for the GT step index
+and the geodesic distance to the goal: fitted on train-corpus samples, scored on val_seen as R^2,
+beside the same probe on the prompt's history keyframe count alone; then the probe's predicted
+distance as a STOP clock along every val_seen GT rollout (stop at the first step predicted within
+``tau`` metres; the train side is a sample of steps, not whole rollouts, so ``tau`` is listed, not
+chosen), scored like ``region_aucs.py --samples 0``.
+
+    OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/research/progress_probe.py RUN [--train N]
+"""
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+from omegaconf import OmegaConf
+
+from g2p.config import TrainConfig, model_inputs
+from g2p.heldout import HeldOut
+from g2p.model.decode import prefill
+from g2p.model.tokenizer import load_tokenizer
+from g2p.model.vlm import Goal2PixelVLM
+from g2p.policies import VLMPolicy
+
+
+def states(policy: VLMPolicy, held: HeldOut) -> np.ndarray:
+    """The last prompt position's hidden state of every sample of ``held``."""
+    out = []
+    with torch.no_grad():
+        for s in range(0, len(held.table), 16):
+            batch, _ = policy._batch([held.dataset.prompt(i) for i in range(s, min(s + 16, len(held.table)))], 1)
+            out.append(prefill(policy.model, batch, policy.prefix)[3].float().numpy())
+            print(f"\r{s + 16}/{len(held.table)}", end="", file=sys.stderr, flush=True)
+    print(file=sys.stderr)
+    return np.concatenate(out)
+
+
+def ridge(x: np.ndarray, y: np.ndarray, lam: float = 1.0):
+    """A ridge fit on standardised features; returns the predictor."""
+    mu, sd = x.mean(0), x.std(0) + 1e-6
+    z = np.c_[(x - mu) / sd, np.ones(len(x))]
+    w = np.linalg.solve(z.T @ z + lam * np.eye(z.shape[1]), z.T @ y)
+    return lambda q: np.c_[(q - mu) / sd, np.ones(len(q))] @ w
+
+
+def r2(pred: np.ndarray, y: np.ndarray) -> float:
+    return 1 - ((pred - y) ** 2).sum() / ((y - y.mean()) ** 2).sum()
+
+
+def main() -> None:
+    torch.set_num_threads(1)
+    args = sys.argv[1:]
+    n_train = int(args[args.index("--train") + 1]) if "--train" in args else 1536
+    run = Path(args[0])
+    tok = load_tokenizer()
+    saved = json.loads((run / "train.json").read_text())["config"]
+    cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), saved))
+    held = {}
+    for name, corpus, n, seed in (("train", cfg.corpus, n_train, 2), ("val", cfg.heldout_corpus, 10**9, 0)):
+        c = replace(cfg, heldout_corpus=corpus, train=replace(cfg.train, heldout_samples=n, seed=seed))
+        held[name], _ = HeldOut.of_training(c, tok, model_inputs(c), c.history.build(c.max_images))
+    train, val = held["train"], held["val"]
+    model = Goal2PixelVLM.from_pretrained(run / "model").eval()
+    policy = VLMPolicy(model, tok, val.dataset.cfg, val.dataset.strategy)
+    cols = ["episode_id", "step", "vikeymem_keyframes", "dist_to_goal"]
+    meta = {name: h.table[["episode_id", "step"]].merge(pd.read_parquet(Path(c) / "index.parquet", columns=cols),
+                                                         on=["episode_id", "step"], how="left")
+            for name, h, c in (("train", train, cfg.corpus), ("val", val, cfg.heldout_corpus))}
+    hs = {"train": states(policy, train), "val": states(policy, val)}
+    for target in ("step", "dist_to_goal"):
+        y_tr, y_va = meta["train"][target].to_numpy(float), meta["val"][target].to_numpy(float)
+        for feats, name in ((lambda k: hs[k], "hidden state"),
+                            (lambda k: meta[k][["vikeymem_keyframes"]].to_numpy(float), "keyframe count")):
+            f = ridge(feats("train"), y_tr, lam=10.0)
+            print(f"{target}: {name} R^2 train {r2(f(feats('train')), y_tr):.3f}, val_seen {r2(f(feats('val')), y_va):.3f}",
+                  flush=True)
+    f = ridge(hs["train"], meta["train"]["dist_to_goal"].to_numpy(float), lam=10.0)
+    t = meta["val"].assign(pred=f(hs["val"])).sort_values(["episode_id", "step"])
+    for tau in (1.0, 2.0, 3.0, 4.0, 5.0):
+        near = [bool(len(i := np.flatnonzero(e.pred.to_numpy() < tau))) and e.dist_to_goal.to_numpy()[i[0]] < 3.0
+                for _, e in t.groupby("episode_id")]
+        print(f"  stop where the probe says < {tau} m: first STOP within 3 m {np.mean(near):.3f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
