@@ -6,7 +6,9 @@ distance as a STOP clock along every val_seen GT rollout (stop at the first step
 ``tau`` metres; the train side is a sample of steps, not whole rollouts, so ``tau`` is listed, not
 chosen), scored like ``region_aucs.py --samples 0``.
 
-    OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/research/progress_probe.py RUN [--train N]
+    OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/research/progress_probe.py RUN [CHECKPOINT] [--train N]
+
+(CHECKPOINT: a folder of RUN, ``model`` by default.)
 """
 import json
 import sys
@@ -54,7 +56,8 @@ def main() -> None:
     torch.set_num_threads(1)
     args = sys.argv[1:]
     n_train = int(args[args.index("--train") + 1]) if "--train" in args else 1536
-    run = Path(args[0])
+    args = [a for i, a in enumerate(args) if a != "--train" and (i == 0 or args[i - 1] != "--train")]
+    run, ckpt = Path(args[0]), (args[1:] or ["model"])[0]
     tok = load_tokenizer()
     saved = json.loads((run / "train.json").read_text())["config"]
     cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), saved))
@@ -63,7 +66,7 @@ def main() -> None:
         c = replace(cfg, heldout_corpus=corpus, train=replace(cfg.train, heldout_samples=n, seed=seed))
         held[name], _ = HeldOut.of_training(c, tok, model_inputs(c), c.history.build(c.max_images))
     train, val = held["train"], held["val"]
-    model = Goal2PixelVLM.from_pretrained(run / "model").eval()
+    model = Goal2PixelVLM.from_pretrained(run / ckpt).eval()
     policy = VLMPolicy(model, tok, val.dataset.cfg, val.dataset.strategy)
     cols = ["episode_id", "step", "vikeymem_keyframes", "dist_to_goal"]
     meta = {name: h.table[["episode_id", "step"]].merge(pd.read_parquet(Path(c) / "index.parquet", columns=cols),
