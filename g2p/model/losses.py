@@ -75,7 +75,7 @@ def directive_rows(gt: torch.Tensor, coord_rows: torch.Tensor) -> torch.Tensor:
     return coord_rows[(gt[:, None, :] == codes[None]).all(-1).any(-1)]
 
 
-def cross_entropy(logits: torch.Tensor, targets: torch.Tensor, rows: torch.Tensor, directives: torch.Tensor,
+def cross_entropy(logits: torch.Tensor, targets: torch.Tensor, rows: torch.Tensor, directives: torch.Tensor | None,
                   directive_weight: float) -> torch.Tensor:
     """``L_CE``: the mean over answer tokens, a directive answer's tokens weighted by
     ``directive_weight`` (1.0: the plain token mean)."""
@@ -90,7 +90,8 @@ def goal2pixel_loss(logits: torch.Tensor, targets: torch.Tensor, rows: torch.Ten
                     cfg: LossConfig) -> dict[str, torch.Tensor]:
     """The objective and its parts: ``loss``, ``ce``, ``num``, ``ang`` and ``coord_samples``."""
     z, gt, coord_rows = coordinate_digits(logits, targets, rows, digit_ids, with_rows=True)
-    ce = cross_entropy(logits, targets, rows, directive_rows(gt, coord_rows), cfg.directive_weight)
+    directives = directive_rows(gt, coord_rows) if cfg.directive_weight != 1.0 else None  # the paper's: no lookup
+    ce = cross_entropy(logits, targets, rows, directives, cfg.directive_weight)
     zero = ce.new_zeros(())
     if len(z):
         if cfg.coord_grad == "leading":  # each number's tens and units detached: only its leading digit learns here

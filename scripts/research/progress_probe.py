@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 import torch
 from omegaconf import OmegaConf
+from region_aucs import first_stop_distance  # this folder is on the path of a script run from it
 
 from g2p.config import TrainConfig, model_inputs
 from g2p.heldout import HeldOut
@@ -83,9 +84,8 @@ def main() -> None:
     f = ridge(hs["train"], meta["train"]["dist_to_goal"].to_numpy(float), lam=10.0)
     t = meta["val"].assign(pred=f(hs["val"])).sort_values(["episode_id", "step"])
     for tau in (1.0, 2.0, 3.0, 4.0, 5.0):
-        near = [bool(len(i := np.flatnonzero(e.pred.to_numpy() < tau))) and e.dist_to_goal.to_numpy()[i[0]] < 3.0
-                for _, e in t.groupby("episode_id")]
-        print(f"  stop where the probe says < {tau} m: first STOP within 3 m {np.mean(near):.3f}", flush=True)
+        near = (first_stop_distance(t, t.pred.to_numpy() < tau) < 3.0).mean()
+        print(f"  stop where the probe says < {tau} m: first STOP within 3 m {near:.3f}", flush=True)
 
 
 if __name__ == "__main__":

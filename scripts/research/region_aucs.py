@@ -1,7 +1,8 @@
 """The region decision's AUCs of checkpoints on a larger val_seen sample than the curve's 128
 rows (whose ~11 STOP and ~26 turn samples leave an AUC uncertain by about +-0.1): STOP and turn
 ROC AUC of the directive answers' whole-answer probabilities, as ``g2p.heldout`` computes them,
-with a bootstrap interval over episodes (samples of one episode are not independent).
+with a bootstrap interval over episodes (samples of one episode are not independent; ``g2p.heldout.auc_interval``,
+whose resampling differs from the one sections 16-17 printed with by the seed stream only).
 docs/cpu_instrument.md section 16.
 
     OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/research/region_aucs.py RUN [CHECKPOINT ...] [--samples 768]
@@ -23,7 +24,7 @@ from omegaconf import OmegaConf
 
 from g2p.canvas import Region
 from g2p.config import TrainConfig, model_inputs
-from g2p.heldout import HeldOut, label_regions, roc_auc
+from g2p.heldout import HeldOut, auc_interval, label_regions, roc_auc
 from g2p.model.tokenizer import load_tokenizer
 from g2p.model.vlm import Goal2PixelVLM
 from g2p.policies import VLMPolicy
@@ -45,9 +46,6 @@ def main() -> None:
     stop, turn = labels == Region.STOP, np.isin(labels, [Region.LEFT, Region.RIGHT])
     print(f"{run}: {len(labels)} val_seen samples of {len(set(episodes))} episodes, {stop.sum()} STOP, {turn.sum()} turn",
           flush=True)
-    rng = np.random.default_rng(0)
-    ids = np.unique(episodes)
-    boots = [np.concatenate([np.flatnonzero(episodes == e) for e in rng.choice(ids, len(ids))]) for _ in range(500)]
     for ckpt in ckpts:
         model = Goal2PixelVLM.from_pretrained(run / ckpt).eval()
         policy = VLMPolicy(model, tok, held.dataset.cfg, held.dataset.strategy)
@@ -56,23 +54,26 @@ def main() -> None:
                                                                   for i in range(s, min(s + 16, len(labels)))])
                                        for s in range(0, len(labels), 16)]))
         for name, score, pos in (("stop_auc", p[:, 2], stop), ("turn_auc", p[:, 0] + p[:, 1], turn)):
-            b = [roc_auc(score[r], pos[r]) for r in boots if pos[r].any() and not pos[r].all()]
-            print(f"{ckpt} {name} {roc_auc(score, pos):.3f} [{np.percentile(b, 2.5):.3f}, {np.percentile(b, 97.5):.3f}]",
-                  flush=True)
+            lo, hi = auc_interval(score, pos, episodes)
+            print(f"{ckpt} {name} {roc_auc(score, pos):.3f} [{lo:.3f}, {hi:.3f}]", flush=True)
         if not n:
             first_stops(cfg.heldout_corpus, held.table, p[:, 2])
 
 
+def first_stop_distance(t: pd.DataFrame, fires) -> pd.Series:
+    """Per episode of ``t`` (``episode_id``, ``step``, ``dist_to_goal`` along its GT rollout), the
+    distance to the goal at the first step where ``fires`` (NaN where it never does): an agent that
+    walked the GT path and stopped there succeeds where it is under the success distance."""
+    t = t.assign(fires=np.asarray(fires, dtype=bool)).sort_values(["episode_id", "step"])
+    return t[t.fires].groupby("episode_id").dist_to_goal.first().reindex(t.episode_id.unique())
+
+
 def first_stops(corpus: str, table: pd.DataFrame, p_stop: np.ndarray) -> None:
     dist = pd.read_parquet(Path(corpus) / "index.parquet", columns=["episode_id", "step", "dist_to_goal"])
-    t = table[["episode_id", "step"]].assign(p=p_stop).merge(dist, on=["episode_id", "step"]).sort_values(["episode_id", "step"])
+    t = table[["episode_id", "step"]].assign(p=p_stop).merge(dist, on=["episode_id", "step"])
     for thr in (0.01, 0.02, 0.03, 0.05, 0.08, 0.15, 0.3, 0.5):
-        near, never = [], []
-        for _, e in t.groupby("episode_id"):
-            over = np.flatnonzero(e.p.to_numpy() > thr)
-            never.append(not len(over))
-            near.append(bool(len(over)) and e.dist_to_goal.to_numpy()[over[0]] < 3.0)
-        print(f"  STOP threshold {thr}: first STOP within 3 m {np.mean(near):.3f}, never {np.mean(never):.3f}", flush=True)
+        d = first_stop_distance(t, t.p.to_numpy() > thr)
+        print(f"  STOP threshold {thr}: first STOP within 3 m {(d < 3.0).mean():.3f}, never {d.isna().mean():.3f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 import pandas as pd
+from region_aucs import first_stop_distance  # this folder is on the path of a script run from it
 
 ROOT = sys.argv[1] if len(sys.argv) > 1 else "runs/data/embedded_r2r/cpu/corpus"
 
@@ -17,8 +18,7 @@ ROOT = sys.argv[1] if len(sys.argv) > 1 else "runs/data/embedded_r2r/cpu/corpus"
 def within(index: pd.DataFrame, k: int, clock: str = "step") -> np.ndarray:
     """Per episode: is the agent within 3 m of the goal at the first GT step whose ``clock`` reaches
     k (False where it never does)?"""
-    first = index[index[clock] >= k].sort_values("step").groupby("episode_id").dist_to_goal.first()
-    return (first.reindex(index.episode_id.unique()) < 3.0).to_numpy()
+    return (first_stop_distance(index, index[clock] >= k) < 3.0).to_numpy()
 
 
 train, val = (pd.read_parquet(f"{ROOT}/{s}/index.parquet", columns=["episode_id", "step", "vikeymem_keyframes", "dist_to_goal"])
