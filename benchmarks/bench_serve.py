@@ -4,7 +4,9 @@ weights; every request carries a new current frame and the same three history fr
 evaluation's do (frames rendered along a walk through one scene, so they compress as real ones):
 
   serve_overhead_ms       per decision, a request through the server over the same sample
-                          decided in-process, the two back to back (median of 48 pairs; goal <= 5 ms)
+                          decided in-process, the two back to back (median of 48 pairs; goal <= 5 ms),
+                          in alternating order: the second of a pair runs ~1 ms slower on
+                          caches the first one's process left (both orders' medians printed)
   serve_batched_speedup   decisions/s with 8 concurrent clients over 1 (dynamic batching;
                           goal >= 3x on the tiny model)
   serve_http_floor_ms     the same request (messages built, sent, answer parsed) to an endpoint
@@ -158,13 +160,17 @@ def run() -> dict[str, tuple[float, str]]:
         floor = (time.perf_counter() - t0) / N
         assert ask(c) == in_process(c)  # warm both paths; the same answer
         pairs = []  # the same new sample decided in-process and served, back to back: the machine's drift hits both
-        for _ in range(2 * N):
+        for i in range(2 * N):  # the order alternates: whichever runs second finds the caches the first one left
             c = fresh()
+            first, second = (in_process, ask) if i % 2 == 0 else (ask, in_process)
             t0 = time.perf_counter()
-            in_process(c)
+            first(c)
             t1 = time.perf_counter()
-            ask(c)
-            pairs.append((t1 - t0, time.perf_counter() - t1))
+            second(c)
+            t2 = time.perf_counter()
+            pairs.append((t1 - t0, t2 - t1) if i % 2 == 0 else (t2 - t1, t1 - t0))
+        for k, name in ((0, "in-process first"), (1, "served first")):
+            print(f"# overhead {name}: {1000 * np.median([b - a for a, b in pairs[k::2]]):.2f} ms")
         local, served = (float(np.median([p[k] for p in pairs])) for k in (0, 1))
         overhead = float(np.median([b - a for a, b in pairs]))
         phases = httpx.get(f"http://127.0.0.1:{port}/metrics", timeout=10).json()["mean_ms"]
