@@ -6,11 +6,17 @@ whose resampling differs from the one sections 16-17 printed with by the seed st
 docs/cpu_instrument.md section 16.
 
     OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/research/region_aucs.py RUN [CHECKPOINT ...] [--samples 768]
+        [--instructions shuffled|blank]
 
 ``--samples 0``: every step of every val_seen episode; then also, for STOP thresholds, where the
 model's first STOP falls along each GT rollout (the share of episodes within the success distance,
 3 m, of the goal, and the share never over the threshold): an agent that walked the GT path and
 stopped at the first step whose P(STOP) passes the threshold succeeds in the first share.
+
+``--instructions shuffled|blank``: every sample's instruction replaced as the evaluation's control
+does it (:func:`g2p.controls.control_instructions` on the val_seen episodes: another trajectory's
+instruction, or none), the frames and labels unchanged: does the region decision read the words?
+(section 18)
 """
 import json
 import sys
@@ -30,17 +36,46 @@ from g2p.model.vlm import Goal2PixelVLM
 from g2p.policies import VLMPolicy
 
 
+def option(args: list[str], name: str, default):
+    """``--name VALUE`` taken out of ``args`` (its value, or ``default``)."""
+    if name not in args:
+        return default
+    i = args.index(name)
+    value = args[i + 1]
+    del args[i:i + 2]
+    return value
+
+
+def control(held: HeldOut, corpus: str, mode: str) -> None:
+    """The instructions of ``held``'s samples replaced by the control ``mode``, by episode."""
+    from g2p.controls import control_instructions
+    from g2p.data.episodes import load_split, split_path
+
+    root, split = Path(corpus).parent.parent, Path(corpus).name
+    episodes = control_instructions(load_split(split_path(root, split)), mode)
+    text = {str(e.episode_id): e.instruction.text for e in episodes.episodes}
+    table = held.dataset.table
+    missing = set(table.episode_id) - set(text)
+    if missing:
+        raise ValueError(f"{len(missing)} corpus episodes are not in {split_path(root, split)} (e.g. {sorted(missing)[0]})")
+    changed = (table.episode_id.map(text) != table.instruction).mean()
+    table["instruction"] = table.episode_id.map(text)
+    print(f"instructions={mode}: {changed:.3f} of the samples' instructions changed", flush=True)
+
+
 def main() -> None:
     torch.set_num_threads(1)
     args = sys.argv[1:]
-    n = int(args[args.index("--samples") + 1]) if "--samples" in args else 768
-    args = [a for i, a in enumerate(args) if a != "--samples" and (i == 0 or args[i - 1] != "--samples")]
+    n = int(option(args, "--samples", 768))
+    mode = option(args, "--instructions", "original")
     run, ckpts = Path(args[0]), args[1:] or ["model"]
     tok = load_tokenizer()
     saved = json.loads((run / "train.json").read_text())["config"]
     cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), saved))
     cfg = replace(cfg, train=replace(cfg.train, heldout_samples=n or 10**9, seed=1))  # not the curve's sample
     held, _ = HeldOut.of_training(cfg, tok, model_inputs(cfg), cfg.history.build(cfg.max_images))
+    if mode != "original":
+        control(held, cfg.heldout_corpus, mode)
     labels = label_regions(held.table, held.paradigm)
     episodes = held.table["episode_id"].to_numpy()
     stop, turn = labels == Region.STOP, np.isin(labels, [Region.LEFT, Region.RIGHT])
