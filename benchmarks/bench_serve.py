@@ -5,7 +5,7 @@ evaluation's do (frames rendered along a walk through one scene, so they compres
 
   serve_overhead_ms       per decision, a request through the server over the same sample
                           decided in-process, the two back to back (median of 48 pairs; goal <= 5 ms),
-                          in alternating order: the second of a pair runs ~1 ms slower on
+                          in alternating order: the second of a pair runs 1-3 ms slower on
                           caches the first one's process left (both orders' medians printed)
   serve_batched_speedup   decisions/s with 8 concurrent clients over 1 (dynamic batching;
                           goal >= 3x on the tiny model)
