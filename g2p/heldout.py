@@ -153,10 +153,13 @@ class HeldOut:
         return held, base
 
     @classmethod
-    def of_run(cls, run: str | Path, tok) -> tuple["HeldOut", dict, object]:
+    def of_run(cls, run: str | Path, tok, samples: int | None = None, seed: int | None = None,
+               corpus: str | None = None) -> tuple["HeldOut", dict, object]:
         """A finished or running training folder's sample and baseline, and its config (from its
-        ``train.json``): what research scripts score checkpoints on."""
+        ``train.json``): what research scripts score checkpoints on. ``samples`` rows drawn with
+        ``seed`` from ``corpus`` instead of the curve's (each defaults to the run's own)."""
         import json
+        from dataclasses import replace
 
         from omegaconf import OmegaConf
 
@@ -164,7 +167,10 @@ class HeldOut:
 
         saved = json.loads((Path(run) / "train.json").read_text())["config"]
         cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), saved))
-        return (*cls.of_training(cfg, tok, model_inputs(cfg), cfg.history.build(cfg.max_images)), cfg)
+        sample = replace(cfg, heldout_corpus=corpus or cfg.heldout_corpus,
+                         train=replace(cfg.train, heldout_samples=cfg.train.heldout_samples if samples is None else samples,
+                                       seed=cfg.train.seed if seed is None else seed))
+        return (*cls.of_training(sample, tok, model_inputs(sample), sample.history.build(sample.max_images)), cfg)
 
     @property
     def paradigm(self) -> str:

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import torch
+from region_aucs import option  # this folder is on the path of a script run from it
 
 from g2p.model.tokenizer import load_tokenizer
 from g2p.model.vlm import ModelConfig, load_model
@@ -23,7 +24,7 @@ CORPUS = "runs/data/embedded_r2r/cpu/corpus/train/index.parquet"
 def main() -> None:
     torch.set_num_threads(1)
     args = sys.argv[1:]
-    steps = int(args[args.index("--steps") + 1]) if "--steps" in args else 800
+    steps = int(option(args, "--steps", 800))
     out = Path(args[0])
     tok, model = load_tokenizer(), load_model(ModelConfig())
     texts = pd.read_parquet(CORPUS, columns=["instruction"]).instruction.unique()

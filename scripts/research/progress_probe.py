@@ -10,18 +10,14 @@ chosen), scored like ``region_aucs.py --samples 0``.
 
 (CHECKPOINT: a folder of RUN, ``model`` by default.)
 """
-import json
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import torch
-from omegaconf import OmegaConf
-from region_aucs import first_stop_distance  # this folder is on the path of a script run from it
+from region_aucs import first_stop_distance, option  # this folder is on the path of a script run from it
 
-from g2p.config import TrainConfig, model_inputs
 from g2p.heldout import HeldOut
 from g2p.model.decode import prefill
 from g2p.model.tokenizer import load_tokenizer
@@ -56,17 +52,11 @@ def r2(pred: np.ndarray, y: np.ndarray) -> float:
 def main() -> None:
     torch.set_num_threads(1)
     args = sys.argv[1:]
-    n_train = int(args[args.index("--train") + 1]) if "--train" in args else 1536
-    args = [a for i, a in enumerate(args) if a != "--train" and (i == 0 or args[i - 1] != "--train")]
+    n_train = int(option(args, "--train", 1536))
     run, ckpt = Path(args[0]), (args[1:] or ["model"])[0]
     tok = load_tokenizer()
-    saved = json.loads((run / "train.json").read_text())["config"]
-    cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), saved))
-    held = {}
-    for name, corpus, n, seed in (("train", cfg.corpus, n_train, 2), ("val", cfg.heldout_corpus, 10**9, 0)):
-        c = replace(cfg, heldout_corpus=corpus, train=replace(cfg.train, heldout_samples=n, seed=seed))
-        held[name], _ = HeldOut.of_training(c, tok, model_inputs(c), c.history.build(c.max_images))
-    train, val = held["train"], held["val"]
+    val, _, cfg = HeldOut.of_run(run, tok, samples=10**9, seed=0)
+    train, _, _ = HeldOut.of_run(run, tok, samples=n_train, seed=2, corpus=cfg.corpus)
     model = Goal2PixelVLM.from_pretrained(run / ckpt).eval()
     policy = VLMPolicy(model, tok, val.dataset.cfg, val.dataset.strategy)
     cols = ["episode_id", "step", "vikeymem_keyframes", "dist_to_goal"]

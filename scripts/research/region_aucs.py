@@ -18,18 +18,14 @@ does it (:func:`g2p.controls.control_instructions` on the val_seen episodes: ano
 instruction, or none), the frames and labels unchanged: does the region decision read the words?
 (section 18)
 """
-import json
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import torch
-from omegaconf import OmegaConf
 
 from g2p.canvas import Region
-from g2p.config import TrainConfig, model_inputs
 from g2p.heldout import HeldOut, auc_interval, label_regions, roc_auc
 from g2p.model.tokenizer import load_tokenizer
 from g2p.model.vlm import Goal2PixelVLM
@@ -58,8 +54,9 @@ def control(held: HeldOut, corpus: str, mode: str) -> None:
     missing = set(table.episode_id) - set(text)
     if missing:
         raise ValueError(f"{len(missing)} corpus episodes are not in {split_path(root, split)} (e.g. {sorted(missing)[0]})")
-    changed = (table.episode_id.map(text) != table.instruction).mean()
-    table["instruction"] = table.episode_id.map(text)
+    replaced = table.episode_id.map(text)
+    changed = (replaced != table.instruction).mean()
+    table["instruction"] = replaced
     print(f"instructions={mode}: {changed:.3f} of the samples' instructions changed", flush=True)
 
 
@@ -70,10 +67,7 @@ def main() -> None:
     mode = option(args, "--instructions", "original")
     run, ckpts = Path(args[0]), args[1:] or ["model"]
     tok = load_tokenizer()
-    saved = json.loads((run / "train.json").read_text())["config"]
-    cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), saved))
-    cfg = replace(cfg, train=replace(cfg.train, heldout_samples=n or 10**9, seed=1))  # not the curve's sample
-    held, _ = HeldOut.of_training(cfg, tok, model_inputs(cfg), cfg.history.build(cfg.max_images))
+    held, _, cfg = HeldOut.of_run(run, tok, samples=n or 10**9, seed=1)  # not the curve's sample
     if mode != "original":
         control(held, cfg.heldout_corpus, mode)
     labels = label_regions(held.table, held.paradigm)
@@ -89,10 +83,16 @@ def main() -> None:
                                                                   for i in range(s, min(s + 16, len(labels)))])
                                        for s in range(0, len(labels), 16)]))
         for name, score, pos in (("stop_auc", p[:, 2], stop), ("turn_auc", p[:, 0] + p[:, 1], turn)):
-            lo, hi = auc_interval(score, pos, episodes)
-            print(f"{ckpt} {name} {roc_auc(score, pos):.3f} [{lo:.3f}, {hi:.3f}]", flush=True)
+            print(f"{ckpt} {auc_text(name, score, pos, episodes)}", flush=True)
         if not n:
-            first_stops(cfg.heldout_corpus, held.table, p[:, 2])
+            dist = pd.read_parquet(Path(cfg.heldout_corpus) / "index.parquet", columns=["episode_id", "step", "dist_to_goal"])
+            first_stops(held.table[["episode_id", "step"]].assign(p=p[:, 2]).merge(dist, on=["episode_id", "step"]))
+
+
+def auc_text(name: str, score: np.ndarray, positive: np.ndarray, episodes: np.ndarray) -> str:
+    """``name AUC [95 % episode-bootstrap interval]``."""
+    lo, hi = auc_interval(score, positive, episodes)
+    return f"{name} {roc_auc(score, positive):.3f} [{lo:.3f}, {hi:.3f}]"
 
 
 def first_stop_distance(t: pd.DataFrame, fires) -> pd.Series:
@@ -103,10 +103,10 @@ def first_stop_distance(t: pd.DataFrame, fires) -> pd.Series:
     return t[t.fires].groupby("episode_id").dist_to_goal.first().reindex(t.episode_id.unique())
 
 
-def first_stops(corpus: str, table: pd.DataFrame, p_stop: np.ndarray) -> None:
-    dist = pd.read_parquet(Path(corpus) / "index.parquet", columns=["episode_id", "step", "dist_to_goal"])
-    t = table[["episode_id", "step"]].assign(p=p_stop).merge(dist, on=["episode_id", "step"])
-    for thr in (0.01, 0.02, 0.03, 0.05, 0.08, 0.15, 0.3, 0.5):
+def first_stops(t: pd.DataFrame, thresholds=(0.01, 0.02, 0.03, 0.05, 0.08, 0.15, 0.3, 0.5)) -> None:
+    """Per STOP threshold, the first-STOP table of ``t`` (``episode_id``, ``step``,
+    ``dist_to_goal`` and the decider's P(STOP) ``p``)."""
+    for thr in thresholds:
         d = first_stop_distance(t, t.p.to_numpy() > thr)
         print(f"  STOP threshold {thr}: first STOP within 3 m {(d < 3.0).mean():.3f}, never {d.isna().mean():.3f}", flush=True)
 

@@ -14,10 +14,10 @@ import sys
 import numpy as np
 import pandas as pd
 import torch
-from region_aucs import first_stop_distance  # this folder is on the path of a script run from it
+from region_aucs import auc_text, first_stops  # this folder is on the path of a script run from it
 
 from g2p.canvas import Region
-from g2p.heldout import auc_interval, label_regions, roc_auc
+from g2p.heldout import label_regions
 
 ROOT = sys.argv[1] if len(sys.argv) > 1 else "runs/data/embedded_r2r/cpu/corpus"
 CLAUSES = 12
@@ -79,17 +79,12 @@ def main() -> None:
         net = fit(features(train, use), ytr)
         with torch.no_grad():
             p = torch.softmax(net(torch.from_numpy(features(val, use))), -1).numpy()
-        line = [f"{use}:"]
-        for name, score, pos in (("stop_auc", p[:, Region.STOP], stop),
-                                 ("turn_auc", p[:, Region.LEFT] + p[:, Region.RIGHT], turn)):
-            lo, hi = auc_interval(score, pos, episodes)
-            line.append(f"{name} {roc_auc(score, pos):.3f} [{lo:.3f}, {hi:.3f}]")
+        line = [f"{use}:", auc_text("stop_auc", p[:, Region.STOP], stop, episodes),
+                auc_text("turn_auc", p[:, Region.LEFT] + p[:, Region.RIGHT], turn, episodes)]
         side = np.where(p[turn, Region.LEFT] > p[turn, Region.RIGHT], Region.LEFT, Region.RIGHT)
         line.append(f"left/right accuracy on turns {np.mean(side == yva[turn]):.3f}")
         print(", ".join(line), flush=True)
-        for thr in (0.05, 0.1, 0.2, 0.3, 0.5):
-            d = first_stop_distance(val, p[:, Region.STOP] > thr)
-            print(f"  STOP threshold {thr}: first STOP within 3 m {(d < 3.0).mean():.3f}, never {d.isna().mean():.3f}")
+        first_stops(val.assign(p=p[:, Region.STOP]), thresholds=(0.05, 0.1, 0.2, 0.3, 0.5))
 
 
 if __name__ == "__main__":
