@@ -19,6 +19,10 @@ paradigm's language, so the agent parses every policy's answers the same way.
 ``forward_only``   always forward: the pixel (500, 970), or ``Forward``
 ``half_oracle``    a diagnostic (pixel paradigm): ``oracle=region`` takes the GT region and the
                    VLM's forward pixel, ``oracle=pixel`` the VLM's region and the GT forward pixel
+``clock_oracle``   a diagnostic (pixel paradigm): the GT's turns and forward pixels with STOP by a
+                   blind clock, at the first call after ``stop_at`` low-level actions (chosen on
+                   the train corpus by :func:`clock_stop_step`); what reading progress as a step
+                   count, and everything else right, scores
 =================  ===========================================================================
 
 A ``conf/policy/*.yaml`` option names its class (registered here, or a dotted class path)
@@ -33,12 +37,14 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from g2p.agent import View
 from g2p.canvas import COORD_MAX, DIRECTIVE_COORDS, FORWARD_FALLBACK, Canvas, Region, format_coordinate
 from g2p.data.episodes import Episode
 from g2p.labels import Action, LabelConfig, pixel_target_at
 from g2p.memo import ByContent
+from g2p.metrics import SUCCESS_DISTANCE_M
 from g2p.paradigms import (ACTION_PARADIGMS, ACTION_WORDS, DIGIT, PIXEL_PARADIGMS, output_forms, parse_output,
                             pixel_answer)
 from g2p.registry import Registry
@@ -493,6 +499,62 @@ class HalfOracle(_Base):
         if mine is not None and gt_forward and self.canvas.region_of(mine) == Region.RGB:
             return render_pixel_answer(self.paradigm, view.round, gt, self.canvas)
         return learned
+
+
+def clock_stop_step(index: pd.DataFrame, success_distance: float = SUCCESS_DISTANCE_M) -> int:
+    """The step count ``k`` at which a blind clock on the GT rollouts of a corpus index (columns
+    ``episode_id``, ``step``, ``dist_to_goal``) ends the most episodes within ``success_distance``
+    of the goal (the smallest such ``k`` on ties). A rollout shorter than ``k`` counts as a failure:
+    a blind clock does not know it has arrived, and walks on."""
+    if index.empty:
+        raise ValueError("clock_stop_step: the corpus index has no rows to choose a stop step on")
+    episode = index["episode_id"].astype("category").cat.codes.to_numpy()
+    within = np.zeros((episode.max() + 1, int(index["step"].max()) + 1), dtype=bool)  # (episodes, step k)
+    within[episode, index["step"].to_numpy()] = index["dist_to_goal"].to_numpy() < success_distance
+    return int(np.argmax(within.mean(0)))
+
+
+@POLICIES.register("clock_oracle")
+class ClockOracle(OraclePixel):
+    """A diagnostic of the STOP decision (pixel paradigm; docs/cpu_instrument.md sections 17-19):
+    ``oracle_pixel``'s turns and forward pixels, but STOP only by a clock, at the first call after
+    ``stop_at`` low-level actions; before that, where the oracle would stop, it walks on (the
+    forward fallback pixel), as a clock that cannot tell it has arrived does. ``stop_at`` is chosen on the train corpus (``corpus``, :func:`clock_stop_step`) unless
+    given. The benchmark's STOP is mostly progress along the walk: this row scores what a policy
+    that reads progress as a step count, and gets every turn and pixel right, reaches."""
+
+    name, paradigms = "clock_oracle", ("pixel",)
+    deterministic = False  # its answer depends on the steps taken, not on the view alone
+
+    @classmethod
+    def from_config(cls, cfg, corpus: str, stop_at: int | None = None):
+        return cls(cfg.paradigm.name, stop_at=cls.stop_step(corpus) if stop_at is None else stop_at)
+
+    @classmethod
+    def check(cls, corpus: str | None = None, stop_at: int | None = None) -> None:
+        if stop_at is None:
+            cls.stop_step(corpus)
+        elif stop_at < 1:
+            raise ValueError(f"policy.params.stop_at={stop_at}: a number of low-level actions >= 1 (or null: chosen on "
+                             "the train corpus)")
+
+    @staticmethod
+    def stop_step(corpus: str | None) -> int:
+        index = Path(str(corpus)) / "index.parquet"
+        if not index.exists():
+            raise FileNotFoundError(f"clock_oracle chooses its stop step on the train corpus, but {index} does not exist: "
+                                    "build it with `python -m g2p.data` (or set policy.params.stop_at)")
+        return clock_stop_step(pd.read_parquet(index, columns=["episode_id", "step", "dist_to_goal"]))
+
+    def __init__(self, paradigm: str, canvas: Canvas = Canvas(), stop_at: int = 47) -> None:
+        super().__init__(paradigm, canvas)
+        self.stop_at = stop_at
+
+    def coord(self, view: View) -> tuple[int, int]:
+        if len(view.trajectory.positions) - 1 >= self.stop_at:
+            return DIRECTIVE_COORDS[Region.STOP]
+        gt = super().coord(view)
+        return FORWARD_FALLBACK if gt == DIRECTIVE_COORDS[Region.STOP] else gt
 
 
 def policy_class(cfg) -> type:

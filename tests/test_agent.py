@@ -410,6 +410,59 @@ def test_half_oracle_takes_one_half_of_the_decision_from_each(oracle, gt, learne
     assert p.combine(view, learned) == answer
 
 
+def test_clock_stop_step_is_the_step_that_ends_the_most_rollouts_near_the_goal():
+    from g2p.policies import clock_stop_step
+
+    # three GT rollouts, distance to the goal per step; a rollout shorter than k fails at k
+    dists = {"a": [9, 6, 4, 2.5, 1], "b": [7, 5, 2.9], "c": [8, 6, 4, 3.5, 2, 1, 0.5]}
+    index = pd.DataFrame([(e, t, d) for e, ds in dists.items() for t, d in enumerate(ds)],
+                         columns=["episode_id", "step", "dist_to_goal"]).sample(frac=1, random_state=0)
+    # within 3 m at step k: k=2 {b}, k=3 {a}, k=4 {a, c}, k=5 {c}, k=6 {c}
+    assert clock_stop_step(index) == 4
+    assert clock_stop_step(index, success_distance=2.0) == 4  # k=4 {a}, 5 {c}, 6 {c}: the smallest of the ties
+    assert clock_stop_step(index, success_distance=1.0) == 6  # only c's last step
+    with pytest.raises(ValueError, match="no rows"):
+        clock_stop_step(index.iloc[:0])
+
+
+def test_clock_oracle_stops_by_its_clock_alone(unseen, tmp_path, monkeypatch):
+    """The oracle's turns and pixels, STOP by the clock only; end to end, every episode ends with
+    STOP at the first call after stop_at actions (or at max_steps), and no earlier STOP."""
+    from g2p.agent import View
+    from g2p.canvas import FORWARD_FALLBACK
+    from g2p.policies import ClockOracle, OraclePixel
+
+    p = ClockOracle("pixel", stop_at=3)
+
+    class Walked:  # a trajectory of n low-level actions
+        def __init__(self, n):
+            self.positions = [None] * (n + 1)
+
+    def view(n):
+        return View(episode=None, obs=None, trajectory=Walked(n), paradigm="pixel")
+
+    monkeypatch.setattr(OraclePixel, "coord", lambda self, view: (500, 999))  # the oracle would stop
+    assert p.coord(view(2)) == FORWARD_FALLBACK  # arrived, but a clock cannot tell: it walks on
+    assert p.coord(view(3)) == (500, 999) == p.coord(view(7))  # the clock's STOP
+    monkeypatch.setattr(OraclePixel, "coord", lambda self, view: (999, 500))
+    assert p.coord(view(0)) == (999, 500) and p.coord(view(3)) == (500, 999)  # the oracle's turn, then the clock
+    monkeypatch.undo()
+    stop_at = 12
+    cfg = _eval(unseen, tmp_path / "clock", policy="clock_oracle", max_steps=80, episodes_subset=4)
+    cfg.policy.params.update(corpus=str(tmp_path / "nowhere"), stop_at=stop_at)
+    evaluate(cfg)
+    records = pd.read_parquet(tmp_path / "clock" / "records.parquet")
+    for rec in records.itertuples():
+        answers = [text for _, text in json.loads(rec.answers)]
+        assert "500, 999" not in answers[:-1]
+        if rec.called_stop:
+            assert answers[-1] == "500, 999" and rec.steps >= stop_at
+    assert records.called_stop.any()
+    cfg.policy.params["stop_at"] = None
+    with pytest.raises(FileNotFoundError, match="policy.params.stop_at"):
+        evaluate(cfg)
+
+
 def test_half_oracle_drives_episodes_with_the_oracles_region(unseen, tmp_path):
     """End to end with a random-weight model. oracle=region: every answer is a directive code or
     a pixel inside the RGB image, and the agent stops only where the oracle does (at the goal);

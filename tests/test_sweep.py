@@ -267,12 +267,15 @@ def test_diagnostic_rows_evaluate_the_model_the_main_row_trains(tmp_path):
     diag = next(e for e in CATALOGUE if e.name == "diagnostics")
     assert not diag.default  # experiments=[all] leaves it out
     p = sweep.plan([diag], "smoke", str(tmp_path), datasets=("embedded_r2r",))
-    assert sorted(s.kind for s in p.stages.values()) == ["data", "eval", "eval", "eval", "train"]
+    assert sorted(s.kind for s in p.stages.values()) == ["data", "eval", "eval", "eval", "eval", "train"]
     rows = {r["row"]: r for r in p.manifests["diagnostics"]["rows"]}
-    assert set(rows) == {"goal2pixel", "gt_regions", "gt_pixels"}
+    assert set(rows) == {"goal2pixel", "gt_regions", "gt_pixels", "clock"}
+    clock = rows.pop("clock")
     (train,) = {r["train"] for r in rows.values()}  # one training, three evaluations of its model
     evals = {name: p.stages[r["eval"]].cfg for name, r in rows.items()}
     assert {cfg.policy.params["checkpoint"] for cfg in evals.values()} == {f"{p.stages[train].cfg.out}/model"}
+    assert clock["train"] is None  # the clock row trains nothing; it chooses its step on the train corpus
+    assert p.stages[clock["eval"]].cfg.policy.params["corpus"] == f"{tmp_path}/data/embedded_r2r/smoke/corpus/train"
     assert evals["goal2pixel"].policy.name == "vlm"
     assert (evals["gt_regions"].policy.name, evals["gt_regions"].policy.params["oracle"]) == ("half_oracle", "region")
     assert evals["gt_pixels"].policy.params["oracle"] == "pixel"
