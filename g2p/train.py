@@ -40,7 +40,7 @@ from g2p.config import TrainConfig, model_inputs, register_configs, stage_key
 from g2p.heldout import HeldOut
 from g2p.model.dataset import CorpusDataset
 from g2p.model.inputs import collate
-from g2p.model.losses import goal2pixel_loss
+from g2p.model.losses import goal2pixel_loss, progress_targets
 from g2p.model.tokenizer import digit_token_ids, load_tokenizer
 from g2p.model.vlm import load_model
 from g2p.store import atomic_write, claim_folder
@@ -91,12 +91,17 @@ class Goal2PixelTrainer(Trainer):
         return next(c for c in self.callback_handler.callbacks if isinstance(c, Tally))
 
     def compute_loss(self, model, inputs, return_outputs=False, num_items_in_batch=None):
-        logits, targets, rows = model.answer_logits(inputs)
-        parts = goal2pixel_loss(logits, targets, rows, self.digit_ids, self.loss_cfg.at(self.state.global_step))
+        progress = None
+        if self.loss_cfg.progress_weight > 0:  # the progress monitor (a research option): read from the answer state
+            logits, targets, rows, states = model.answer_logits(inputs, with_states=True)
+            progress = model.progress(states), progress_targets(inputs["progress"][:, 0], inputs["progress"][:, 1])
+        else:
+            logits, targets, rows = model.answer_logits(inputs)
+        parts = goal2pixel_loss(logits, targets, rows, self.digit_ids, self.loss_cfg.at(self.state.global_step), progress)
         n, images = len(inputs["input_ids"]), len(inputs["pixel_values"])
         t, w = self.tally, self._window
         t.samples, t.images, t.image_tokens = t.samples + n, t.images + images, t.image_tokens + images * self.tokens_per_image
-        for k in ("ce", "num", "ang"):
+        for k in ("ce", "num", "ang", "prog"):
             w[k] += float(parts[k])
         w["batches"], w["samples"], w["images"] = w["batches"] + 1, w["samples"] + n, w["images"] + images
         return (parts["loss"], parts) if return_outputs else parts["loss"]
@@ -104,7 +109,8 @@ class Goal2PixelTrainer(Trainer):
     def log(self, logs: dict[str, float], start_time: float | None = None) -> None:
         w = self._window
         if "loss" in logs and w["batches"]:
-            logs.update({f"loss_{k}": w[k] / w["batches"] for k in ("ce", "num", "ang")})
+            logs.update({f"loss_{k}": w[k] / w["batches"] for k in ("ce", "num", "ang", "prog")
+                         if k != "prog" or self.loss_cfg.progress_weight > 0})
             logs["samples_per_s"] = w["samples"] / max(time.time() - w["t0"], 1e-9)
             logs["images_per_sample"] = w["images"] / w["samples"]
             if self.loss_cfg.num_weight_start is not None:  # the lambda_num warm-up in force
@@ -125,7 +131,7 @@ class Goal2PixelTrainer(Trainer):
 
     @staticmethod
     def _new_window() -> dict:
-        return {"ce": 0.0, "num": 0.0, "ang": 0.0, "batches": 0, "samples": 0, "images": 0, "t0": time.time()}
+        return {"ce": 0.0, "num": 0.0, "ang": 0.0, "prog": 0.0, "batches": 0, "samples": 0, "images": 0, "t0": time.time()}
 
 
 class HeldOutCurve(TrainerCallback):
@@ -241,7 +247,7 @@ def train(cfg: TrainConfig) -> dict:
         "wall_s": t.elapsed(), "device": torch.cuda.get_device_name(0) if gpu else "cpu", "devices": devices,
         "device_hours": t.elapsed() * devices / 3600, "samples_seen": t.samples, "images_seen": t.images,
         "image_tokens_seen": t.image_tokens, "images_per_sample": t.images / max(t.samples, 1),
-        "loss_curve": [{k: h[k] for k in ("step", "loss", "loss_ce", "loss_num", "loss_ang") if k in h} for h in history],
+        "loss_curve": [{k: h[k] for k in ("step", "loss", "loss_ce", "loss_num", "loss_ang", "loss_prog") if k in h} for h in history],
         "heldout": read_curve(out), "heldout_baseline": baseline,
     }
     atomic_write(record_file, lambda p: p.write_text(json.dumps(record, indent=1, default=str)))

@@ -28,7 +28,7 @@ from g2p.model.decode import (DigitWindow, OutputGrammar, PromptPrefix, answer_s
 from g2p.model.inputs import (DIRECTIVE, IGNORE, TRAJECTORY, InputConfig, collate, encode, load_template, preprocess,
                               prompt_prefix, render_prompt, token_flags)
 from g2p.model.losses import (LossConfig, angular_loss, coordinate_digits, directive_rows, goal2pixel_loss,
-                              numeric_loss, soft_coordinate)
+                              numeric_loss, progress_targets, soft_coordinate)
 from g2p.model.tokenizer import IMAGE_TOKEN_ID, VOCAB_SIZE, digit_token_ids, load_tokenizer
 from g2p.model.vlm import Goal2PixelVLM, ModelConfig, load_model, tiny_config
 from g2p.heldout import HeldOut, auc_interval, balanced_accuracy, constant_baseline, roc_auc
@@ -98,6 +98,41 @@ def test_the_short_prompt_keeps_every_input_and_drops_the_prose(tok):
     ids = {v: len(encode(tok, ModelConfig(prompt=v).input_config(), "go", _rgb(), [_rgb(1)],
                          [np.array([[50.0, 60.0]])], generate=True).input_ids) for v in ("v1", "short")}
     assert ids["short"] < ids["v1"] - 200
+
+
+def test_the_steps_prompt_states_the_actions_taken_in_training_and_in_the_agent(tok, corpus, r2r):
+    """model.prompt=short_steps: "Steps taken: t." after the instruction, t the corpus row's step in
+    training and the trajectory's actions so far in the agent (the same count along a GT rollout)."""
+    from g2p.agent import Trajectory
+    from g2p.data.episodes import load_split, split_path
+    from g2p.data.generate import scenes_dir
+    from g2p.labels import Action
+    from g2p.model.inputs import trajectory_chat
+    from g2p.sim import make_simulator
+
+    t = load_template("pixel", "short_steps")
+    assert render_prompt(t, " go ", 2, steps=7).startswith("Instruction: go Steps taken: 7.\n")
+    with pytest.raises(ValueError, match="states the steps taken"):
+        render_prompt(t, "go", 2)
+    plain = load_template("pixel", "short")
+    assert render_prompt(plain, "go", 2, steps=7) == render_prompt(plain, "go", 2)  # no slot: no count
+    cfg = ModelConfig(prompt="short_steps").input_config()
+    data = CorpusDataset(corpus.root, tok, cfg, rows=np.array([0, 15]))
+    for i in range(2):
+        step = int(data.table.step[i])
+        assert f"Steps taken: {step}." in tok.decode(data[i].input_ids)
+        assert f"Steps taken: {step}." in tok.decode(data.prompt(i).input_ids)
+    e = load_split(split_path(r2r, "train")).episodes[0]
+    sim = make_simulator("embedded", e.scene_id, scenes_dir(r2r))
+    obs = sim.reset(e.start_position, e.start_heading)
+    trajectory = Trajectory(sim.config.camera, obs, keep_frames=True)
+    assert "Steps taken: 0." in trajectory_chat(cfg, build_history("vikeymem"), e.instruction.text, obs.rgb,
+                                                trajectory).users[0]
+    for a in (Action.MOVE_FORWARD, Action.TURN_LEFT, Action.TURN_LEFT):
+        obs = sim.step(a)
+        trajectory.add(obs)
+    assert "Steps taken: 3." in trajectory_chat(cfg, build_history("vikeymem"), e.instruction.text, obs.rgb,
+                                                trajectory).users[0]
 
 
 def test_frozen_embeddings_take_no_gradient_and_start_at_unit_norm(tok):
@@ -588,6 +623,41 @@ def test_tiny_model_overfits_and_generates_the_exact_strings(tok, corpus):
     prompts = collate([data.prompt(i) for i in range(len(data))], tok.pad_token_id, left_pad=True)
     assert greedy(m, prompts, tok, OutputGrammar(tok, "pixel")).texts == wanted
     assert greedy(m, prompts, tok, None, max_new_tokens=12).texts == wanted  # unconstrained too
+
+
+def test_progress_monitor_reads_the_answer_state_and_regresses_distance_and_step(tok, corpus):
+    torch.testing.assert_close(progress_targets(torch.tensor([5.0, 25.0]), torch.tensor([30.0, 0.0])),
+                               torch.tensor([[0.5, 0.3], [1.0, 0.0]]))  # 10 m clip, steps / 100
+    torch.manual_seed(0)
+    m = load_model(ModelConfig())
+    assert not m.progress.weight.any() and not m.progress.bias.any()  # zeros: no readout until trained
+    data = CorpusDataset(corpus.root, tok, ModelConfig().input_config(), rows=np.array([0, 7, 15]))
+    index = data.table
+    batch = collate([data[i] for i in range(len(data))], tok.pad_token_id)
+    torch.testing.assert_close(batch["progress"], torch.tensor(index[["dist_to_goal", "step"]].to_numpy(),
+                                                               dtype=torch.float32))
+    assert "progress" not in collate([data.prompt(0)], tok.pad_token_id)  # an inference prompt has no targets
+    with torch.no_grad():
+        logits, targets, rows, states = m.answer_logits(batch, with_states=True)
+        prompts = collate([data.prompt(i) for i in range(len(data))], tok.pad_token_id, left_pad=True)
+        last = prefill(m, prompts)[3]
+    torch.testing.assert_close(states, last, atol=1e-4, rtol=1e-4)  # the state decoding reads its first token from
+    assert torch.equal(logits, m.answer_logits(batch)[0])
+    digits, cfg = digit_token_ids(tok), LossConfig(progress_weight=2.0)
+    pred = torch.tensor([[0.1, 0.2], [0.3, 0.4], [0.5, 0.6]])
+    target = progress_targets(batch["progress"][:, 0], batch["progress"][:, 1])
+    parts = goal2pixel_loss(logits, targets, rows, digits, cfg, (pred, target))
+    plain = goal2pixel_loss(logits, targets, rows, digits, LossConfig())
+    torch.testing.assert_close(parts["prog"], ((pred - target) ** 2).mean())
+    torch.testing.assert_close(parts["loss"], plain["loss"] + 2.0 * parts["prog"])
+    assert float(plain["prog"]) == 0.0
+    logits, targets, rows, states = m.answer_logits(batch, with_states=True)
+    goal2pixel_loss(logits, targets, rows, digits, cfg, (m.progress(states), target))["loss"].backward()
+    assert m.progress.weight.grad.abs().sum() > 0  # the readout learns from the zero start
+    with pytest.raises(ValueError, match="needs the answer state"):
+        goal2pixel_loss(logits, targets, rows, digits, cfg)
+    with pytest.raises(ValueError, match="progress_weight=-1"):
+        LossConfig(progress_weight=-1)
 
 
 def test_dataset_sample_matches_the_corpus(tok, corpus):

@@ -63,7 +63,14 @@ class LossConfig:
     whose answer is a directive code (TURN_LEFT, TURN_RIGHT, STOP: ``DIRECTIVE_COORDS``) counts
     this many times a forward pixel's in the token mean; 1.0 (the paper's) counts every answer
     token once. The benchmark's episodes turn on the region decision (section 15), while a
-    forward pixel's six spread-out digits carry most of the plain mean's gradient (section 16)."""
+    forward pixel's six spread-out digits carry most of the plain mean's gradient (section 16).
+
+    ``progress_weight`` (not the paper's; a research option, 0 is the paper's objective): a progress
+    monitor, after Ma et al. (2019): a linear readout of the answer state (the last prompt position,
+    where the first answer token is read) regresses the sample's geodesic distance to the goal and
+    its step index (:func:`g2p.model.losses.progress_targets`), its squared error added with this
+    weight. The benchmark's STOP is mostly progress along the walk, which the tiny model's answer
+    state drops as it trains (docs/cpu_instrument.md sections 17-19)."""
 
     name: str = "full"
     num_weight: float = 0.3
@@ -72,8 +79,12 @@ class LossConfig:
     num_weight_steps: int = 0
     coord_grad: str = "all"
     directive_weight: float = 1.0
+    progress_weight: float = 0.0
 
     def __post_init__(self) -> None:
+        if self.progress_weight < 0:
+            raise ValueError(f"loss.progress_weight={self.progress_weight}: a weight >= 0 (0, the paper's, has no "
+                             "progress monitor)")
         if not self.directive_weight > 0:
             raise ValueError(f"loss.directive_weight={self.directive_weight}: a positive factor (1.0 is the paper's "
                              "unweighted cross-entropy)")

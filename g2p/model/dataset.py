@@ -4,7 +4,8 @@ Item ``i`` of :class:`CorpusDataset` is row ``i`` of the corpus index: the step'
 the history frames the configured strategy selects (latest first, at most its
 ``max_images``) from the episode's track (:func:`g2p.data.corpus.episode_track`), their
 trajectory dots ``uv[k, :t + 1][visible[k, :t + 1]]``, and the paradigm's target strings,
-encoded by :func:`g2p.model.inputs.encode`. The strategy is the object the agent uses at
+encoded by :func:`g2p.model.inputs.encode`, with the step's distance to the goal and step index
+(the progress monitor's targets, ``loss.progress_weight``). The strategy is the object the agent uses at
 evaluation (:meth:`g2p.history.HistoryConfig.build`), so training and evaluation select the
 same frames. Episode arrays (and their tracks) are read lazily and kept in a small per-worker
 cache, so ``DataLoader`` worker processes share nothing and start fast.
@@ -12,6 +13,7 @@ cache, so ``DataLoader`` worker processes share nothing and start fast.
 from __future__ import annotations
 
 from collections import OrderedDict
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +38,7 @@ class CorpusDataset(Dataset):
         self.tok, self.cfg, self.camera = tok, cfg, corpus_camera(self.root)
         self.strategy = history if history is not None else build_history("vikeymem")
         self.targets = target_columns(cfg.paradigm)
-        table = pd.read_parquet(index, columns=["episode_id", "step", "instruction", *self.targets])
+        table = pd.read_parquet(index, columns=["episode_id", "step", "instruction", "dist_to_goal", *self.targets])
         self.table = table if rows is None else table.iloc[np.asarray(rows)].reset_index(drop=True)
         self._episodes: OrderedDict[str, dict] = OrderedDict()
         self._cache = cache_episodes
@@ -57,7 +59,8 @@ class CorpusDataset(Dataset):
 
     def __getitem__(self, i: int) -> Encoded:
         row = self.table.iloc[i]
-        return self._encode(row, self._answers(row), generate=False)
+        return replace(self._encode(row, self._answers(row), generate=False),
+                       progress=(float(row["dist_to_goal"]), float(row["step"])))
 
     def prompt(self, i: int, answers: tuple[str, ...] = ()) -> Encoded:
         """Sample ``i`` as the model sees it at inference: the chat up to an open answer turn."""
@@ -77,7 +80,7 @@ class CorpusDataset(Dataset):
     def _encode(self, row, answers: tuple[str, ...], generate: bool) -> Encoded:
         ep, t, frames = self._episode(row["episode_id"]), int(row["step"]), self._history(row)
         return encode(self.tok, self.cfg, row["instruction"], _frame(ep, t), [_frame(ep, k) for k in frames],
-                      self._dots(row, frames), answers=answers, generate=generate)
+                      self._dots(row, frames), answers=answers, generate=generate, steps=t)
 
     def _episode(self, episode_id: str) -> dict:
         if episode_id in self._episodes:

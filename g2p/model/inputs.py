@@ -47,6 +47,9 @@ SQUARE_FILL = 0
 IGNORE = -100  # label of tokens without loss (transformers' convention)
 DIRECTIVE, TRAJECTORY = 0, 1  # columns of the flag arrays
 HISTORY_SLOT = "<image> (latest), <image>, ...., <image>, <image> (oldest)"
+# a template with this slot states the low-level actions taken so far (the agent's own clock; the
+# ``*.short_steps`` templates, a research deviation of App. A's prompt: docs/cpu_instrument.md section 19)
+STEPS_SLOT = "<Steps Taken>"
 
 
 @dataclass(frozen=True)
@@ -95,9 +98,14 @@ def load_template(paradigm: str, version: str = "v1", round: int = 1) -> str:
     return text
 
 
-def render_prompt(template: str, instruction: str, n_history: int) -> str:
-    """Fill the template: the instruction, ``<N>``, and the history slot with ``n_history``
-    images latest first; with no history the history line is dropped."""
+def render_prompt(template: str, instruction: str, n_history: int, steps: int | None = None) -> str:
+    """Fill the template: the instruction, ``<N>``, the history slot with ``n_history``
+    images latest first (with no history the history line is dropped), and where the template
+    has :data:`STEPS_SLOT`, ``steps``: the low-level actions taken before this decision."""
+    if STEPS_SLOT in template:
+        if steps is None:
+            raise ValueError(f"the prompt template states the steps taken ({STEPS_SLOT}) but none were given")
+        template = template.replace(STEPS_SLOT, str(int(steps)))
     if n_history == 0:
         body = "\n".join(line for line in template.split("\n") if HISTORY_SLOT not in line)
     else:
@@ -183,6 +191,7 @@ class Encoded:
     pixel_values: np.ndarray
     image_flags: np.ndarray
     image_keys: tuple[bytes | None, ...] | None = None
+    progress: tuple[float, float] | None = None  # a training sample's (distance to goal in m, step): the progress monitor's
 
     @property
     def n_images(self) -> int:
@@ -209,8 +218,9 @@ _DRAWN = ByContent(lambda out: out[0].nbytes + (out[1].nbytes if out[1] is not N
 
 def chat(cfg: InputConfig, instruction: str, current: np.ndarray, history: list[np.ndarray],
          dots: list[np.ndarray], answers: tuple[str, ...] = (), generate: bool = False,
-         frame_keys: list[bytes] | None = None) -> Chat:
-    """The chat of one decision step (see :func:`encode`). ``frame_keys``: a content digest of
+         frame_keys: list[bytes] | None = None, steps: int | None = None) -> Chat:
+    """The chat of one decision step (see :func:`encode`; ``steps`` for a template that states
+    them, :func:`render_prompt`). ``frame_keys``: a content digest of
     each history frame as given (an agent's :meth:`g2p.agent.Trajectory.frame_key`); with them
     a frame drawn with the same dots before is not drawn again, and the chat carries each
     image's key, so nothing downstream digests the image (:func:`encode_chat`, :mod:`g2p.remote`)."""
@@ -230,7 +240,7 @@ def chat(cfg: InputConfig, instruction: str, current: np.ndarray, history: list[
         images.append(drawn)
         masks.append(touched)
         keys.append(key)
-    users = [render_prompt(load_template(cfg.paradigm, cfg.prompt_version), instruction, len(history))]
+    users = [render_prompt(load_template(cfg.paradigm, cfg.prompt_version), instruction, len(history), steps)]
     if cfg.paradigm == "action_pixel_seq" and (answers[:1] == (SELECT_PIXEL,) and (len(answers) > 1 or generate)):
         users.append(load_template(cfg.paradigm, cfg.prompt_version, round=2))
     if len(answers) != len(users) - int(generate):
@@ -255,19 +265,22 @@ def trajectory_chat(cfg: InputConfig, strategy, instruction: str, current: np.nd
     frames = [int(k) for k in strategy.select(track, t)]
     return chat(cfg, instruction, current, [trajectory.rgb[k] for k in frames],
                 [trajectory_dots(track, k, t) for k in frames], answers=answers, generate=True,
-                frame_keys=[trajectory.frame_key(k) for k in frames])
+                frame_keys=[trajectory.frame_key(k) for k in frames], steps=t)
 
 
 def encode(tok, cfg: InputConfig, instruction: str, current: np.ndarray, history: list[np.ndarray],
-           dots: list[np.ndarray], answers: tuple[str, ...] = (), generate: bool = False) -> Encoded:
+           dots: list[np.ndarray], answers: tuple[str, ...] = (), generate: bool = False,
+           steps: int | None = None) -> Encoded:
     """Encode one decision step.
 
     ``current`` is the ``(H, W, 3)`` RGB observation, ``history`` the history frames latest
     first and ``dots`` their trajectory pixels ``(N_k, 2)``. ``answers`` are the assistant
     turns (training targets, or round 1's answer when generating round 2); ``generate`` ends
-    the chat with an open assistant turn for the model to complete.
+    the chat with an open assistant turn for the model to complete; ``steps``: the low-level
+    actions taken before this step, for a template that states them.
     """
-    return encode_chat(tok, cfg, chat(cfg, instruction, current, history, dots, answers, generate), generate)
+    return encode_chat(tok, cfg, chat(cfg, instruction, current, history, dots, answers, generate, steps=steps),
+                       generate)
 
 
 def encode_chat(tok, cfg: InputConfig, c: Chat, generate: bool = False) -> Encoded:
@@ -315,7 +328,7 @@ def prompt_prefix(tok, cfg: InputConfig) -> list[int]:
     """The tokens every prompt of ``cfg`` starts with: the chat header and the prompt text
     before the instruction (two prompts that differ only in their instruction agree up to there)."""
     rgb = np.zeros((cfg.canvas.rgb_height, cfg.canvas.rgb_width, 3), dtype=np.uint8)
-    a, b = (encode(tok, cfg, words, rgb, [], [], generate=True).input_ids for words in ("left", "right"))
+    a, b = (encode(tok, cfg, words, rgb, [], [], generate=True, steps=0).input_ids for words in ("left", "right"))
     n = min(len(a), len(b))
     return a[:int(np.argmax(a[:n] != b[:n]))].tolist()
 
@@ -351,4 +364,6 @@ def collate(samples: list[Encoded], pad_id: int, left_pad: bool = False) -> dict
         "input_ids": torch.from_numpy(ids), "labels": torch.from_numpy(labels), "attention_mask": torch.from_numpy(mask),
         "pixel_values": torch.from_numpy(np.concatenate([s.pixel_values for s in samples])),
         "image_flags": torch.from_numpy(np.concatenate([s.image_flags.reshape(-1, 2) for s in samples])),
+        **({"progress": torch.tensor([s.progress for s in samples], dtype=torch.float32)}
+           if all(s.progress is not None for s in samples) else {}),
     }

@@ -15,7 +15,9 @@ paradigm, ``Forward,XXX,YYY`` and action_pixel_seq's second round), averaged ove
 samples; action-only answers train with ``L_CE`` alone. Two research options (not the paper's,
 :class:`g2p.model.configs.LossConfig`): ``loss.coord_grad=leading`` lets their gradient reach only
 the leading digits, ``loss.directive_weight`` weighs the tokens of directive-code answers in
-``L_CE``.
+``L_CE``, and ``loss.progress_weight`` adds a progress monitor (after Ma et al., 2019's
+self-monitoring agent): :func:`progress_loss` of a linear readout of the answer state
+(:attr:`g2p.model.vlm.Goal2PixelVLM.progress`) against the sample's distance to the goal and step.
 """
 from __future__ import annotations
 
@@ -27,6 +29,9 @@ from g2p.canvas import DIRECTIVE_COORDS
 from g2p.model.configs import LossConfig
 
 ANCHOR = (0.5, 1.0)
+# the progress monitor's targets, each scaled to about [0, 1]: the geodesic distance to the goal
+# (metres, clipped) and the step index of the sample along its walk
+PROGRESS_SCALE = (10.0, 100.0)
 COORD_SCALE = 999.0
 PLACE = torch.tensor([100.0, 10.0, 1.0])
 
@@ -86,9 +91,23 @@ def cross_entropy(logits: torch.Tensor, targets: torch.Tensor, rows: torch.Tenso
     return (F.cross_entropy(logits.float(), targets, reduction="none") * weight).sum() / weight.sum()
 
 
+def progress_targets(dist_to_goal: torch.Tensor, step: torch.Tensor) -> torch.Tensor:
+    """``(B, 2)`` targets of the progress monitor: the distance (clipped at 10 m) and the step, scaled."""
+    return torch.stack([dist_to_goal.float().clamp(max=PROGRESS_SCALE[0]) / PROGRESS_SCALE[0],
+                        step.float() / PROGRESS_SCALE[1]], dim=-1)
+
+
+def progress_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """The progress monitor's mean squared error, ``pred`` and ``target (B, 2)`` (:func:`progress_targets`)."""
+    return F.mse_loss(pred.float(), target.float())
+
+
 def goal2pixel_loss(logits: torch.Tensor, targets: torch.Tensor, rows: torch.Tensor, digit_ids: list[int],
-                    cfg: LossConfig) -> dict[str, torch.Tensor]:
-    """The objective and its parts: ``loss``, ``ce``, ``num``, ``ang`` and ``coord_samples``."""
+                    cfg: LossConfig, progress: tuple[torch.Tensor, torch.Tensor] | None = None
+                    ) -> dict[str, torch.Tensor]:
+    """The objective and its parts: ``loss``, ``ce``, ``num``, ``ang``, ``prog`` and ``coord_samples``.
+    ``progress``: the progress monitor's ``(prediction, target)``, counted when ``cfg.progress_weight``
+    is positive."""
     z, gt, coord_rows = coordinate_digits(logits, targets, rows, digit_ids, with_rows=True)
     directives = directive_rows(gt, coord_rows) if cfg.directive_weight != 1.0 else None  # the paper's: no lookup
     ce = cross_entropy(logits, targets, rows, directives, cfg.directive_weight)
@@ -101,5 +120,12 @@ def goal2pixel_loss(logits: torch.Tensor, targets: torch.Tensor, rows: torch.Ten
     else:
         num, ang = zero, zero
     loss = ce + cfg.num_weight * num + cfg.ang_weight * ang
-    return {"loss": loss, "ce": ce.detach(), "num": num.detach(), "ang": ang.detach(),
+    prog = zero
+    if cfg.progress_weight > 0:
+        if progress is None:
+            raise ValueError(f"loss.progress_weight={cfg.progress_weight} needs the answer state's progress readout "
+                             "and the samples' targets (the batch has no 'progress')")
+        prog = progress_loss(*progress)
+        loss = loss + cfg.progress_weight * prog
+    return {"loss": loss, "ce": ce.detach(), "num": num.detach(), "ang": ang.detach(), "prog": prog.detach(),
             "coord_samples": torch.tensor(float(len(z)))}

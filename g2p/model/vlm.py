@@ -110,6 +110,9 @@ class Goal2PixelVLM(InternVLForConditionalGeneration):
     def __init__(self, config: InternVLConfig) -> None:
         super().__init__(config)
         self.semantic = SemanticEmbeddings(config.text_config.hidden_size)
+        # the progress monitor's readout (loss.progress_weight, a research option; zero and unused otherwise)
+        with torch.random.fork_rng(devices=[]):  # its construction draws nothing from the seeded generator
+            self.progress = nn.Linear(config.text_config.hidden_size, 2)
         self.post_init()
 
     def _init_weights(self, module: nn.Module) -> None:
@@ -117,6 +120,9 @@ class Goal2PixelVLM(InternVLForConditionalGeneration):
         if isinstance(module, SemanticEmbeddings):  # also for checkpoints that lack them
             init.zeros_(module.directive)
             init.zeros_(module.trajectory)
+        if module is getattr(self, "progress", None):  # zeros: no random draw, so the other weights are unchanged
+            init.zeros_(module.weight)
+            init.zeros_(module.bias)
 
     def configure(self, freeze_vision: bool, directive: bool, trajectory: bool, freeze_embeddings: bool = False,
                   sparse_lookup_grad: bool = False) -> None:
@@ -160,16 +166,21 @@ class Goal2PixelVLM(InternVLForConditionalGeneration):
         before the semantic embeddings (which depend on the prompt's layout, not the image)."""
         return self.get_image_features(pixel_values=pixel_values.to(self.dtype)).pooler_output
 
-    def answer_logits(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def answer_logits(self, batch: dict[str, torch.Tensor], with_states: bool = False) -> tuple[torch.Tensor, ...]:
         """Next-token logits at every supervised position only (the vocabulary is 151k wide,
-        so full-sequence logits are never formed): ``(logits (M, V), targets (M,), row (M,))``."""
+        so full-sequence logits are never formed): ``(logits (M, V), targets (M,), row (M,))``;
+        with ``with_states`` also each row's answer state ``(B, hidden)``, the last hidden state at
+        its first supervised position (where the first answer token is read)."""
         hidden = self.model.language_model(inputs_embeds=self.embed(batch["input_ids"], batch["pixel_values"],
                                                                     batch["image_flags"]),
                                            attention_mask=batch["attention_mask"]).last_hidden_state
         labels = batch["labels"][:, 1:]
         where = labels != IGNORE
         rows = torch.arange(len(labels), device=labels.device)[:, None].expand_as(labels)[where]
-        return self.lm_head(hidden[:, :-1][where]), labels[where], rows
+        out = self.lm_head(hidden[:, :-1][where]), labels[where], rows
+        if not with_states:
+            return out
+        return (*out, hidden[torch.arange(len(labels), device=labels.device), where.int().argmax(1)])
 
 
 def load_model(cfg: ModelConfig, seed: int = 0) -> Goal2PixelVLM:

@@ -4,7 +4,8 @@ and the geodesic distance to the goal: fitted on train-corpus samples, scored on
 beside the same probe on the prompt's history keyframe count alone; then the probe's predicted
 distance as a STOP clock along every val_seen GT rollout (stop at the first step predicted within
 ``tau`` metres; the train side is a sample of steps, not whole rollouts, so ``tau`` is listed, not
-chosen), scored like ``region_aucs.py --samples 0``.
+chosen), scored like ``region_aucs.py --samples 0``. A model trained with ``loss.progress_weight``
+(section 19) has its own readout of that state: it is scored the same way, as trained.
 
     OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/research/progress_probe.py RUN [CHECKPOINT] [--train N]
 
@@ -20,6 +21,7 @@ from region_aucs import first_stop_distance, option  # this folder is on the pat
 
 from g2p.heldout import HeldOut
 from g2p.model.decode import prefill
+from g2p.model.losses import PROGRESS_SCALE
 from g2p.model.tokenizer import load_tokenizer
 from g2p.model.vlm import Goal2PixelVLM
 from g2p.policies import VLMPolicy
@@ -72,10 +74,20 @@ def main() -> None:
             print(f"{target}: {name} R^2 train {r2(f(feats('train')), y_tr):.3f}, val_seen {r2(f(feats('val')), y_va):.3f}",
                   flush=True)
     f = ridge(hs["train"], meta["train"]["dist_to_goal"].to_numpy(float), lam=10.0)
-    t = meta["val"].assign(pred=f(hs["val"])).sort_values(["episode_id", "step"])
-    for tau in (1.0, 2.0, 3.0, 4.0, 5.0):
-        near = (first_stop_distance(t, t.pred.to_numpy() < tau) < 3.0).mean()
-        print(f"  stop where the probe says < {tau} m: first STOP within 3 m {near:.3f}", flush=True)
+    clocks = {"the probe": f(hs["val"])}
+    if model.progress.weight.any():  # a run trained with loss.progress_weight: its own readout, as trained
+        with torch.no_grad():
+            head = model.progress(torch.from_numpy(hs["val"])).numpy() * np.array(PROGRESS_SCALE)
+        v = meta["val"]
+        print(f"the progress head (as trained): distance (clipped at 10 m) R^2 val_seen "
+              f"{r2(head[:, 0], v.dist_to_goal.clip(upper=PROGRESS_SCALE[0]).to_numpy(float)):.3f}, "
+              f"step R^2 val_seen {r2(head[:, 1], v.step.to_numpy(float)):.3f}", flush=True)
+        clocks["the progress head"] = head[:, 0]
+    for who, pred in clocks.items():
+        t = meta["val"].assign(pred=pred).sort_values(["episode_id", "step"])
+        for tau in (1.0, 2.0, 3.0, 4.0, 5.0):
+            near = (first_stop_distance(t, t.pred.to_numpy() < tau) < 3.0).mean()
+            print(f"  stop where {who} says < {tau} m: first STOP within 3 m {near:.3f}", flush=True)
 
 
 if __name__ == "__main__":
