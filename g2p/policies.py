@@ -503,8 +503,8 @@ class HalfOracle(_Base):
 
 def clock_stop_step(index: pd.DataFrame, success_distance: float = SUCCESS_DISTANCE_M) -> int:
     """The step count ``k`` at which a blind clock on the GT rollouts of a corpus index (columns
-    ``episode_id``, ``step``, ``dist_to_goal``) ends the most episodes within ``success_distance``
-    of the goal (the smallest such ``k`` on ties). A rollout shorter than ``k`` counts as a failure:
+    ``episode_id``, ``step``, ``dist_to_goal``: the corpus's Euclidean distance) ends the most episodes
+    within ``success_distance`` of the goal (the smallest such ``k`` on ties). A rollout shorter than ``k`` counts as a failure:
     a blind clock does not know it has arrived, and walks on."""
     if index.empty:
         raise ValueError("clock_stop_step: the corpus index has no rows to choose a stop step on")

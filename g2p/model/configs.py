@@ -67,7 +67,7 @@ class LossConfig:
 
     ``progress_weight`` (not the paper's; a research option, 0 is the paper's objective): a progress
     monitor, after Ma et al. (2019): a linear readout of the answer state (the last prompt position,
-    where the first answer token is read) regresses the sample's geodesic distance to the goal and
+    where the first answer token is read) regresses the sample's (Euclidean) distance to the goal and
     its step index (:func:`g2p.model.losses.progress_targets`), its squared error added with this
     weight. The benchmark's STOP is mostly progress along the walk, which the tiny model's answer
     state drops as it trains (docs/cpu_instrument.md sections 17-19)."""

@@ -29,7 +29,7 @@ from g2p.canvas import DIRECTIVE_COORDS
 from g2p.model.configs import LossConfig
 
 ANCHOR = (0.5, 1.0)
-# the progress monitor's targets, each scaled to about [0, 1]: the geodesic distance to the goal
+# the progress monitor's targets, each scaled to about [0, 1]: the Euclidean distance to the goal
 # (metres, clipped) and the step index of the sample along its walk
 PROGRESS_SCALE = (10.0, 100.0)
 COORD_SCALE = 999.0

@@ -1,6 +1,6 @@
 """Does a trained VLM know how far along the walk it is? (section 17) A ridge probe of the answer
 position's last hidden state (the state the first answer token is read from) for the GT step index
-and the geodesic distance to the goal: fitted on train-corpus samples, scored on val_seen as R^2,
+and the (Euclidean) distance to the goal: fitted on train-corpus samples, scored on val_seen as R^2,
 beside the same probe on the prompt's history keyframe count alone; then the probe's predicted
 distance as a STOP clock along every val_seen GT rollout (stop at the first step predicted within
 ``tau`` metres; the train side is a sample of steps, not whole rollouts, so ``tau`` is listed, not
