@@ -18,7 +18,8 @@ paradigm's language, so the agent parses every policy's answers the same way.
 ``random``         a uniformly random well-formed answer, seeded by the episode id
 ``forward_only``   always forward: the pixel (500, 970), or ``Forward``
 ``half_oracle``    a diagnostic (pixel paradigm): ``oracle=region`` takes the GT region and the
-                   VLM's forward pixel, ``oracle=pixel`` the VLM's region and the GT forward pixel
+                   VLM's forward pixel, ``oracle=pixel`` the VLM's region and the GT forward pixel,
+                   ``oracle=stop`` the GT's turns and pixels and the VLM's STOP
 ``clock_oracle``   a diagnostic (pixel paradigm): the GT's turns and forward pixels with STOP by a
                    blind clock, at the first call after ``stop_at`` low-level actions (chosen on
                    the train corpus by :func:`clock_stop_step`); what reading progress as a step
@@ -437,7 +438,10 @@ class HalfOracle(_Base):
     it says forward, the VLM's pixel, decoded inside the RGB image (the region rule with no
     directive allowed; ``digits`` as for ``vlm``). ``oracle="pixel"``: the VLM's answer as it
     decodes it (``decode`` etc. as for ``vlm``), except that a forward pixel is replaced by the
-    oracle's where the oracle also says forward. Every other parameter is ``vlm``'s."""
+    oracle's where the oracle also says forward. ``oracle="stop"``: the oracle's turns and forward
+    pixels, and STOP only where the VLM says so (where the oracle alone would stop, the forward
+    fallback pixel, as ``clock_oracle`` does): the VLM's STOP decision scored on its own, beside
+    ``clock_oracle``'s. Every other parameter is ``vlm``'s."""
 
     name, paradigms = "half_oracle", ("pixel",)
     needs_frames, parallel, deterministic = True, False, True
@@ -461,9 +465,10 @@ class HalfOracle(_Base):
 
     @staticmethod
     def _check_oracle(oracle) -> None:
-        if oracle not in ("region", "pixel"):
+        if oracle not in ("region", "pixel", "stop"):
             raise ValueError(f"policy.params.oracle={oracle!r}: choose region (the oracle's region, the VLM's "
-                             f"forward pixel) or pixel (the VLM's region, the oracle's forward pixel)")
+                             f"forward pixel), pixel (the VLM's region, the oracle's forward pixel) or stop (the "
+                             f"oracle's turns and pixels, the VLM's STOP)")
 
     def __init__(self, paradigm: str, learned: "VLMPolicy", oracle: str, canvas: Canvas = Canvas()) -> None:
         super().__init__(paradigm, canvas)
@@ -490,6 +495,11 @@ class HalfOracle(_Base):
         gt, decision = self.gt.coord(view), parse_output(self.paradigm, learned)
         mine = decision.coord if decision.ok else None
         gt_forward = self.canvas.region_of(gt) == Region.RGB
+        if self.oracle == "stop":  # the VLM's STOP alone; where the oracle alone would stop, walk on
+            if mine is not None and self.canvas.region_of(mine) == Region.STOP:
+                return render_pixel_answer(self.paradigm, view.round, mine, self.canvas)
+            coord = FORWARD_FALLBACK if self.canvas.region_of(gt) == Region.STOP else gt
+            return render_pixel_answer(self.paradigm, view.round, coord, self.canvas)
         if self.oracle == "region":
             if not gt_forward:
                 return render_pixel_answer(self.paradigm, view.round, gt, self.canvas)

@@ -399,6 +399,10 @@ class _FixedOracle:
     ("pixel", (400, 600), "500, 700", "400, 600"),  # both forward: the oracle's pixel
     ("pixel", (400, 600), "500, 999", "500, 999"),  # the model's STOP stands
     ("pixel", (999, 500), "500, 700", "500, 700"),  # the oracle turns, the model goes forward: the model's
+    ("stop", (999, 500), "500, 999", "500, 999"),  # the model's STOP stands
+    ("stop", (999, 500), "500, 700", "999, 500"),  # else the oracle's turn ...
+    ("stop", (400, 600), "000, 500", "400, 600"),  # ... or pixel, whatever the model's other answer
+    ("stop", (500, 999), "500, 700", "500, 970"),  # the oracle alone would stop: walk on
 ])
 def test_half_oracle_takes_one_half_of_the_decision_from_each(oracle, gt, learned, answer):
     from g2p.agent import View

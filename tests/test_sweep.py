@@ -267,11 +267,11 @@ def test_diagnostic_rows_evaluate_the_model_the_main_row_trains(tmp_path):
     diag = next(e for e in CATALOGUE if e.name == "diagnostics")
     assert not diag.default  # experiments=[all] leaves it out
     p = sweep.plan([diag], "smoke", str(tmp_path), datasets=("embedded_r2r",))
-    assert sorted(s.kind for s in p.stages.values()) == ["data", "eval", "eval", "eval", "eval", "train"]
+    assert sorted(s.kind for s in p.stages.values()) == ["data"] + ["eval"] * 5 + ["train"]
     rows = {r["row"]: r for r in p.manifests["diagnostics"]["rows"]}
-    assert set(rows) == {"goal2pixel", "gt_regions", "gt_pixels", "clock"}
+    assert set(rows) == {"goal2pixel", "gt_regions", "gt_pixels", "gt_turns", "clock"}
     clock = rows.pop("clock")
-    (train,) = {r["train"] for r in rows.values()}  # one training, three evaluations of its model
+    (train,) = {r["train"] for r in rows.values()}  # one training, four evaluations of its model
     evals = {name: p.stages[r["eval"]].cfg for name, r in rows.items()}
     assert {cfg.policy.params["checkpoint"] for cfg in evals.values()} == {f"{p.stages[train].cfg.out}/model"}
     assert clock["train"] is None  # the clock row trains nothing; it chooses its step on the train corpus
@@ -279,3 +279,4 @@ def test_diagnostic_rows_evaluate_the_model_the_main_row_trains(tmp_path):
     assert evals["goal2pixel"].policy.name == "vlm"
     assert (evals["gt_regions"].policy.name, evals["gt_regions"].policy.params["oracle"]) == ("half_oracle", "region")
     assert evals["gt_pixels"].policy.params["oracle"] == "pixel"
+    assert evals["gt_turns"].policy.params["oracle"] == "stop"
