@@ -513,9 +513,9 @@ class HalfOracle(_Base):
 
 def clock_stop_step(index: pd.DataFrame, success_distance: float = SUCCESS_DISTANCE_M) -> int:
     """The step count ``k`` at which a blind clock on the GT rollouts of a corpus index (columns
-    ``episode_id``, ``step``, ``dist_to_goal``: the corpus's Euclidean distance) ends the most episodes
-    within ``success_distance`` of the goal (the smallest such ``k`` on ties). A rollout shorter than ``k`` counts as a failure:
-    a blind clock does not know it has arrived, and walks on."""
+    ``episode_id``, ``step``, ``dist_to_goal``: the corpus's Euclidean distance) ends the most
+    episodes within ``success_distance`` of the goal (the smallest such ``k`` on ties). A rollout
+    shorter than ``k`` counts as a failure: a blind clock does not know it has arrived, and walks on."""
     if index.empty:
         raise ValueError("clock_stop_step: the corpus index has no rows to choose a stop step on")
     episode = index["episode_id"].astype("category").cat.codes.to_numpy()
@@ -529,8 +529,8 @@ class ClockOracle(OraclePixel):
     """A diagnostic of the STOP decision (pixel paradigm; docs/cpu_instrument.md sections 17-19):
     ``oracle_pixel``'s turns and forward pixels, but STOP only by a clock, at the first call after
     ``stop_at`` low-level actions; before that, where the oracle would stop, it walks on (the
-    forward fallback pixel), as a clock that cannot tell it has arrived does. ``stop_at`` is chosen on the train corpus (``corpus``, :func:`clock_stop_step`) unless
-    given. The benchmark's STOP is mostly progress along the walk: this row scores what a policy
+    forward fallback pixel), as a clock that cannot tell it has arrived does. ``stop_at`` is chosen
+    on the train corpus (``corpus``, :func:`clock_stop_step`) unless given. The benchmark's STOP is mostly progress along the walk: this row scores what a policy
     that reads progress as a step count, and gets every turn and pixel right, reaches."""
 
     name, paradigms = "clock_oracle", ("pixel",)
@@ -552,11 +552,11 @@ class ClockOracle(OraclePixel):
     def stop_step(corpus: str | None) -> int:
         index = Path(str(corpus)) / "index.parquet"
         if not index.exists():
-            raise FileNotFoundError(f"clock_oracle chooses its stop step on the train corpus, but {index} does not exist: "
-                                    "build it with `python -m g2p.data` (or set policy.params.stop_at)")
+            raise FileNotFoundError(f"clock_oracle chooses its stop step on the train corpus, but {index} does not "
+                                    "exist: build it with `python -m g2p.data` (or set policy.params.stop_at)")
         return clock_stop_step(pd.read_parquet(index, columns=["episode_id", "step", "dist_to_goal"]))
 
-    def __init__(self, paradigm: str, canvas: Canvas = Canvas(), stop_at: int = 47) -> None:
+    def __init__(self, paradigm: str, stop_at: int, canvas: Canvas = Canvas()) -> None:
         super().__init__(paradigm, canvas)
         self.stop_at = stop_at
 

@@ -97,7 +97,8 @@ class Goal2PixelTrainer(Trainer):
             progress = model.progress(states), progress_targets(inputs["progress"][:, 0], inputs["progress"][:, 1])
         else:
             logits, targets, rows = model.answer_logits(inputs)
-        parts = goal2pixel_loss(logits, targets, rows, self.digit_ids, self.loss_cfg.at(self.state.global_step), progress)
+        parts = goal2pixel_loss(logits, targets, rows, self.digit_ids, self.loss_cfg.at(self.state.global_step),
+                                progress)
         n, images = len(inputs["input_ids"]), len(inputs["pixel_values"])
         t, w = self.tally, self._window
         t.samples, t.images, t.image_tokens = t.samples + n, t.images + images, t.image_tokens + images * self.tokens_per_image

@@ -191,7 +191,7 @@ class Encoded:
     pixel_values: np.ndarray
     image_flags: np.ndarray
     image_keys: tuple[bytes | None, ...] | None = None
-    progress: tuple[float, float] | None = None  # a training sample's (distance to goal in m, step): the progress monitor's
+    progress: tuple[float, float] | None = None  # training: (distance to the goal in m, step), the progress monitor's
 
     @property
     def n_images(self) -> int:
