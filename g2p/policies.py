@@ -62,6 +62,13 @@ def render_pixel_answer(paradigm: str, round_: int, coord: tuple[int, int], canv
     return pixel_answer(paradigm, round_, canvas.region_of(coord), coord)
 
 
+def walk_on(coord: tuple[int, int], canvas: Canvas) -> tuple[int, int]:
+    """An oracle's coordinate with its STOP replaced by the forward fallback pixel: what a policy
+    whose STOP is decided elsewhere (``clock_oracle``, ``half_oracle oracle=stop``) does where the
+    oracle alone would stop."""
+    return FORWARD_FALLBACK if canvas.region_of(coord) == Region.STOP else coord
+
+
 def _seed(name: str, episode: Episode) -> int:
     return zlib.crc32(f"{name}:{episode.episode_id}".encode())
 
@@ -498,8 +505,7 @@ class HalfOracle(_Base):
         if self.oracle == "stop":  # the VLM's STOP alone; where the oracle alone would stop, walk on
             if mine is not None and self.canvas.region_of(mine) == Region.STOP:
                 return render_pixel_answer(self.paradigm, view.round, mine, self.canvas)
-            coord = FORWARD_FALLBACK if self.canvas.region_of(gt) == Region.STOP else gt
-            return render_pixel_answer(self.paradigm, view.round, coord, self.canvas)
+            return render_pixel_answer(self.paradigm, view.round, walk_on(gt, self.canvas), self.canvas)
         if self.oracle == "region":
             if not gt_forward:
                 return render_pixel_answer(self.paradigm, view.round, gt, self.canvas)
@@ -530,8 +536,9 @@ class ClockOracle(OraclePixel):
     ``oracle_pixel``'s turns and forward pixels, but STOP only by a clock, at the first call after
     ``stop_at`` low-level actions; before that, where the oracle would stop, it walks on (the
     forward fallback pixel), as a clock that cannot tell it has arrived does. ``stop_at`` is chosen
-    on the train corpus (``corpus``, :func:`clock_stop_step`) unless given. The benchmark's STOP is mostly progress along the walk: this row scores what a policy
-    that reads progress as a step count, and gets every turn and pixel right, reaches."""
+    on the train corpus (``corpus``, :func:`clock_stop_step`) unless given. The benchmark's STOP is
+    mostly progress along the walk: this row scores what a policy that reads progress as a step
+    count, and gets every turn and pixel right, reaches."""
 
     name, paradigms = "clock_oracle", ("pixel",)
     deterministic = False  # its answer depends on the steps taken, not on the view alone
@@ -543,18 +550,22 @@ class ClockOracle(OraclePixel):
     @classmethod
     def check(cls, corpus: str | None = None, stop_at: int | None = None) -> None:
         if stop_at is None:
-            cls.stop_step(corpus)
+            cls._index(corpus)  # exists (the step is chosen once, in from_config)
         elif stop_at < 1:
             raise ValueError(f"policy.params.stop_at={stop_at}: a number of low-level actions >= 1 (or null: chosen on "
                              "the train corpus)")
 
+    @classmethod
+    def stop_step(cls, corpus: str | None) -> int:
+        return clock_stop_step(pd.read_parquet(cls._index(corpus), columns=["episode_id", "step", "dist_to_goal"]))
+
     @staticmethod
-    def stop_step(corpus: str | None) -> int:
+    def _index(corpus: str | None) -> Path:
         index = Path(str(corpus)) / "index.parquet"
         if not index.exists():
             raise FileNotFoundError(f"clock_oracle chooses its stop step on the train corpus, but {index} does not "
                                     "exist: build it with `python -m g2p.data` (or set policy.params.stop_at)")
-        return clock_stop_step(pd.read_parquet(index, columns=["episode_id", "step", "dist_to_goal"]))
+        return index
 
     def __init__(self, paradigm: str, stop_at: int, canvas: Canvas = Canvas()) -> None:
         super().__init__(paradigm, canvas)
@@ -563,8 +574,7 @@ class ClockOracle(OraclePixel):
     def coord(self, view: View) -> tuple[int, int]:
         if len(view.trajectory.positions) - 1 >= self.stop_at:
             return DIRECTIVE_COORDS[Region.STOP]
-        gt = super().coord(view)
-        return FORWARD_FALLBACK if gt == DIRECTIVE_COORDS[Region.STOP] else gt
+        return walk_on(super().coord(view), self.canvas)
 
 
 def policy_class(cfg) -> type:

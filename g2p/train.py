@@ -49,6 +49,7 @@ log = logging.getLogger(__name__)
 RECORD = "train_record.json"
 HELDOUT = "heldout.jsonl"
 FINAL = "model"
+PARTS = ("ce", "num", "ang", "prog")  # the objective's logged parts (goal2pixel_loss); prog: with loss.progress_weight
 _CKPT = re.compile(r"^checkpoint-(\d+)$")
 
 
@@ -102,7 +103,7 @@ class Goal2PixelTrainer(Trainer):
         n, images = len(inputs["input_ids"]), len(inputs["pixel_values"])
         t, w = self.tally, self._window
         t.samples, t.images, t.image_tokens = t.samples + n, t.images + images, t.image_tokens + images * self.tokens_per_image
-        for k in ("ce", "num", "ang", "prog"):
+        for k in PARTS:
             w[k] += float(parts[k])
         w["batches"], w["samples"], w["images"] = w["batches"] + 1, w["samples"] + n, w["images"] + images
         return (parts["loss"], parts) if return_outputs else parts["loss"]
@@ -110,8 +111,8 @@ class Goal2PixelTrainer(Trainer):
     def log(self, logs: dict[str, float], start_time: float | None = None) -> None:
         w = self._window
         if "loss" in logs and w["batches"]:
-            logs.update({f"loss_{k}": w[k] / w["batches"] for k in ("ce", "num", "ang", "prog")
-                         if k != "prog" or self.loss_cfg.progress_weight > 0})
+            shown = PARTS if self.loss_cfg.progress_weight else PARTS[:-1]  # prog: only with the progress monitor
+            logs.update({f"loss_{k}": w[k] / w["batches"] for k in shown})
             logs["samples_per_s"] = w["samples"] / max(time.time() - w["t0"], 1e-9)
             logs["images_per_sample"] = w["images"] / w["samples"]
             if self.loss_cfg.num_weight_start is not None:  # the lambda_num warm-up in force
@@ -132,7 +133,7 @@ class Goal2PixelTrainer(Trainer):
 
     @staticmethod
     def _new_window() -> dict:
-        return {"ce": 0.0, "num": 0.0, "ang": 0.0, "prog": 0.0, "batches": 0, "samples": 0, "images": 0, "t0": time.time()}
+        return {**dict.fromkeys(PARTS, 0.0), "batches": 0, "samples": 0, "images": 0, "t0": time.time()}
 
 
 class HeldOutCurve(TrainerCallback):
@@ -248,7 +249,7 @@ def train(cfg: TrainConfig) -> dict:
         "wall_s": t.elapsed(), "device": torch.cuda.get_device_name(0) if gpu else "cpu", "devices": devices,
         "device_hours": t.elapsed() * devices / 3600, "samples_seen": t.samples, "images_seen": t.images,
         "image_tokens_seen": t.image_tokens, "images_per_sample": t.images / max(t.samples, 1),
-        "loss_curve": [{k: h[k] for k in ("step", "loss", "loss_ce", "loss_num", "loss_ang", "loss_prog") if k in h} for h in history],
+        "loss_curve": [{k: h[k] for k in ("step", "loss", *(f"loss_{p}" for p in PARTS)) if k in h} for h in history],
         "heldout": read_curve(out), "heldout_baseline": baseline,
     }
     atomic_write(record_file, lambda p: p.write_text(json.dumps(record, indent=1, default=str)))

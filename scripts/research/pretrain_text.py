@@ -1,6 +1,7 @@
 """The tiny model's language model pretrained on the suite's own text before the VLM stage
 (section 18's next item (i)): a causal LM on the train corpus' instructions (train scenes only),
-each followed by ``"Steps taken: t."`` for a random ``t`` as in ``clock_corpus.py``, written as a
+each rendered as the ``short_steps`` prompt's instruction line with a random ``t`` (``"Instruction:
+... Steps taken: t."``), written as a
 whole Goal2Pixel checkpoint (the vision tower and projector at their random init) that
 ``python -m g2p.train model.path=OUT`` starts from.
 
@@ -15,10 +16,12 @@ import pandas as pd
 import torch
 from region_aucs import option  # this folder is on the path of a script run from it
 
+from g2p.model.inputs import load_template, render_prompt
 from g2p.model.tokenizer import load_tokenizer
 from g2p.model.vlm import ModelConfig, load_model
 
 CORPUS = "runs/data/embedded_r2r/cpu/corpus/train/index.parquet"
+LINE = load_template("pixel", "short_steps").splitlines()[0]  # "Instruction: <...> Steps taken: <Steps Taken>."
 
 
 def main() -> None:
@@ -31,7 +34,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     # the softmax over the tokens this text uses (the tied table's other rows see no target anyway):
     # the full 151k-row head is ~20x the cost of the 2-layer model on these short sequences
-    used = tok([f"Instruction: {t.strip()} Steps taken: 0123456789." for t in texts], add_special_tokens=False)
+    used = tok([render_prompt(LINE, t, 0, steps=1234567890) for t in texts], add_special_tokens=False)
     vocab = torch.tensor(sorted({i for ids in used["input_ids"] for i in ids}))
     index = torch.full((len(tok),), -100, dtype=torch.long)
     index[vocab] = torch.arange(len(vocab))
@@ -41,8 +44,7 @@ def main() -> None:
     model.train()
     t0 = time.time()
     for step in range(steps):
-        batch = [f"Instruction: {texts[i].strip()} Steps taken: {rng.integers(0, 120)}."
-                 for i in rng.integers(0, len(texts), 32)]
+        batch = [render_prompt(LINE, texts[i], 0, steps=rng.integers(0, 120)) for i in rng.integers(0, len(texts), 32)]
         enc = tok(batch, return_tensors="pt", padding=True, add_special_tokens=False)
         hidden = model.model.language_model(input_ids=enc.input_ids, attention_mask=enc.attention_mask).last_hidden_state
         logits = hidden[:, :-1] @ model.get_output_embeddings().weight[vocab].T
