@@ -20,6 +20,9 @@ paradigm's language, so the agent parses every policy's answers the same way.
 ``half_oracle``    a diagnostic (pixel paradigm): ``oracle=region`` takes the GT region and the
                    VLM's forward pixel, ``oracle=pixel`` the VLM's region and the GT forward pixel,
                    ``oracle=stop`` the GT's turns and pixels and the VLM's STOP
+``dagger``         DAgger's rollout policy (pixel paradigm): ``oracle_pixel``'s answer with
+                   probability ``beta`` at each call, else the VLM's; what
+                   :mod:`g2p.data.onpolicy` labels into on-policy corpus rows
 ``clock_oracle``   a diagnostic (pixel paradigm): the GT's turns and forward pixels with STOP by a
                    blind clock, at the first call after ``stop_at`` low-level actions (chosen on
                    the train corpus by :func:`clock_stop_step`); what reading progress as a step
@@ -43,15 +46,15 @@ import pandas as pd
 from g2p.agent import View
 from g2p.canvas import COORD_MAX, DIRECTIVE_COORDS, FORWARD_FALLBACK, Canvas, Region, format_coordinate
 from g2p.data.episodes import Episode
-from g2p.labels import Action, LabelConfig, pixel_target_at
+from g2p.labels import Action, LabelConfig
 from g2p.memo import ByContent
 from g2p.metrics import SUCCESS_DISTANCE_M
+from g2p.oracle import follower_actions, oracle_pixel_target
 from g2p.paradigms import (ACTION_PARADIGMS, ACTION_WORDS, DIGIT, PIXEL_PARADIGMS, output_forms, parse_output,
                             pixel_answer)
 from g2p.registry import Registry
 from g2p.sim.protocol import Simulator
 
-GOAL_RADIUS = 0.25  # where the oracles stop, as the GT rollouts do
 # the pixel paradigm's directive answers, in the order the region rule and its scores use
 DIRECTIVE_ANSWERS = [format_coordinate(DIRECTIVE_COORDS[c]) for c in (Region.LEFT, Region.RIGHT, Region.STOP)]
 POLICIES = Registry("policy")
@@ -115,41 +118,11 @@ class OraclePixel(_Base):
         self.label = label
 
     def coord(self, view: View) -> tuple[int, int]:
-        obs, goal = view.obs, self.episode.goal
-        try:
-            path = self.sim.shortest_path(obs.position, goal)
-        except ValueError:  # the goal is unreachable from here: head for it in a straight line
-            path = np.stack([obs.position, goal])
-        step = self.sim.config.forward_step
-        target = pixel_target_at(self.sim.config.camera, self.canvas, obs.position, obs.heading, obs.depth,
-                                 resample(path, step), goal, self.label,
-                                 goal_distance=float(self.sim.geodesic_distance(obs.position[None], goal)[0]))
-        if target.region[0] in (Region.LEFT, Region.RIGHT):
-            # No waypoint is visible. Sec. 3.2's rule turns towards the next waypoints' mean
-            # direction, but when they lie ahead inside the camera's blind band (around a door
-            # frame, say) a turn cannot reveal them and the rule flips sign turn after turn. The
-            # oracle then does what the follower does: step forward (the App. C forward pixel)
-            # or turn its way.
-            follower = self.sim.next_action(goal, GOAL_RADIUS).action
-            if follower == Action.MOVE_FORWARD:
-                return FORWARD_FALLBACK
-            return DIRECTIVE_COORDS[Region.LEFT if follower == Action.TURN_LEFT else Region.RIGHT] \
-                if follower != Action.STOP else DIRECTIVE_COORDS[Region.STOP]
-        return tuple(int(x) for x in target.coord[0])
+        return tuple(int(x) for x in oracle_pixel_target(self.sim, view.obs, self.episode.goal, self.canvas,
+                                                         self.label).coord[0])
 
     def answer(self, view: View) -> str:
         return render_pixel_answer(self.paradigm, view.round, self.coord(view), self.canvas)
-
-
-def resample(path: np.ndarray, spacing: float) -> np.ndarray:
-    """Points every ``spacing`` metres along a polyline (after its first point), ending at its end."""
-    p = np.asarray(path, dtype=np.float64)
-    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    if s[-1] == 0:
-        return p[-1:]
-    at = np.append(np.arange(spacing, s[-1], spacing), s[-1])
-    return np.stack([np.interp(at, s, p[:, k]) for k in range(3)], axis=1)
 
 
 @POLICIES.register("oracle_action")
@@ -158,18 +131,7 @@ class OracleAction(_Base):
     deterministic = True
 
     def actions(self, view: View) -> list[Action]:
-        goal, sim = self.episode.goal, self.sim
-        if self.paradigm == "one_action":
-            return [sim.next_action(goal, GOAL_RADIUS).action]
-        position, heading = sim.agent_state()
-        out: list[Action] = []
-        for _ in range(4):  # peek four follower steps, then put the agent back
-            a = sim.next_action(goal, GOAL_RADIUS).action if not out or out[-1] != Action.STOP else Action.STOP
-            out.append(a)
-            if a != Action.STOP:
-                sim.step(a)
-        sim.reset(position, heading)
-        return out
+        return follower_actions(self.sim, self.episode.goal, 1 if self.paradigm == "one_action" else 4)
 
     def answer(self, view: View) -> str:
         return ",".join(ACTION_WORDS[a] for a in self.actions(view))
@@ -515,6 +477,66 @@ class HalfOracle(_Base):
         if mine is not None and gt_forward and self.canvas.region_of(mine) == Region.RGB:
             return render_pixel_answer(self.paradigm, view.round, gt, self.canvas)
         return learned
+
+
+@POLICIES.register("dagger")
+class DaggerMixture(_Base):
+    """DAgger's rollout policy (Ross et al. 2011; pixel paradigm): at each call ``oracle_pixel``'s
+    answer with probability ``beta``, else the trained VLM's (every other parameter is ``vlm``'s);
+    the draw is seeded by the episode id. Its evaluation of the train split is what
+    :mod:`g2p.data.onpolicy` labels into on-policy corpus rows; a row trained on them is a
+    deviation of the paper's data and says so."""
+
+    name, paradigms = "dagger", ("pixel",)
+    needs_frames, parallel, deterministic = True, False, False
+
+    @classmethod
+    def from_config(cls, cfg, beta: float, **params) -> "DaggerMixture":
+        cls._check_beta(beta)
+        learned = VLMPolicy.from_config(cfg, **params)
+        return cls(cfg.paradigm.name, learned, beta, learned.input_cfg.canvas)
+
+    @classmethod
+    def check(cls, beta: float | None = None, **params) -> None:
+        cls._check_beta(beta)
+        VLMPolicy.check(**params)
+
+    @classmethod
+    def identity(cls, beta: float | None = None, **params) -> dict:
+        return VLMPolicy.identity(**params)
+
+    @staticmethod
+    def _check_beta(beta) -> None:
+        if not isinstance(beta, (int, float)) or not 0 <= beta <= 1:
+            raise ValueError(f"policy.params.beta={beta!r}: the probability of the oracle's answer at a call, in [0, 1]")
+
+    def __init__(self, paradigm: str, learned: "VLMPolicy", beta: float, canvas: Canvas = Canvas()) -> None:
+        super().__init__(paradigm, canvas)
+        self.learned, self.beta, self.gt = learned, float(beta), OraclePixel(paradigm, canvas)
+        self.rng = np.random.default_rng(0)
+
+    def reset(self, episode: Episode, sim: Simulator) -> None:
+        super().reset(episode, sim)
+        self.gt.reset(episode, sim)
+        self.learned.reset(episode, sim)
+        self.rng = np.random.default_rng(_seed(self.name, episode))
+
+    def fork(self) -> "DaggerMixture":
+        return DaggerMixture(self.paradigm, self.learned.fork(), self.beta, self.canvas)
+
+    def answer(self, view: View) -> str:
+        return self.answer_all([self], [view])[0]
+
+    @staticmethod
+    def answer_all(policies: list["DaggerMixture"], views: list[View]) -> list[str]:
+        oracle = [p.rng.random() < p.beta for p in policies]
+        out = [p.gt.answer(v) if o else "" for p, v, o in zip(policies, views, oracle)]
+        mine = [i for i, o in enumerate(oracle) if not o]
+        if mine:
+            texts = VLMPolicy.answer_all([policies[i].learned for i in mine], [views[i] for i in mine])
+            for i, text in zip(mine, texts):
+                out[i] = text
+        return out
 
 
 def clock_stop_step(index: pd.DataFrame, success_distance: float = SUCCESS_DISTANCE_M) -> int:

@@ -42,7 +42,7 @@ from g2p.data.episodes import Episode, load_split
 from g2p.data.rollout import RolloutConfig, oracle_rollout
 from g2p.geometry import Camera
 from g2p.history.vikeymem import ViKeyMem
-from g2p.labels import LabelConfig, action_targets, pixel_targets
+from g2p.labels import LabelConfig, PixelTargets, action_targets, pixel_targets
 from g2p.paradigms import target_strings
 from g2p.provenance import sha256_file
 from g2p.store import atomic_write, config_hash, stale_temps
@@ -144,22 +144,35 @@ def format_stats(stats: dict) -> str:
 _SIMS: dict[tuple, SceneSimulators] = {}  # one live simulator per process, moved from scene to scene
 
 
-def _build_episode(e: Episode, scenes_dir: str | Path, out: Path, config: CorpusConfig) -> int:
-    key = (config.backend, str(scenes_dir), config.sim)
+def simulators(backend: str, scenes_dir: str | Path, sim: SimConfig) -> SceneSimulators:
+    """This process's live simulator for ``(backend, scenes_dir, sim)``, moved from scene to scene."""
+    key = (backend, str(scenes_dir), sim)
     if key not in _SIMS:
         for old in _SIMS.values():
             old.close()
         _SIMS.clear()
-        _SIMS[key] = SceneSimulators(config.backend, scenes_dir, config.sim)
-    roll = oracle_rollout(_SIMS[key].get(e.scene_id), e, config.rollout, observe=True)
+        _SIMS[key] = SceneSimulators(backend, scenes_dir, sim)
+    return _SIMS[key]
+
+
+def _build_episode(e: Episode, scenes_dir: str | Path, out: Path, config: CorpusConfig) -> int:
+    roll = oracle_rollout(simulators(config.backend, scenes_dir, config.sim).get(e.scene_id), e, config.rollout,
+                          observe=True)
     track = Track(config.sim.camera, roll.locations, roll.headings, roll.depth)
     px = pixel_targets(track, config.canvas, e.goal, config.label)
-    nxt = action_targets(roll.actions, 4)
+    return write_episode(out, e, e.episode_id, track, roll.rgb, roll.actions, px, action_targets(roll.actions, 4))
+
+
+def write_episode(out: Path, e: Episode, episode_id: str, track: Track, rgb: np.ndarray, actions: np.ndarray,
+                  px: PixelTargets, nxt: np.ndarray) -> int:
+    """Write one corpus episode (``episodes/{episode_id}.npz``, then its ``.parquet``): the poses
+    of ``track`` with their frames ``rgb``, the executed ``actions``, and per step the pixel
+    targets ``px`` and the next four oracle actions ``nxt (T, 4)``. Returns its sample count."""
     strings = target_strings(px.region, px.coord, nxt)
     n = len(track)
     vk = ViKeyMem()
     rows = {
-        "episode_id": [e.episode_id] * n, "scene_id": [e.scene_id] * n, "step": np.arange(n, dtype=np.int32),
+        "episode_id": [episode_id] * n, "scene_id": [e.scene_id] * n, "step": np.arange(n, dtype=np.int32),
         "instruction": [e.instruction.text] * n,
         "region": px.region.astype(np.int8), "u": px.coord[:, 0].astype(np.int16), "v": px.coord[:, 1].astype(np.int16),
         "waypoint": px.waypoint.astype(np.int32), "rgb_x": px.rgb_xy[:, 0].astype(np.float32),
@@ -167,16 +180,16 @@ def _build_episode(e: Episode, scenes_dir: str | Path, out: Path, config: Corpus
         "actions4": [r.astype(np.int8) for r in nxt],
         **{f"target_{k}": v for k, v in strings.items()},
         "vikeymem_keyframes": np.array([len(vk.keyframes(track, t)) for t in range(n)], dtype=np.int32),
-        "dist_to_goal": np.linalg.norm(roll.locations - e.goal, axis=1).astype(np.float32),
+        "dist_to_goal": np.linalg.norm(track.positions - e.goal, axis=1).astype(np.float32),
     }
-    frames = [zlib.compress(f.tobytes(), 1) for f in roll.rgb]
+    frames = [zlib.compress(f.tobytes(), 1) for f in rgb]
     offsets = np.concatenate([[0], np.cumsum([len(f) for f in frames])]).astype(np.int64)
-    npz = out / "episodes" / f"{e.episode_id}.npz"
+    npz = out / "episodes" / f"{episode_id}.npz"
     atomic_write(npz, lambda p: np.savez(p, frames=np.frombuffer(b"".join(frames), dtype=np.uint8), offsets=offsets,
-                                    frame_shape=np.array(roll.rgb.shape[1:]), positions=roll.locations,
-                                    headings=roll.headings, actions=roll.actions,
+                                    frame_shape=np.array(rgb.shape[1:]), positions=track.positions,
+                                    headings=track.headings, actions=np.asarray(actions),
                                     uv=track.uv.astype(np.float32), visible=track.visible))
-    atomic_write(_parquet(out, e.episode_id), lambda p: pd.DataFrame(rows).to_parquet(p, index=False))
+    atomic_write(_parquet(out, episode_id), lambda p: pd.DataFrame(rows).to_parquet(p, index=False))
     return n
 
 

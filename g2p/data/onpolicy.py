@@ -1,0 +1,143 @@
+"""On-policy corpus rows: the poses a learned policy visited, labelled by the oracle (a research
+deviation of the paper's data, after DAgger, Ross et al. 2011, as VLN-CE's baselines train).
+
+Sec. 3.2's corpus holds the GT rollouts only, so a model trained on it never sees the states its
+own mistakes lead to (docs/cpu_instrument.md section 19: the cpu model walks up to walls it was
+never shown and stands there). This module aggregates a second data set onto it::
+
+    python -m g2p.evaluate split=train policy=dagger policy.params.beta=0.5 ...   # roll out
+    python -m g2p onpolicy EVAL_FOLDER --base runs/data/.../corpus/train --out DIR
+
+The evaluation folder must be of the **train** split (the states are those of train episodes
+only). Every pose of each recorded trajectory (the start, then the pose after every low-level
+action) becomes a sample: its frame rendered again at that pose, its pixel target
+:func:`g2p.oracle.oracle_pixel_target` (``oracle_pixel``'s answer there: the shortest path to the
+goal, not the reference path the GT rollouts follow), its next four actions the follower's, and its
+history the visited trajectory itself, as the agent sees its own. The output is a corpus like
+:mod:`g2p.data.corpus`'s (training reads it unchanged): the base corpus's episodes (linked, not
+copied) plus one ``{episode_id}~onpolicy`` episode per record, and an index of both. Building is
+resumable per episode; ``corpus.json`` names the base corpus and the records it came from.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, fields, is_dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import get_type_hints
+
+import numpy as np
+import pandas as pd
+from tqdm import tqdm
+
+from g2p.data.corpus import (CorpusConfig, CorpusSummary, _claim, _done, _parquet, corpus_stats, simulators,
+                             write_episode)
+from g2p.data.episodes import Episode
+from g2p.labels import Action, PixelTargets
+from g2p.oracle import follower_actions, oracle_pixel_target
+from g2p.provenance import sha256_file
+from g2p.store import atomic_write, config_hash, stale_temps
+from g2p.track import Track
+
+SUFFIX = "~onpolicy"
+
+
+def stored_corpus_config(root: str | Path) -> CorpusConfig:
+    """The :class:`~g2p.data.corpus.CorpusConfig` a corpus was built with (its ``corpus.json``)."""
+    manifest = Path(root) / "corpus.json"
+    if not manifest.exists():
+        raise FileNotFoundError(f"{manifest} is missing: {root} is not a corpus (python -m g2p.data builds one)")
+    return _dataclass(CorpusConfig, json.loads(manifest.read_text())["config"])
+
+
+def _dataclass(cls, data: dict):
+    """``cls`` from its :func:`dataclasses.asdict` form (nested dataclasses rebuilt)."""
+    hints = get_type_hints(cls)
+    return cls(**{f.name: _dataclass(hints[f.name], data[f.name]) if is_dataclass(hints[f.name]) else data[f.name]
+                  for f in fields(cls) if f.name in data})
+
+
+def build_onpolicy_corpus(folder: str | Path, base: str | Path, out: str | Path, workers: int = 1,
+                          progress: bool = True) -> CorpusSummary:
+    """Aggregate the poses of evaluation ``folder`` (split ``train``), labelled by the oracle,
+    onto the corpus ``base``, into the corpus ``out`` (built or resumed)."""
+    from g2p.config import stored_eval_config
+
+    folder, base, out = Path(folder), Path(base), Path(out)
+    cfg = stored_eval_config(folder)
+    if cfg.split != "train":
+        raise ValueError(f"{folder} evaluated split={cfg.split!r}: on-policy rows come from train episodes only "
+                         f"(evaluate with split=train); training on {cfg.split} would report a tuned number")
+    records = folder / "records.parquet"
+    if not records.exists():
+        raise FileNotFoundError(f"{records} is missing: finish the evaluation of {folder} first")
+    config = stored_corpus_config(base)
+    sim = cfg.sim.sim_config(cfg.dataset)
+    if cfg.sim.name != config.backend or sim != config.sim:
+        raise ValueError(f"{folder} ran simulator {cfg.sim.name} {sim}, but {base} was rendered with "
+                         f"{config.backend} {config.sim}: the on-policy frames would not match the corpus's")
+    from g2p.records import open_split
+
+    split_file, split = open_split(cfg.dataset.root, "train", cfg.dataset.role, cfg.languages)
+    table = pd.read_parquet(records, columns=["episode_id", "trajectory", "headings", "actions"])
+    manifest = {"base": str(base), "base_fingerprint": json.loads((base / "corpus.json").read_text())["fingerprint"],
+                "records": str(records), "records_sha256": sha256_file(records), "episodes_file": str(split_file),
+                "episodes_sha256": sha256_file(split_file), "episodes": len(table), "config": asdict(config)}
+    manifest["fingerprint"] = config_hash({k: manifest[k] for k in ("base_fingerprint", "records_sha256")}
+                                          | {"config": config.fingerprint()})
+    _claim(out, manifest)
+    (out / "episodes").mkdir(parents=True, exist_ok=True)
+    for stale in stale_temps(out / "episodes"):
+        stale.unlink()
+    base_index = pd.read_parquet(base / "index.parquet")
+    for episode_id in base_index["episode_id"].unique():  # the base's episodes, linked
+        link = out / "episodes" / f"{episode_id}.npz"
+        if not link.exists():
+            os.symlink((base / "episodes" / f"{episode_id}.npz").resolve(), link)
+    by_id = {e.episode_id: e for e in split.episodes}
+    todo = [(by_id[r.episode_id], np.asarray(r.trajectory).reshape(-1, 3), np.asarray(r.headings),
+             np.asarray(r.actions, dtype=np.int64)) for r in table.itertuples() if not _done(out, r.episode_id + SUFFIX)]
+    t0, built = time.perf_counter(), 0
+    bar = tqdm(total=len(table), initial=len(table) - len(todo), desc="on-policy corpus", unit="ep",
+               disable=not progress)
+    jobs = [(*t, cfg.dataset.scenes, out, config) for t in todo]
+    if workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            for f in as_completed([pool.submit(_label_episode, *j) for j in jobs]):
+                built += f.result()
+                bar.update()
+    else:
+        for j in jobs:
+            built += _label_episode(*j)
+            bar.update()
+    bar.close()
+    rate = built / max(time.perf_counter() - t0, 1e-9)
+    mine = [pd.read_parquet(_parquet(out, r + SUFFIX)) for r in table["episode_id"]]
+    index = pd.concat([base_index, *mine], ignore_index=True)
+    atomic_write(out / "index.parquet", lambda p: index.to_parquet(p, index=False))
+    stats = {**corpus_stats(index, config.label.stop_radius, config.sim.camera.blind_distance),
+             "onpolicy": corpus_stats(pd.concat(mine, ignore_index=True), config.label.stop_radius,
+                                      config.sim.camera.blind_distance)}
+    atomic_write(out / "stats.json", lambda p: p.write_text(json.dumps(stats, indent=1)))
+    return CorpusSummary(out, index["episode_id"].nunique(), len(index), len(todo), rate, stats)
+
+
+def _label_episode(e: Episode, positions: np.ndarray, headings: np.ndarray, actions: np.ndarray, scenes_dir: str,
+                   out: Path, config: CorpusConfig) -> int:
+    """One recorded trajectory (``positions (T, 3)``, ``headings (T,)``, the ``T - 1`` executed
+    ``actions``) as a corpus episode: each pose rendered and labelled by the oracle."""
+    sim = simulators(config.backend, scenes_dir, config.sim).get(e.scene_id)
+    rgb, depth, targets, nxt = [], [], [], []
+    for p, h in zip(positions, headings):
+        obs = sim.reset(p, float(h))
+        rgb.append(obs.rgb)
+        depth.append(obs.depth)
+        targets.append(oracle_pixel_target(sim, obs, e.goal, config.canvas, config.label))
+        nxt.append([int(a) for a in follower_actions(sim, e.goal, 4)])
+    px = PixelTargets(*(np.concatenate([getattr(t, k) for t in targets]) for k in PixelTargets.__dataclass_fields__))
+    track = Track(config.sim.camera, positions, headings, np.stack(depth))
+    return write_episode(out, e, e.episode_id + SUFFIX, track, np.stack(rgb), np.append(actions, Action.STOP), px,
+                         np.asarray(nxt, dtype=np.int64))
