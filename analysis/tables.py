@@ -116,7 +116,8 @@ def _decoding(out: Path) -> str:
     if params.get("decode", "greedy") == "greedy":
         return ""
     return (f"{params['decode']} decoding: STOP at p >= {params.get('stop_threshold')}, turns at "
-            f"{params.get('turn_threshold')}, {params.get('digits', 'argmax')} digits")
+            f"{params.get('turn_threshold')}{' pooled' if params.get('turns') == 'pooled' else ''}, "
+            f"{params.get('digits', 'argmax')} digits")
 
 
 def _mismatched(spec: TableSpec, rows: pd.DataFrame, allow_mixed: bool) -> dict[tuple[str, str], str]:

@@ -5,7 +5,7 @@ is missing or failed, recomputing metrics from stored trajectories, episode vide
     python -m g2p resume [--runs runs] [-- hydra/launcher=submitit_slurm ...]
     python -m g2p rescore [--runs runs | EVAL_FOLDER ...]
     python -m g2p video EVAL_FOLDER [EPISODE ...] [--videos N|failures|all] [--out FILE.mp4]
-    python -m g2p onpolicy EVAL_FOLDER --base CORPUS --out DIR [--workers N]
+    python -m g2p onpolicy EVAL_FOLDER --base CORPUS --out DIR [--tag onpolicy] [--workers N]
 """
 from __future__ import annotations
 
@@ -39,13 +39,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("run", type=Path, help="an evaluation folder of split=train (e.g. of policy=dagger)")
     p.add_argument("--base", type=Path, required=True, help="the corpus to aggregate onto (runs/data/.../corpus/train)")
     p.add_argument("--out", type=Path, required=True, help="the new corpus's directory (train.corpus=... reads it)")
+    p.add_argument("--tag", default="onpolicy", help="its episodes are {id}~TAG: one tag per DAgger round")
     p.add_argument("--workers", type=int, default=1)
     args = ap.parse_args(argv)
     if args.command == "onpolicy":
         from g2p.data.corpus import format_stats
         from g2p.data.onpolicy import build_onpolicy_corpus
 
-        summary = build_onpolicy_corpus(args.run, args.base, args.out, workers=args.workers)
+        summary = build_onpolicy_corpus(args.run, args.base, args.out, workers=args.workers, tag=args.tag)
         print(f"corpus {summary.root}: {summary.built_now} on-policy episodes built now "
               f"({summary.samples_per_s:.0f} samples/s)\n" + format_stats(summary.stats)
               + "\non-policy rows: " + format_stats(summary.stats["onpolicy"]).replace("\n", "; "))

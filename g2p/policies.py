@@ -219,7 +219,9 @@ class VLMPolicy:
     :func:`g2p.model.decode.region_first` instead: STOP where its exact answer's probability is
     at least ``stop_threshold``, a turn where its answer's is at least ``turn_threshold``, else
     the greedy pixel inside the RGB image; a deviation from greedy decoding that every row
-    using it must state, its thresholds chosen on val_seen."""
+    using it must state, its thresholds chosen on val_seen. ``turns="pooled"`` decides the two
+    turns together: a turn where their summed probability is at least ``turn_threshold``,
+    towards the more probable side (a model unsure of the side still turns)."""
 
     model: object
     tok: object
@@ -230,6 +232,7 @@ class VLMPolicy:
     stop_threshold: float = 0.5
     turn_threshold: float = 0.5
     digits: str = "argmax"  # with decode=region: argmax | mean (g2p.model.decode._decode's mean_digits)
+    turns: str = "each"  # with decode=region: each (a turn on its own probability) | pooled (the two summed)
     name = "vlm"
     needs_frames = True
     deterministic = True  # greedy and the region rule are argmax decisions of the same input
@@ -237,7 +240,8 @@ class VLMPolicy:
 
     @classmethod
     def from_config(cls, cfg, checkpoint: str, constrained: bool = True, decode: str = "greedy",
-                    stop_threshold: float = 0.5, turn_threshold: float = 0.5, digits: str = "argmax") -> "VLMPolicy":
+                    stop_threshold: float = 0.5, turn_threshold: float = 0.5, digits: str = "argmax",
+                    turns: str = "each") -> "VLMPolicy":
         import torch
 
         from g2p.config import model_inputs
@@ -249,7 +253,7 @@ class VLMPolicy:
             model = model.cuda()
         icfg = model_inputs(cfg)
         return cls(model, load_tokenizer(), icfg, cfg.history.build(cfg.max_images), constrained, decode,
-                   stop_threshold, turn_threshold, digits)
+                   stop_threshold, turn_threshold, digits, turns)
 
     @classmethod
     def check(cls, checkpoint: str | None = None, **_) -> None:
@@ -278,6 +282,8 @@ class VLMPolicy:
             raise ValueError(f"policy.params.decode={self.decode!r}: choose greedy or region")
         if self.digits not in ("argmax", "mean") or (self.digits == "mean" and self.decode != "region"):
             raise ValueError(f"policy.params.digits={self.digits!r}: argmax, or mean with decode=region")
+        if self.turns not in ("each", "pooled") or (self.turns == "pooled" and self.decode != "region"):
+            raise ValueError(f"policy.params.turns={self.turns!r}: each, or pooled with decode=region")
         if self.decode == "region":
             if self.input_cfg.paradigm != "pixel" or not self.constrained:
                 raise ValueError(f"policy.params.decode=region decides the pixel paradigm's regions under constrained "
@@ -390,7 +396,7 @@ class VLMPolicy:
                     thresholds=[self.turn_threshold, self.turn_threshold, self.stop_threshold],
                     window=DigitWindow(tuple(int(x) for x in lo), tuple(int(x) for x in hi),
                                        tuple(digit_token_ids(self.tok))),
-                    mean_digits=self.digits == "mean")
+                    mean_digits=self.digits == "mean", pooled=(0, 1) if self.turns == "pooled" else ())
 
     def _region_first(self, batch, grammar) -> list[str]:
         from g2p.model.decode import region_first

@@ -568,6 +568,14 @@ def test_region_first_answers_a_directive_above_its_threshold_and_else_a_pixel_i
     assert all(tiny_input.canvas.region_of(c) == Region.RGB for c in coords), coords
     stop_only = [1.0, 1.0, float(logp[:, 2].exp().min()) * 0.5]  # below every row's P(STOP), turns unreachable
     assert region_first(m, b, tok, grammar, codes, stop_only, image).texts == [codes[2]] * 3
+    # pooled turns: a turn where P(left) + P(right) reaches the threshold, towards the likelier side;
+    # row 0's threshold lies between its likelier side's probability and the sum
+    pl, pr = logp[:, 0].exp(), logp[:, 1].exp()
+    t = float((pl[0] + pr[0] + torch.maximum(pl[0], pr[0])) / 2)
+    pooled = region_first(m, b, tok, grammar, codes, [t, t, 1.0], image, pooled=(0, 1)).texts
+    assert pooled == [codes[int(pr[r] > pl[r])] if float(pl[r] + pr[r]) >= t else inside.texts[r]
+                      for r in range(len(pl))]
+    assert region_first(m, b, tok, grammar, codes, [t, t, 1.0], image).texts[0] == inside.texts[0]  # each alone: no turn
     mean = region_first(m, b, tok, grammar, codes, [1.0] * 3, image, mean_digits=True)
     hidden = prefill(m, b)[3]  # X: the mean of its hundreds digit over the 1-8 the image allows, as a number
     p = (hidden @ m.lm_head.weight[list(digits[1:9])].T).float().softmax(-1)
@@ -593,6 +601,8 @@ def test_the_region_rule_is_checked_where_it_is_configured(tok, tiny_input):
         VLMPolicy(m, tok, tiny_input, build_history("none"), decode="region", stop_threshold=0)
     with pytest.raises(ValueError, match="digits='mean'"):
         VLMPolicy(m, tok, tiny_input, build_history("none"), digits="mean")
+    with pytest.raises(ValueError, match="turns='pooled'"):
+        VLMPolicy(m, tok, tiny_input, build_history("none"), turns="pooled")  # greedy has no turn threshold
     samples = [encode(tok, tiny_input, "go", _rgb(0), [], [], generate=True)]
     policy = VLMPolicy(m, tok, tiny_input, build_history("none"), decode="region", stop_threshold=1e-12)
     assert policy.decide(samples, 1) == ["500, 999"]  # P(STOP) above any threshold this low, turns at 0.5 are not

@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from g2p.config import DatasetConfig, EvalConfig, PolicyConfig
-from g2p.data.onpolicy import SUFFIX, build_onpolicy_corpus
+from g2p.data.onpolicy import build_onpolicy_corpus
 from g2p.evaluate import evaluate
 
 
@@ -38,10 +38,10 @@ def test_onpolicy_rows_label_every_visited_pose_with_the_oracles_answer(r2r, cor
     assert summary.built_now == len(records) and len(index) == len(base) + sum(len(t) // 3 for t in records.trajectory)
     pd.testing.assert_frame_equal(index.iloc[:len(base)].reset_index(drop=True), base)
     for rec in records.itertuples():
-        rows = index[index.episode_id == rec.episode_id + SUFFIX].set_index("step")
+        rows = index[index.episode_id == rec.episode_id + "~onpolicy"].set_index("step")
         positions = np.asarray(rec.trajectory).reshape(-1, 3)
         assert list(rows.index) == list(range(len(positions)))
-        with np.load(out / "episodes" / f"{rec.episode_id}{SUFFIX}.npz") as z:
+        with np.load(out / "episodes" / f"{rec.episode_id}~onpolicy.npz") as z:
             np.testing.assert_allclose(z["positions"], positions)
             assert list(z["actions"]) == [*rec.actions, 0]  # the executed actions, then STOP
         asked = json.loads(rec.answers)
@@ -53,6 +53,10 @@ def test_onpolicy_rows_label_every_visited_pose_with_the_oracles_answer(r2r, cor
     again = build_onpolicy_corpus(run, corpus.root, out, progress=False)  # resumed: nothing rebuilt, same rows
     assert again.built_now == 0
     pd.testing.assert_frame_equal(pd.read_parquet(out / "index.parquet"), index)
+    with pytest.raises(ValueError, match="another tag"):  # a second round onto this one needs its own tag
+        build_onpolicy_corpus(run, out, tmp_path / "round2", progress=False)
+    round2 = build_onpolicy_corpus(run, out, tmp_path / "round2", progress=False, tag="r2")
+    assert round2.samples == len(index) + summary.stats["onpolicy"]["samples"]
     data = CorpusDataset(out, load_tokenizer(), ModelConfig().input_config())
     sample = data[len(base)]  # the first on-policy row, encoded as training reads it
     assert sample.input_ids.size > 0 and sample.progress[1] == 0.0

@@ -157,6 +157,9 @@ def test_a_row_decoded_by_the_region_rule_says_so_in_its_label(tmp_path):
     assert labels[:2] == ["Full Model [tiny]", "w/o Angular Loss [tiny] (region decoding: STOP at p >= 0.15, turns at "
                                                "0.5, mean digits)"]
     assert not any("decoding" in label for label in labels[2:])  # rows that did not run
+    (tmp_path / "eval" / "embedded_r2r-no_angular" / "eval.json").write_text(
+        json.dumps({"config": {"policy": {"name": "vlm", "params": {**params, "turns": "pooled"}}}}))
+    assert "turns at 0.5 pooled, mean digits" in [line.label for line in _table(tmp_path).blocks[1][1]][1]
 
 
 def test_unreachable_goal_gives_finite_values_and_a_visible_count(tmp_path):

@@ -11,3 +11,4 @@ params:
   stop_threshold: 0.5
   turn_threshold: 0.5
   digits: argmax
+  turns: each

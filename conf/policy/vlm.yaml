@@ -11,3 +11,6 @@ params:
   stop_threshold: 0.5
   turn_threshold: 0.5
   digits: argmax  # with decode=region: argmax, or mean (each number the mean of its leading digit)
+  # with decode=region: each (a turn where its own answer reaches turn_threshold) or pooled (where the two
+  # turns' summed probability does, towards the more probable side)
+  turns: each

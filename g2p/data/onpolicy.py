@@ -15,7 +15,7 @@ action) becomes a sample: its frame rendered again at that pose, its pixel targe
 goal, not the reference path the GT rollouts follow), its next four actions the follower's, and its
 history the visited trajectory itself, as the agent sees its own. The output is a corpus like
 :mod:`g2p.data.corpus`'s (training reads it unchanged): the base corpus's episodes (linked, not
-copied) plus one ``{episode_id}~onpolicy`` episode per record, and an index of both. Building is
+copied) plus one ``{episode_id}~{tag}`` episode per record (``tag``: ``onpolicy``, or one per round), and an index of both. Building is
 resumable per episode; ``corpus.json`` names the base corpus and the records it came from.
 """
 from __future__ import annotations
@@ -42,7 +42,7 @@ from g2p.provenance import sha256_file
 from g2p.store import atomic_write, config_hash, stale_temps
 from g2p.track import Track
 
-SUFFIX = "~onpolicy"
+TAG = "onpolicy"  # an on-policy episode is {episode_id}~{tag}: one tag per DAgger round
 
 
 def stored_corpus_config(root: str | Path) -> CorpusConfig:
@@ -61,9 +61,10 @@ def _dataclass(cls, data: dict):
 
 
 def build_onpolicy_corpus(folder: str | Path, base: str | Path, out: str | Path, workers: int = 1,
-                          progress: bool = True) -> CorpusSummary:
+                          progress: bool = True, tag: str = TAG) -> CorpusSummary:
     """Aggregate the poses of evaluation ``folder`` (split ``train``), labelled by the oracle,
-    onto the corpus ``base``, into the corpus ``out`` (built or resumed)."""
+    onto the corpus ``base`` (itself perhaps an aggregate of an earlier round, with another
+    ``tag``), into the corpus ``out`` (built or resumed)."""
     from g2p.config import stored_eval_config
 
     folder, base, out = Path(folder), Path(base), Path(out)
@@ -83,27 +84,31 @@ def build_onpolicy_corpus(folder: str | Path, base: str | Path, out: str | Path,
 
     split_file, split = open_split(cfg.dataset.root, "train", cfg.dataset.role, cfg.languages)
     table = pd.read_parquet(records, columns=["episode_id", "trajectory", "headings", "actions"])
-    manifest = {"base": str(base), "base_fingerprint": json.loads((base / "corpus.json").read_text())["fingerprint"],
+    suffix = f"~{tag}"
+    base_index = pd.read_parquet(base / "index.parquet")
+    if base_index["episode_id"].str.endswith(suffix).any():
+        raise ValueError(f"{base} already holds on-policy episodes tagged {tag!r} (an earlier round): give this round "
+                         f"another tag (--tag)")
+    manifest = {"base": str(base), "tag": tag, "base_fingerprint": json.loads((base / "corpus.json").read_text())["fingerprint"],
                 "records": str(records), "records_sha256": sha256_file(records), "episodes_file": str(split_file),
                 "episodes_sha256": sha256_file(split_file), "episodes": len(table), "config": asdict(config)}
-    manifest["fingerprint"] = config_hash({k: manifest[k] for k in ("base_fingerprint", "records_sha256")}
+    manifest["fingerprint"] = config_hash({k: manifest[k] for k in ("base_fingerprint", "records_sha256", "tag")}
                                           | {"config": config.fingerprint()})
     _claim(out, manifest)
     (out / "episodes").mkdir(parents=True, exist_ok=True)
     for stale in stale_temps(out / "episodes"):
         stale.unlink()
-    base_index = pd.read_parquet(base / "index.parquet")
     for episode_id in base_index["episode_id"].unique():  # the base's episodes, linked
         link = out / "episodes" / f"{episode_id}.npz"
         if not link.exists():
             os.symlink((base / "episodes" / f"{episode_id}.npz").resolve(), link)
     by_id = {e.episode_id: e for e in split.episodes}
     todo = [(by_id[r.episode_id], np.asarray(r.trajectory).reshape(-1, 3), np.asarray(r.headings),
-             np.asarray(r.actions, dtype=np.int64)) for r in table.itertuples() if not _done(out, r.episode_id + SUFFIX)]
+             np.asarray(r.actions, dtype=np.int64)) for r in table.itertuples() if not _done(out, r.episode_id + suffix)]
     t0, built = time.perf_counter(), 0
     bar = tqdm(total=len(table), initial=len(table) - len(todo), desc="on-policy corpus", unit="ep",
                disable=not progress)
-    jobs = [(*t, cfg.dataset.scenes, out, config) for t in todo]
+    jobs = [(*t, cfg.dataset.scenes, out, config, suffix) for t in todo]
     if workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
             for f in as_completed([pool.submit(_label_episode, *j) for j in jobs]):
@@ -115,7 +120,7 @@ def build_onpolicy_corpus(folder: str | Path, base: str | Path, out: str | Path,
             bar.update()
     bar.close()
     rate = built / max(time.perf_counter() - t0, 1e-9)
-    mine = [pd.read_parquet(_parquet(out, r + SUFFIX)) for r in table["episode_id"]]
+    mine = [pd.read_parquet(_parquet(out, r + suffix)) for r in table["episode_id"]]
     index = pd.concat([base_index, *mine], ignore_index=True)
     atomic_write(out / "index.parquet", lambda p: index.to_parquet(p, index=False))
     stats = {**corpus_stats(index, config.label.stop_radius, config.sim.camera.blind_distance),
@@ -126,7 +131,7 @@ def build_onpolicy_corpus(folder: str | Path, base: str | Path, out: str | Path,
 
 
 def _label_episode(e: Episode, positions: np.ndarray, headings: np.ndarray, actions: np.ndarray, scenes_dir: str,
-                   out: Path, config: CorpusConfig) -> int:
+                   out: Path, config: CorpusConfig, suffix: str) -> int:
     """One recorded trajectory (``positions (T, 3)``, ``headings (T,)``, the ``T - 1`` executed
     ``actions``) as a corpus episode: each pose rendered and labelled by the oracle."""
     sim = simulators(config.backend, scenes_dir, config.sim).get(e.scene_id)
@@ -139,5 +144,5 @@ def _label_episode(e: Episode, positions: np.ndarray, headings: np.ndarray, acti
         nxt.append([int(a) for a in follower_actions(sim, e.goal, 4)])
     px = PixelTargets(*(np.concatenate([getattr(t, k) for t in targets]) for k in PixelTargets.__dataclass_fields__))
     track = Track(config.sim.camera, positions, headings, np.stack(depth))
-    return write_episode(out, e, e.episode_id + SUFFIX, track, np.stack(rgb), np.append(actions, Action.STOP), px,
+    return write_episode(out, e, e.episode_id + suffix, track, np.stack(rgb), np.append(actions, Action.STOP), px,
                          np.asarray(nxt, dtype=np.int64))

@@ -284,15 +284,25 @@ def answer_scores(model, state, tok, grammar: OutputGrammar, answers: list[str])
 @torch.no_grad()
 def region_first(model, batch: dict[str, torch.Tensor], tok, grammar: OutputGrammar, directives: list[str],
                  thresholds: list[float], window: DigitWindow, prefix: PromptPrefix | None = None,
-                 mean_digits: bool = False) -> Generation:
+                 mean_digits: bool = False, pooled: tuple[int, ...] = ()) -> Generation:
     """The answer of :func:`greedy` inside ``window`` (the RGB image), unless a directive's
     exact answer (``directives[c]``, scored by :func:`answer_scores`) has probability at least
     ``thresholds[c]``; where several do, the one furthest above its threshold (by ratio).
+    ``pooled``: directives decided together (the two turns): the most probable of them is
+    scored with their summed probability, the others not at all.
     ``mean_digits``: the pixel's digits by :func:`_decode`'s posterior-mean rule.
     A directive answer's ``logprobs`` hold its whole-answer log-probability."""
     state = prefill(model, {k: v.to(model.device) for k, v in batch.items()}, prefix)
     logp = answer_scores(model, state, tok, grammar, directives)
-    ratio = logp - torch.tensor(thresholds, device=logp.device).log()
+    scores = logp
+    if pooled:
+        group = list(pooled)
+        scores = torch.full_like(logp, float("-inf"))
+        scores[:, [c for c in range(len(directives)) if c not in group]] = \
+            logp[:, [c for c in range(len(directives)) if c not in group]]
+        side = torch.tensor(group, device=logp.device)[logp[:, group].argmax(-1)]
+        scores[torch.arange(len(logp), device=logp.device), side] = torch.logsumexp(logp[:, group], -1)
+    ratio = scores - torch.tensor(thresholds, device=logp.device).log()
     best = ratio.argmax(-1)
     pick = [int(c) if float(ratio[r, c]) >= 0 else None for r, c in enumerate(best.tolist())]
     forward = _decode(model, state, tok, grammar, 0, False, window, mean_digits)

@@ -1,8 +1,10 @@
-"""Where a trained model stands still (section 19): at the last pose of every episode of an
+"""Where a trained model stands still (sections 19-20): at the last pose of every episode of an
 evaluation that ended without a STOP, what the GT oracle (``oracle_pixel``) would have answered
-there, and the median depth of the view's central ninth (how far the wall ahead is).
+there, the median depth of the view's central ninth (how far the wall ahead is), and, with
+``--model``, the evaluated model's probabilities of the turn and STOP answers there (the
+region rule's scores, the whole walked trajectory as its history).
 
-    OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/research/stuck_poses.py EVAL_FOLDER
+    OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/research/stuck_poses.py EVAL_FOLDER [--model]
 """
 import collections
 import sys
@@ -12,7 +14,7 @@ import pandas as pd
 
 from g2p.agent import Trajectory, View
 from g2p.config import stored_eval_config
-from g2p.policies import OraclePixel
+from g2p.policies import OraclePixel, build_policy
 from g2p.records import open_split
 from g2p.sim import SceneSimulators
 
@@ -20,7 +22,8 @@ out = sys.argv[1]
 cfg = stored_eval_config(out)
 _, episodes = open_split(cfg.dataset.root, cfg.split, cfg.dataset.role, cfg.languages)
 sims = SceneSimulators(cfg.sim.name, cfg.dataset.scenes, cfg.sim.sim_config(cfg.dataset))
-oracle, regions, depth = OraclePixel("pixel"), collections.Counter(), []
+model = build_policy(cfg) if "--model" in sys.argv[2:] else None
+oracle, regions, depth, probs = OraclePixel("pixel"), collections.Counter(), [], []
 try:
     for r in pd.read_parquet(f"{out}/records.parquet").itertuples():
         if r.called_stop:
@@ -28,12 +31,25 @@ try:
         e, path = episodes[r.episode_id], np.asarray(r.trajectory, dtype=np.float64).reshape(-1, 3)
         sim = sims.get(e.scene_id)
         oracle.reset(e, sim)
-        obs = sim.reset(path[-1], float(r.headings[-1]))
-        regions[oracle.canvas.region_of(oracle.coord(View(e, obs, Trajectory(sim.config.camera, obs, False),
-                                                           "pixel"))).name] += 1
+        obs = sim.reset(path[0], float(r.headings[0]))
+        traj = Trajectory(sim.config.camera, obs, keep_frames=model is not None)
+        for p, h in zip(path[1:], r.headings[1:]):  # the walked trajectory, its last pose the stuck one
+            obs = sim.reset(p, float(h))
+            traj.add(obs)
+        view = View(e, obs, traj, "pixel")
+        regions[oracle.canvas.region_of(oracle.coord(view)).name] += 1
         h, w = obs.depth.shape
         depth.append(float(np.median(obs.depth[h // 3: 2 * h // 3, w // 3: 2 * w // 3])))
+        if model is not None:
+            sample = model._encode(model.tok, model.input_cfg, model._chat(
+                model.input_cfg, model.history, e.instruction.text, obs.rgb, traj, ()), generate=True)
+            probs.append(np.exp(model.directive_logprobs([sample])[0]))
 finally:
     sims.close()
 print(f"{out}: {sum(regions.values())} episodes ended without STOP; the oracle's answer at their last pose: "
       f"{dict(regions)}; central depth there (m), 10 / 50 / 90 %: {np.round(np.percentile(depth, [10, 50, 90]), 2)}")
+if probs:
+    p = np.array(probs)
+    turn = p[:, 0] + p[:, 1]
+    print(f"the model's probabilities there, 10 / 50 / 90 %: TURN (left + right) {np.round(np.percentile(turn, [10, 50, 90]), 3)}, "
+          f"STOP {np.round(np.percentile(p[:, 2], [10, 50, 90]), 3)}; a forward pixel the rest")
