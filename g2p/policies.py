@@ -404,8 +404,57 @@ class VLMPolicy:
         return region_first(self.model, batch, self.tok, grammar, prefix=self.prefix, **self._region).texts
 
 
+class _LearnedWithOracle(_Base):
+    """A policy of the pixel paradigm that combines the trained VLM (every parameter but its own
+    is ``vlm``'s) with ``oracle_pixel``: ``own`` names its own parameter, which ``_check_own``
+    checks."""
+
+    paradigms, own = ("pixel",), ""
+    needs_frames, parallel = True, False
+
+    @classmethod
+    def from_config(cls, cfg, **params) -> "_LearnedWithOracle":
+        value = params.pop(cls.own, None)
+        cls._check_own(value)
+        learned = VLMPolicy.from_config(cfg, **cls._learned_params(value, params))
+        return cls(cfg.paradigm.name, learned, value, learned.input_cfg.canvas)
+
+    @classmethod
+    def _learned_params(cls, value, params: dict) -> dict:
+        return params
+
+    @classmethod
+    def check(cls, **params) -> None:
+        cls._check_own(params.pop(cls.own, None))
+        VLMPolicy.check(**params)
+
+    @classmethod
+    def identity(cls, **params) -> dict:
+        params.pop(cls.own, None)
+        return VLMPolicy.identity(**params)
+
+    @staticmethod
+    def _check_own(value) -> None:
+        raise NotImplementedError
+
+    def __init__(self, paradigm: str, learned: "VLMPolicy", canvas: Canvas = Canvas()) -> None:
+        super().__init__(paradigm, canvas)
+        self.learned, self.gt = learned, OraclePixel(paradigm, canvas)
+
+    def reset(self, episode: Episode, sim: Simulator) -> None:
+        super().reset(episode, sim)
+        self.gt.reset(episode, sim)
+        self.learned.reset(episode, sim)
+
+    def fork(self) -> "_LearnedWithOracle":
+        return type(self)(self.paradigm, self.learned.fork(), getattr(self, self.own), self.canvas)
+
+    def answer(self, view: View) -> str:
+        return self.answer_all([self], [view])[0]
+
+
 @POLICIES.register("half_oracle")
-class HalfOracle(_Base):
+class HalfOracle(_LearnedWithOracle):
     """A diagnostic of the pixel paradigm: one half of every decision from ``oracle_pixel``, the
     other from the trained VLM, to tell which half a learned policy fails at.
 
@@ -418,47 +467,24 @@ class HalfOracle(_Base):
     fallback pixel, as ``clock_oracle`` does): the VLM's STOP decision scored on its own, beside
     ``clock_oracle``'s. Every other parameter is ``vlm``'s."""
 
-    name, paradigms = "half_oracle", ("pixel",)
-    needs_frames, parallel, deterministic = True, False, True
+    name, own, deterministic = "half_oracle", "oracle", True
 
     @classmethod
-    def from_config(cls, cfg, oracle: str, **params) -> "HalfOracle":
-        cls._check_oracle(oracle)
+    def _learned_params(cls, oracle, params: dict) -> dict:
         if oracle == "region":  # a directive only where its probability is 1: the pixel inside the image
-            params = {**params, "decode": "region", "stop_threshold": 1.0, "turn_threshold": 1.0}
-        learned = VLMPolicy.from_config(cfg, **params)
-        return cls(cfg.paradigm.name, learned, oracle, learned.input_cfg.canvas)
-
-    @classmethod
-    def check(cls, oracle: str | None = None, **params) -> None:
-        cls._check_oracle(oracle)
-        VLMPolicy.check(**params)
-
-    @classmethod
-    def identity(cls, oracle: str | None = None, **params) -> dict:
-        return VLMPolicy.identity(**params)
+            return {**params, "decode": "region", "stop_threshold": 1.0, "turn_threshold": 1.0}
+        return params
 
     @staticmethod
-    def _check_oracle(oracle) -> None:
+    def _check_own(oracle) -> None:
         if oracle not in ("region", "pixel", "stop"):
             raise ValueError(f"policy.params.oracle={oracle!r}: choose region (the oracle's region, the VLM's "
                              f"forward pixel), pixel (the VLM's region, the oracle's forward pixel) or stop (the "
                              f"oracle's turns and pixels, the VLM's STOP)")
 
     def __init__(self, paradigm: str, learned: "VLMPolicy", oracle: str, canvas: Canvas = Canvas()) -> None:
-        super().__init__(paradigm, canvas)
-        self.learned, self.oracle, self.gt = learned, oracle, OraclePixel(paradigm, canvas)
-
-    def reset(self, episode: Episode, sim: Simulator) -> None:
-        super().reset(episode, sim)
-        self.gt.reset(episode, sim)
-        self.learned.reset(episode, sim)
-
-    def fork(self) -> "HalfOracle":
-        return HalfOracle(self.paradigm, self.learned.fork(), self.oracle, self.canvas)
-
-    def answer(self, view: View) -> str:
-        return self.answer_all([self], [view])[0]
+        super().__init__(paradigm, learned, canvas)
+        self.oracle = oracle
 
     @staticmethod
     def answer_all(policies: list["HalfOracle"], views: list[View]) -> list[str]:
@@ -486,52 +512,27 @@ class HalfOracle(_Base):
 
 
 @POLICIES.register("dagger")
-class DaggerMixture(_Base):
+class DaggerMixture(_LearnedWithOracle):
     """DAgger's rollout policy (Ross et al. 2011; pixel paradigm): at each call ``oracle_pixel``'s
     answer with probability ``beta``, else the trained VLM's (every other parameter is ``vlm``'s);
     the draw is seeded by the episode id. Its evaluation of the train split is what
     :mod:`g2p.data.onpolicy` labels into on-policy corpus rows; a row trained on them is a
     deviation of the paper's data and says so."""
 
-    name, paradigms = "dagger", ("pixel",)
-    needs_frames, parallel, deterministic = True, False, False
-
-    @classmethod
-    def from_config(cls, cfg, beta: float, **params) -> "DaggerMixture":
-        cls._check_beta(beta)
-        learned = VLMPolicy.from_config(cfg, **params)
-        return cls(cfg.paradigm.name, learned, beta, learned.input_cfg.canvas)
-
-    @classmethod
-    def check(cls, beta: float | None = None, **params) -> None:
-        cls._check_beta(beta)
-        VLMPolicy.check(**params)
-
-    @classmethod
-    def identity(cls, beta: float | None = None, **params) -> dict:
-        return VLMPolicy.identity(**params)
+    name, own, deterministic = "dagger", "beta", False
 
     @staticmethod
-    def _check_beta(beta) -> None:
+    def _check_own(beta) -> None:
         if not isinstance(beta, (int, float)) or not 0 <= beta <= 1:
             raise ValueError(f"policy.params.beta={beta!r}: the probability of the oracle's answer at a call, in [0, 1]")
 
     def __init__(self, paradigm: str, learned: "VLMPolicy", beta: float, canvas: Canvas = Canvas()) -> None:
-        super().__init__(paradigm, canvas)
-        self.learned, self.beta, self.gt = learned, float(beta), OraclePixel(paradigm, canvas)
-        self.rng = np.random.default_rng(0)
+        super().__init__(paradigm, learned, canvas)
+        self.beta, self.rng = float(beta), np.random.default_rng(0)
 
     def reset(self, episode: Episode, sim: Simulator) -> None:
         super().reset(episode, sim)
-        self.gt.reset(episode, sim)
-        self.learned.reset(episode, sim)
         self.rng = np.random.default_rng(_seed(self.name, episode))
-
-    def fork(self) -> "DaggerMixture":
-        return DaggerMixture(self.paradigm, self.learned.fork(), self.beta, self.canvas)
-
-    def answer(self, view: View) -> str:
-        return self.answer_all([self], [view])[0]
 
     @staticmethod
     def answer_all(policies: list["DaggerMixture"], views: list[View]) -> list[str]:
