@@ -524,7 +524,8 @@ class DaggerMixture(_LearnedWithOracle):
     @staticmethod
     def _check_own(beta) -> None:
         if not isinstance(beta, (int, float)) or not 0 <= beta <= 1:
-            raise ValueError(f"policy.params.beta={beta!r}: the probability of the oracle's answer at a call, in [0, 1]")
+            raise ValueError(f"policy.params.beta={beta!r}: the probability of the oracle's answer at a call, "
+                             f"in [0, 1]")
 
     def __init__(self, paradigm: str, learned: "VLMPolicy", beta: float, canvas: Canvas = Canvas()) -> None:
         super().__init__(paradigm, learned, canvas)

@@ -13,8 +13,8 @@ from g2p.evaluate import evaluate
 
 
 def _eval(root, out, split="train", **kw) -> EvalConfig:
-    cfg = EvalConfig(policy=PolicyConfig(name=kw.pop("policy", "oracle_pixel")), dataset=DatasetConfig.embedded_at(root),
-                     out=str(out), progress=False, split=split, videos="none", **kw)
+    cfg = EvalConfig(policy=PolicyConfig(name=kw.pop("policy", "oracle_pixel")),
+                     dataset=DatasetConfig.embedded_at(root), out=str(out), progress=False, split=split, videos="none", **kw)
     cfg.paradigm.name, cfg.history.name = "pixel", "vikeymem"
     return cfg
 

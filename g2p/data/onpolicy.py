@@ -15,8 +15,9 @@ action) becomes a sample: its frame rendered again at that pose, its pixel targe
 goal, not the reference path the GT rollouts follow), its next four actions the follower's, and its
 history the visited trajectory itself, as the agent sees its own. The output is a corpus like
 :mod:`g2p.data.corpus`'s (training reads it unchanged): the base corpus's episodes (linked, not
-copied) plus one ``{episode_id}~{tag}`` episode per record (``tag``: ``onpolicy``, or one per round), and an index of both. Building is
-resumable per episode; ``corpus.json`` names the base corpus and the records it came from.
+copied) plus one ``{episode_id}~{tag}`` episode per record (``tag``: ``onpolicy``, or one per
+round), and an index of both. Building is resumable per episode; ``corpus.json`` names the base
+corpus and the records it came from.
 """
 from __future__ import annotations
 
@@ -89,11 +90,12 @@ def build_onpolicy_corpus(folder: str | Path, base: str | Path, out: str | Path,
     if base_index["episode_id"].str.endswith(suffix).any():
         raise ValueError(f"{base} already holds on-policy episodes tagged {tag!r} (an earlier round): give this round "
                          f"another tag (--tag)")
-    manifest = {"base": str(base), "tag": tag, "base_fingerprint": json.loads((base / "corpus.json").read_text())["fingerprint"],
+    manifest = {"base": str(base), "tag": tag,
+                "base_fingerprint": json.loads((base / "corpus.json").read_text())["fingerprint"],
                 "records": str(records), "records_sha256": sha256_file(records), "episodes_file": str(split_file),
                 "episodes_sha256": sha256_file(split_file), "episodes": len(table), "config": asdict(config)}
-    manifest["fingerprint"] = config_hash({k: manifest[k] for k in ("base_fingerprint", "records_sha256", "tag")}
-                                          | {"config": config.fingerprint()})
+    manifest["fingerprint"] = config_hash({**{k: manifest[k] for k in ("base_fingerprint", "records_sha256", "tag")},
+                                           "config": config.fingerprint()})
     _claim(out, manifest)
     (out / "episodes").mkdir(parents=True, exist_ok=True)
     for stale in stale_temps(out / "episodes"):
@@ -104,7 +106,8 @@ def build_onpolicy_corpus(folder: str | Path, base: str | Path, out: str | Path,
             os.symlink((base / "episodes" / f"{episode_id}.npz").resolve(), link)
     by_id = {e.episode_id: e for e in split.episodes}
     todo = [(by_id[r.episode_id], np.asarray(r.trajectory).reshape(-1, 3), np.asarray(r.headings),
-             np.asarray(r.actions, dtype=np.int64)) for r in table.itertuples() if not _done(out, r.episode_id + suffix)]
+             np.asarray(r.actions, dtype=np.int64))
+            for r in table.itertuples() if not _done(out, r.episode_id + suffix)]
     t0, built = time.perf_counter(), 0
     bar = tqdm(total=len(table), initial=len(table) - len(todo), desc="on-policy corpus", unit="ep",
                disable=not progress)

@@ -51,5 +51,6 @@ print(f"{out}: {sum(regions.values())} episodes ended without STOP; the oracle's
 if probs:
     p = np.array(probs)
     turn = p[:, 0] + p[:, 1]
-    print(f"the model's probabilities there, 10 / 50 / 90 %: TURN (left + right) {np.round(np.percentile(turn, [10, 50, 90]), 3)}, "
-          f"STOP {np.round(np.percentile(p[:, 2], [10, 50, 90]), 3)}; a forward pixel the rest")
+    print(f"the model's probabilities there, 10 / 50 / 90 %: TURN (left + right) "
+          f"{np.round(np.percentile(turn, [10, 50, 90]), 3)}, STOP {np.round(np.percentile(p[:, 2], [10, 50, 90]), 3)}; "
+          f"a forward pixel the rest")
