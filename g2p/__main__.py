@@ -1,5 +1,6 @@
-"""``python -m g2p {status,resume,rescore,video}``: the state of the stored runs, relaunching what
-is missing or failed, recomputing metrics from stored trajectories, episode videos.
+"""``python -m g2p {status,resume,rescore,video,onpolicy}``: the state of the stored runs, relaunching
+what is missing or failed, recomputing metrics from stored trajectories, episode videos, and a
+corpus with a train-split evaluation's poses labelled by the oracle (DAgger, research).
 
     python -m g2p status [--runs runs]
     python -m g2p resume [--runs runs] [-- hydra/launcher=submitit_slurm ...]
@@ -46,7 +47,11 @@ def main(argv: list[str] | None = None) -> int:
         from g2p.data.corpus import format_stats
         from g2p.data.onpolicy import build_onpolicy_corpus
 
-        summary = build_onpolicy_corpus(args.run, args.base, args.out, workers=args.workers, tag=args.tag)
+        try:
+            summary = build_onpolicy_corpus(args.run, args.base, args.out, workers=args.workers, tag=args.tag)
+        except (ValueError, FileNotFoundError) as e:  # a bad folder, corpus or tag: say which, no traceback
+            print(f"python -m g2p onpolicy: {e}", file=sys.stderr)
+            return 2
         print(f"corpus {summary.root}: {summary.built_now} on-policy episodes built now "
               f"({summary.samples_per_s:.0f} samples/s)\n" + format_stats(summary.stats)
               + "\non-policy rows: " + format_stats(summary.stats["onpolicy"]).replace("\n", "; "))

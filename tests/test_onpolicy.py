@@ -62,11 +62,16 @@ def test_onpolicy_rows_label_every_visited_pose_with_the_oracles_answer(r2r, cor
     assert sample.input_ids.size > 0 and sample.progress[1] == 0.0
 
 
-def test_onpolicy_rows_come_from_the_train_split_only(r2r, corpus, tmp_path):
+def test_onpolicy_rows_come_from_the_train_split_only(r2r, corpus, tmp_path, capsys):
+    from g2p.__main__ import main
+
     run = tmp_path / "seen"
     evaluate(_eval(r2r, run, split="val_seen", max_steps=20))
     with pytest.raises(ValueError, match="split='val_seen'.*split=train"):
         build_onpolicy_corpus(run, corpus.root, tmp_path / "agg", progress=False)
+    assert main(["onpolicy", str(run), "--base", str(corpus.root), "--out", str(tmp_path / "agg")]) == 2
+    assert "split='val_seen'" in capsys.readouterr().err  # the command says why, without a traceback
+    assert not (tmp_path / "agg").exists()
 
 
 def test_dagger_takes_the_oracles_answer_with_probability_beta(r2r, tmp_path):
