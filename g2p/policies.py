@@ -406,8 +406,9 @@ class VLMPolicy:
 
 class _LearnedWithOracle(_Base):
     """A policy of the pixel paradigm that combines the trained VLM (every parameter but its own
-    is ``vlm``'s) with ``oracle_pixel``: ``own`` names its own parameter, which ``_check_own``
-    checks."""
+    is ``vlm``'s) with ``oracle_pixel``. A subclass names its own parameter (``own``), checks it
+    (the static ``_check_own``, which raises ``ValueError`` naming the bad value) and answers
+    (the static ``answer_all``)."""
 
     paradigms, own = ("pixel",), ""
     needs_frames, parallel = True, False
@@ -432,10 +433,6 @@ class _LearnedWithOracle(_Base):
     def identity(cls, **params) -> dict:
         params.pop(cls.own, None)
         return VLMPolicy.identity(**params)
-
-    @staticmethod
-    def _check_own(value) -> None:
-        raise NotImplementedError
 
     def __init__(self, paradigm: str, learned: "VLMPolicy", canvas: Canvas = Canvas()) -> None:
         super().__init__(paradigm, canvas)

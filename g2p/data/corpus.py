@@ -89,27 +89,36 @@ def build_corpus(episodes_file: str | Path, scenes_dir: str | Path, out: str | P
     for stale in stale_temps(out / "episodes"):  # left by a killed writer
         stale.unlink()
     todo = [e for e in episodes if not _done(out, e.episode_id)]
-    t0, built_samples = time.perf_counter(), 0
     bar = tqdm(total=len(episodes), initial=len(episodes) - len(todo), desc="corpus", unit="ep", disable=not progress)
-    if config.workers > 1 and len(todo) > 1:
-        with ProcessPoolExecutor(config.workers, mp_context=get_context("spawn")) as pool:
-            futures = [pool.submit(_build_episode, e, scenes_dir, out, config) for e in todo]
-            for f in as_completed(futures):
-                built_samples += f.result()
-                bar.update()
-                bar.set_postfix(samples_per_s=f"{built_samples / (time.perf_counter() - t0):.0f}")
-    else:
-        for e in todo:
-            built_samples += _build_episode(e, scenes_dir, out, config)
-            bar.update()
-            bar.set_postfix(samples_per_s=f"{built_samples / (time.perf_counter() - t0):.0f}")
-    bar.close()
-    rate = built_samples / max(time.perf_counter() - t0, 1e-9)
+    rate = build_each(_build_episode, [(e, scenes_dir, out, config) for e in todo], config.workers, bar)
     index = pd.concat([pd.read_parquet(_parquet(out, e.episode_id)) for e in episodes], ignore_index=True)
     atomic_write(out / "index.parquet", lambda p: index.to_parquet(p, index=False))
     stats = corpus_stats(index, config.label.stop_radius, config.sim.camera.blind_distance)
     atomic_write(out / "stats.json", lambda p: p.write_text(json.dumps(stats, indent=1)))
     return CorpusSummary(out, len(episodes), len(index), len(todo), rate, stats)
+
+
+def build_each(build, jobs: list[tuple], workers: int, bar) -> float:
+    """``build(*job)`` for every job (each writes one episode and returns its sample count), in a
+    pool of ``workers`` spawned processes when there are several, ticking ``bar``; the samples
+    built per second."""
+    t0, built = time.perf_counter(), 0
+
+    def done(n: int) -> None:
+        nonlocal built
+        built += n
+        bar.update()
+        bar.set_postfix(samples_per_s=f"{built / (time.perf_counter() - t0):.0f}")
+
+    if workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            for f in as_completed([pool.submit(build, *job) for job in jobs]):
+                done(f.result())
+    else:
+        for job in jobs:
+            done(build(*job))
+    bar.close()
+    return built / max(time.perf_counter() - t0, 1e-9)
 
 
 def corpus_stats(index: pd.DataFrame, stop_radius: float, blind_distance: float) -> dict:
@@ -193,12 +202,17 @@ def write_episode(out: Path, e: Episode, episode_id: str, track: Track, rgb: np.
     return n
 
 
-def corpus_camera(root: str | Path) -> Camera:
-    """The camera a corpus was rendered with (its ``corpus.json``)."""
+def corpus_manifest(root: str | Path) -> dict:
+    """A corpus's ``corpus.json``: what it was built from and with."""
     manifest = Path(root) / "corpus.json"
     if not manifest.exists():
         raise FileNotFoundError(f"{manifest} is missing: {root} is not a corpus (python -m g2p.data builds one)")
-    return Camera(**json.loads(manifest.read_text())["config"]["sim"]["camera"])
+    return json.loads(manifest.read_text())
+
+
+def corpus_camera(root: str | Path) -> Camera:
+    """The camera a corpus was rendered with (its ``corpus.json``)."""
+    return Camera(**corpus_manifest(root)["config"]["sim"]["camera"])
 
 
 def episode_track(arrays, camera: Camera) -> Track:

@@ -23,10 +23,7 @@ from __future__ import annotations
 
 import json
 import os
-import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, fields, is_dataclass
-from multiprocessing import get_context
 from pathlib import Path
 from typing import get_type_hints
 
@@ -34,8 +31,8 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from g2p.data.corpus import (CorpusConfig, CorpusSummary, _claim, _done, _parquet, corpus_stats, simulators,
-                             write_episode)
+from g2p.data.corpus import (CorpusConfig, CorpusSummary, _claim, _done, _parquet, build_each, corpus_manifest,
+                             corpus_stats, simulators, write_episode)
 from g2p.data.episodes import Episode
 from g2p.labels import Action, PixelTargets
 from g2p.oracle import follower_actions, oracle_pixel_target
@@ -44,14 +41,6 @@ from g2p.store import atomic_write, config_hash, stale_temps
 from g2p.track import Track
 
 TAG = "onpolicy"  # an on-policy episode is {episode_id}~{tag}: one tag per DAgger round
-
-
-def stored_corpus_config(root: str | Path) -> CorpusConfig:
-    """The :class:`~g2p.data.corpus.CorpusConfig` a corpus was built with (its ``corpus.json``)."""
-    manifest = Path(root) / "corpus.json"
-    if not manifest.exists():
-        raise FileNotFoundError(f"{manifest} is missing: {root} is not a corpus (python -m g2p.data builds one)")
-    return _dataclass(CorpusConfig, json.loads(manifest.read_text())["config"])
 
 
 def _dataclass(cls, data: dict):
@@ -76,7 +65,8 @@ def build_onpolicy_corpus(folder: str | Path, base: str | Path, out: str | Path,
     records = folder / "records.parquet"
     if not records.exists():
         raise FileNotFoundError(f"{records} is missing: finish the evaluation of {folder} first")
-    config = stored_corpus_config(base)
+    base_manifest = corpus_manifest(base)
+    config = _dataclass(CorpusConfig, base_manifest["config"])
     sim = cfg.sim.sim_config(cfg.dataset)
     if cfg.sim.name != config.backend or sim != config.sim:
         raise ValueError(f"{folder} ran simulator {cfg.sim.name} {sim}, but {base} was rendered with "
@@ -91,7 +81,7 @@ def build_onpolicy_corpus(folder: str | Path, base: str | Path, out: str | Path,
         raise ValueError(f"{base} already holds on-policy episodes tagged {tag!r} (an earlier round): give this round "
                          f"another tag (--tag)")
     manifest = {"base": str(base), "tag": tag,
-                "base_fingerprint": json.loads((base / "corpus.json").read_text())["fingerprint"],
+                "base_fingerprint": base_manifest["fingerprint"],
                 "records": str(records), "records_sha256": sha256_file(records), "episodes_file": str(split_file),
                 "episodes_sha256": sha256_file(split_file), "episodes": len(table), "config": asdict(config)}
     manifest["fingerprint"] = config_hash({**{k: manifest[k] for k in ("base_fingerprint", "records_sha256", "tag")},
@@ -108,21 +98,9 @@ def build_onpolicy_corpus(folder: str | Path, base: str | Path, out: str | Path,
     todo = [(by_id[r.episode_id], np.asarray(r.trajectory).reshape(-1, 3), np.asarray(r.headings),
              np.asarray(r.actions, dtype=np.int64))
             for r in table.itertuples() if not _done(out, r.episode_id + suffix)]
-    t0, built = time.perf_counter(), 0
     bar = tqdm(total=len(table), initial=len(table) - len(todo), desc="on-policy corpus", unit="ep",
                disable=not progress)
-    jobs = [(*t, cfg.dataset.scenes, out, config, suffix) for t in todo]
-    if workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-            for f in as_completed([pool.submit(_label_episode, *j) for j in jobs]):
-                built += f.result()
-                bar.update()
-    else:
-        for j in jobs:
-            built += _label_episode(*j)
-            bar.update()
-    bar.close()
-    rate = built / max(time.perf_counter() - t0, 1e-9)
+    rate = build_each(_label_episode, [(*t, cfg.dataset.scenes, out, config, suffix) for t in todo], workers, bar)
     mine = [pd.read_parquet(_parquet(out, r + suffix)) for r in table["episode_id"]]
     index = pd.concat([base_index, *mine], ignore_index=True)
     atomic_write(out / "index.parquet", lambda p: index.to_parquet(p, index=False))

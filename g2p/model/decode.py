@@ -294,13 +294,11 @@ def region_first(model, batch: dict[str, torch.Tensor], tok, grammar: OutputGram
     A directive answer's ``logprobs`` hold its whole-answer log-probability."""
     state = prefill(model, {k: v.to(model.device) for k, v in batch.items()}, prefix)
     logp = answer_scores(model, state, tok, grammar, directives)
-    scores = logp
+    scores = logp.clone()
     if pooled:
         group = list(pooled)
-        scores = torch.full_like(logp, float("-inf"))
-        scores[:, [c for c in range(len(directives)) if c not in group]] = \
-            logp[:, [c for c in range(len(directives)) if c not in group]]
         side = torch.tensor(group, device=logp.device)[logp[:, group].argmax(-1)]
+        scores[:, group] = float("-inf")
         scores[torch.arange(len(logp), device=logp.device), side] = torch.logsumexp(logp[:, group], -1)
     ratio = scores - torch.tensor(thresholds, device=logp.device).log()
     best = ratio.argmax(-1)
