@@ -13,6 +13,10 @@ Pixel target (the Pixel paradigm), in the paper's order of precedence:
    agent's own position (turning in place) carry no direction and are skipped; when no
    waypoint is left, the goal's direction decides. A mean straight ahead or behind turns left.
 
+That mean direction is kept for every step, whatever its region (``PixelTargets.direction``,
+the corpus's ``path_angle``): the target of a research option's readout (``loss.heading_weight``,
+not the paper's).
+
 The waypoints are the oracle rollout's per-step positions. Floor points nearer than the
 camera's ``blind_distance`` (1.25 m for VLN-CE's camera) are below the image and never
 visible, so with ``stop_radius = 1.0`` the steps 1.0-1.25 m before the goal get a TURN
@@ -61,13 +65,16 @@ class PixelTargets:
 
     ``region``: ``Region`` code; ``coord``: ``(T, 2)`` integer canvas coordinates 000-999;
     ``waypoint``: index of the target waypoint in the trajectory, -1 for directives;
-    ``rgb_xy``: continuous RGB pixel of the projected waypoint, NaN for directives.
+    ``rgb_xy``: continuous RGB pixel of the projected waypoint, NaN for directives;
+    ``direction``: egocentric angle (radians, positive to the left) of the next waypoints' mean
+    direction, the one rule 3 turns by, at every step.
     """
 
     region: np.ndarray
     coord: np.ndarray
     waypoint: np.ndarray
     rgb_xy: np.ndarray
+    direction: np.ndarray
 
 
 def pixel_targets(track: Track, canvas: Canvas, goal: np.ndarray, config: LabelConfig = LabelConfig()) -> PixelTargets:
@@ -115,10 +122,9 @@ def _decide(seen: np.ndarray, uv: np.ndarray, angle: np.ndarray, usable: np.ndar
     # farthest along the path: the last visible waypoint of each row
     last = np.where(seen.any(axis=1), n - 1 - np.argmax(seen[:, ::-1], axis=1), -1)
     region = np.full(len(seen), Region.RGB, dtype=np.int8)
+    direction = _path_direction(angle, usable, goal_angle, config)
     blind = last < 0
-    if blind.any():
-        region[blind] = np.where(_turns_left(angle[blind], usable[blind], goal_angle[blind], config), Region.LEFT,
-                                 Region.RIGHT)
+    region[blind] = np.where(direction[blind] >= 0, Region.LEFT, Region.RIGHT)
     region[to_goal < config.stop_radius] = Region.STOP
     forward = region == Region.RGB
     rgb_xy = np.full((len(seen), 2), np.nan)
@@ -128,18 +134,18 @@ def _decide(seen: np.ndarray, uv: np.ndarray, angle: np.ndarray, usable: np.ndar
     for r, xy in DIRECTIVE_COORDS.items():
         coord[region == r] = xy
     waypoint = np.where(forward, last, -1)
-    return PixelTargets(region=region, coord=coord, waypoint=waypoint, rgb_xy=rgb_xy)
+    return PixelTargets(region=region, coord=coord, waypoint=waypoint, rgb_xy=rgb_xy, direction=direction)
 
 
-def _turns_left(angle: np.ndarray, usable: np.ndarray, goal_angle: np.ndarray, config: LabelConfig) -> np.ndarray:
-    """Does the mean direction of the next ``turn_lookahead`` usable waypoints point left?
-    (the goal's direction when none is usable)"""
+def _path_direction(angle: np.ndarray, usable: np.ndarray, goal_angle: np.ndarray, config: LabelConfig) -> np.ndarray:
+    """The egocentric angle of the mean direction of the next ``turn_lookahead`` usable
+    waypoints (the goal's direction when none is usable); ``>= 0`` turns left."""
     use = usable & (np.cumsum(usable, axis=1) <= config.turn_lookahead)
     lateral = (np.sin(angle) * use).sum(axis=1)
     ahead = (np.cos(angle) * use).sum(axis=1)
     none = ~use.any(axis=1)
     lateral[none], ahead[none] = np.sin(goal_angle[none]), np.cos(goal_angle[none])
-    return np.arctan2(lateral, ahead) >= 0
+    return np.arctan2(lateral, ahead)
 
 
 def _goal(goal: np.ndarray) -> np.ndarray:

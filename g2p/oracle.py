@@ -51,7 +51,7 @@ def oracle_pixel_target(sim: Simulator, obs: Obs, goal: np.ndarray, canvas: Canv
               Action.STOP: Region.STOP}[Action(follower)]
     coord = FORWARD_FALLBACK if region == Region.RGB else DIRECTIVE_COORDS[region]
     return PixelTargets(np.array([region], dtype=np.int8), np.array([coord], dtype=np.int64),
-                        np.array([-1]), np.full((1, 2), np.nan))
+                        np.array([-1]), np.full((1, 2), np.nan), target.direction)
 
 
 def follower_actions(sim: Simulator, goal: np.ndarray, k: int) -> list[Action]:

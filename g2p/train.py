@@ -40,7 +40,7 @@ from g2p.config import TrainConfig, model_inputs, register_configs, stage_key
 from g2p.heldout import HeldOut
 from g2p.model.dataset import CorpusDataset
 from g2p.model.inputs import collate
-from g2p.model.losses import goal2pixel_loss, progress_targets
+from g2p.model.losses import goal2pixel_loss, heading_targets, progress_targets
 from g2p.model.tokenizer import digit_token_ids, load_tokenizer
 from g2p.model.vlm import load_model
 from g2p.store import atomic_write, claim_folder
@@ -49,7 +49,8 @@ log = logging.getLogger(__name__)
 RECORD = "train_record.json"
 HELDOUT = "heldout.jsonl"
 FINAL = "model"
-PARTS = ("ce", "num", "ang", "prog")  # the objective's logged parts (goal2pixel_loss); prog: with loss.progress_weight
+# the objective's logged parts (goal2pixel_loss); prog, head: with loss.progress_weight, loss.heading_weight
+PARTS = ("ce", "num", "ang", "prog", "head")
 _CKPT = re.compile(r"^checkpoint-(\d+)$")
 
 
@@ -92,14 +93,18 @@ class Goal2PixelTrainer(Trainer):
         return next(c for c in self.callback_handler.callbacks if isinstance(c, Tally))
 
     def compute_loss(self, model, inputs, return_outputs=False, num_items_in_batch=None):
-        progress = None
-        if self.loss_cfg.progress_weight > 0:  # the progress monitor (a research option): read from the answer state
+        progress = heading = None
+        c = self.loss_cfg
+        if c.progress_weight > 0 or c.heading_weight > 0:  # readouts of the answer state (research options)
             logits, targets, rows, states = model.answer_logits(inputs, with_states=True)
-            progress = model.progress(states), progress_targets(inputs["progress"][:, 0], inputs["progress"][:, 1])
+            p = inputs["progress"]
+            if c.progress_weight > 0:
+                progress = model.progress(states), progress_targets(p[:, 0], p[:, 1])
+            if c.heading_weight > 0:
+                heading = model.heading(states), heading_targets(p[:, 2])
         else:
             logits, targets, rows = model.answer_logits(inputs)
-        parts = goal2pixel_loss(logits, targets, rows, self.digit_ids, self.loss_cfg.at(self.state.global_step),
-                                progress)
+        parts = goal2pixel_loss(logits, targets, rows, self.digit_ids, c.at(self.state.global_step), progress, heading)
         n, images = len(inputs["input_ids"]), len(inputs["pixel_values"])
         t, w = self.tally, self._window
         t.samples, t.images, t.image_tokens = t.samples + n, t.images + images, t.image_tokens + images * self.tokens_per_image
@@ -111,8 +116,8 @@ class Goal2PixelTrainer(Trainer):
     def log(self, logs: dict[str, float], start_time: float | None = None) -> None:
         w = self._window
         if "loss" in logs and w["batches"]:
-            shown = PARTS if self.loss_cfg.progress_weight else PARTS[:-1]  # prog: only with the progress monitor
-            logs.update({f"loss_{k}": w[k] / w["batches"] for k in shown})
+            off = {"prog": not self.loss_cfg.progress_weight, "head": not self.loss_cfg.heading_weight}
+            logs.update({f"loss_{k}": w[k] / w["batches"] for k in PARTS if not off.get(k)})
             logs["samples_per_s"] = w["samples"] / max(time.time() - w["t0"], 1e-9)
             logs["images_per_sample"] = w["images"] / w["samples"]
             if self.loss_cfg.num_weight_start is not None:  # the lambda_num warm-up in force

@@ -38,6 +38,10 @@ def test_turn_label_by_mean_direction_of_next_waypoints(camera, turn, region):
     # once facing the path the farthest waypoint (2 m ahead) is the target
     assert t.region[6] == Region.RGB and t.waypoint[6] == 14
     assert t.coord[6].tolist() == [500, 793]
+    # the path's direction at every step: 90 deg aside before the turn, 45 deg halfway (three of
+    # six 15 deg turns), straight ahead once facing it; positive to the left
+    side = 1.0 if region == Region.LEFT else -1.0
+    np.testing.assert_allclose(t.direction[[0, 3, 6, 10]], side * np.array([np.pi / 2, np.pi / 4, 0, 0]), atol=1e-9)
 
 
 def test_farthest_visible_not_farthest_overall(l_track, camera):

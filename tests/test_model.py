@@ -5,6 +5,7 @@ import copy
 from dataclasses import replace
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -12,6 +13,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
@@ -28,7 +30,7 @@ from g2p.model.decode import (DigitWindow, OutputGrammar, PromptPrefix, answer_s
 from g2p.model.inputs import (DIRECTIVE, IGNORE, TRAJECTORY, InputConfig, collate, encode, load_template, preprocess,
                               prompt_prefix, render_prompt, token_flags)
 from g2p.model.losses import (LossConfig, angular_loss, coordinate_digits, directive_rows, goal2pixel_loss,
-                              numeric_loss, progress_targets, soft_coordinate)
+                              heading_targets, numeric_loss, progress_targets, soft_coordinate)
 from g2p.model.tokenizer import IMAGE_TOKEN_ID, VOCAB_SIZE, digit_token_ids, load_tokenizer
 from g2p.model.vlm import Goal2PixelVLM, ModelConfig, load_model, tiny_config
 from g2p.heldout import HeldOut, auc_interval, balanced_accuracy, constant_baseline, roc_auc
@@ -644,7 +646,7 @@ def test_progress_monitor_reads_the_answer_state_and_regresses_distance_and_step
     data = CorpusDataset(corpus.root, tok, ModelConfig().input_config(), rows=np.array([0, 7, 15]))
     index = data.table
     batch = collate([data[i] for i in range(len(data))], tok.pad_token_id)
-    torch.testing.assert_close(batch["progress"], torch.tensor(index[["dist_to_goal", "step"]].to_numpy(),
+    torch.testing.assert_close(batch["progress"], torch.tensor(index[["dist_to_goal", "step", "path_angle"]].to_numpy(),
                                                                dtype=torch.float32))
     assert "progress" not in collate([data.prompt(0)], tok.pad_token_id)  # an inference prompt has no targets
     with torch.no_grad():
@@ -668,6 +670,43 @@ def test_progress_monitor_reads_the_answer_state_and_regresses_distance_and_step
         goal2pixel_loss(logits, targets, rows, digits, cfg)
     with pytest.raises(ValueError, match="progress_weight=-1"):
         LossConfig(progress_weight=-1)
+
+
+def test_heading_readout_regresses_the_paths_direction(tok, corpus, tmp_path):
+    torch.testing.assert_close(heading_targets(torch.tensor([np.pi / 2, 0.0, -np.pi / 2])),
+                               torch.tensor([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]]), atol=1e-6, rtol=0)
+    torch.manual_seed(0)
+    m = load_model(ModelConfig())
+    assert not m.heading.weight.any() and not m.heading.bias.any()
+    data = CorpusDataset(corpus.root, tok, ModelConfig().input_config(), rows=np.array([0, 7, 15]))
+    index = pd.read_parquet(corpus.root / "index.parquet")
+    region, angle = index.region.to_numpy(), index.path_angle.to_numpy()
+    turn = (region == Region.LEFT) | (region == Region.RIGHT)
+    assert turn.sum() > 10 and np.array_equal(region[turn] == Region.LEFT, angle[turn] >= 0)  # a turn's side: its sign
+    assert np.all(np.abs(angle) <= np.pi) and np.abs(angle[region == Region.RGB]).mean() < np.abs(angle[turn]).mean()
+    batch = collate([data[i] for i in range(len(data))], tok.pad_token_id)
+    digits, cfg = digit_token_ids(tok), LossConfig(heading_weight=0.5)
+    logits, targets, rows, states = m.answer_logits(batch, with_states=True)
+    target = heading_targets(batch["progress"][:, 2])
+    parts = goal2pixel_loss(logits, targets, rows, digits, cfg, heading=(m.heading(states), target))
+    plain = goal2pixel_loss(logits, targets, rows, digits, LossConfig())
+    torch.testing.assert_close(parts["head"], (target ** 2).mean())  # the zero readout's error
+    torch.testing.assert_close(parts["loss"], plain["loss"] + 0.5 * parts["head"])
+    assert float(parts["prog"]) == 0.0 and float(plain["head"]) == 0.0
+    parts["loss"].backward()
+    assert m.heading.weight.grad.abs().sum() > 0 and m.progress.weight.grad is None
+    with pytest.raises(ValueError, match="heading_weight=0.5 needs"):
+        goal2pixel_loss(logits, targets, rows, digits, cfg)
+    with pytest.raises(ValueError, match="heading_weight=-1"):
+        LossConfig(heading_weight=-1)
+    # a corpus built before the column: readable, and the heading target refuses it by name
+    old = tmp_path / "old"
+    shutil.copytree(corpus.root, old, symlinks=True)
+    index.drop(columns="path_angle").to_parquet(old / "index.parquet", index=False)
+    stale = CorpusDataset(old, tok, ModelConfig().input_config(), rows=np.array([0]))
+    assert np.isnan(stale[0].progress[2])
+    with pytest.raises(ValueError, match="has no path_angle|built before the column"):
+        heading_targets(collate([stale[0]], tok.pad_token_id)["progress"][:, 2])
 
 
 def test_dataset_sample_matches_the_corpus(tok, corpus):

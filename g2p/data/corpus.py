@@ -13,7 +13,8 @@ Layout of a corpus directory::
 A sample row holds the step's targets for every paradigm (GT pixel with its region,
 waypoint and continuous RGB pixel ``rgb_x, rgb_y``, next action, next four actions, the
 action-pixel strings), the uncapped ViKeyMem keyframe count so far (the paper's statistic),
-and the Euclidean distance to the goal. History frames are not stored per strategy: an
+the Euclidean distance to the goal, and ``path_angle``, the egocentric angle of the next
+waypoints' mean direction (``PixelTargets.direction``; a research option's target). History frames are not stored per strategy: an
 episode's poses and views are what every strategy reads, so :func:`episode_track` rebuilds
 its :class:`~g2p.track.Track` and the configured strategy selects from it, in training as at
 evaluation (:class:`g2p.history.HistoryConfig`). The blue dots on history frame k at step t
@@ -190,6 +191,7 @@ def write_episode(out: Path, e: Episode, episode_id: str, track: Track, rgb: np.
         **{f"target_{k}": v for k, v in strings.items()},
         "vikeymem_keyframes": np.array([len(vk.keyframes(track, t)) for t in range(n)], dtype=np.int32),
         "dist_to_goal": np.linalg.norm(track.positions - e.goal, axis=1).astype(np.float32),
+        "path_angle": px.direction.astype(np.float32),
     }
     frames = [zlib.compress(f.tobytes(), 1) for f in rgb]
     offsets = np.concatenate([[0], np.cumsum([len(f) for f in frames])]).astype(np.int64)

@@ -70,7 +70,13 @@ class LossConfig:
     where the first answer token is read) regresses the sample's (Euclidean) distance to the goal and
     its step index (:func:`g2p.model.losses.progress_targets`), its squared error added with this
     weight. The benchmark's STOP is mostly progress along the walk, which the tiny model's answer
-    state drops as it trains (docs/cpu_instrument.md sections 17-19)."""
+    state drops as it trains (docs/cpu_instrument.md sections 17-19).
+
+    ``heading_weight`` (not the paper's; a research option, 0 is the paper's objective): a second
+    readout of the answer state regresses the sine and cosine of the sample's ``path_angle`` (the
+    egocentric direction of the next waypoints, the one the turn label is decided by:
+    :func:`g2p.model.losses.heading_targets`), its squared error added with this weight. A model
+    trained on on-policy rows knows that it must turn at a wall but not to which side (section 21)."""
 
     name: str = "full"
     num_weight: float = 0.3
@@ -80,11 +86,15 @@ class LossConfig:
     coord_grad: str = "all"
     directive_weight: float = 1.0
     progress_weight: float = 0.0
+    heading_weight: float = 0.0
 
     def __post_init__(self) -> None:
         if self.progress_weight < 0:
             raise ValueError(f"loss.progress_weight={self.progress_weight}: a weight >= 0 (0, the paper's, has no "
                              "progress monitor)")
+        if self.heading_weight < 0:
+            raise ValueError(f"loss.heading_weight={self.heading_weight}: a weight >= 0 (0, the paper's, has no "
+                             "heading readout)")
         if not self.directive_weight > 0:
             raise ValueError(f"loss.directive_weight={self.directive_weight}: a positive factor (1.0 is the paper's "
                              "unweighted cross-entropy)")

@@ -5,7 +5,8 @@ the history frames the configured strategy selects (latest first, at most its
 ``max_images``) from the episode's track (:func:`g2p.data.corpus.episode_track`), their
 trajectory dots ``uv[k, :t + 1][visible[k, :t + 1]]``, and the paradigm's target strings,
 encoded by :func:`g2p.model.inputs.encode`, with the step's distance to the goal and step index
-(the progress monitor's targets, ``loss.progress_weight``). The strategy is the object the agent uses at
+(the progress monitor's targets, ``loss.progress_weight``) and its ``path_angle`` (the heading
+readout's, ``loss.heading_weight``; NaN for a corpus built before the column existed). The strategy is the object the agent uses at
 evaluation (:meth:`g2p.history.HistoryConfig.build`), so training and evaluation select the
 same frames. Episode arrays (and their tracks) are read lazily and kept in a small per-worker
 cache, so ``DataLoader`` worker processes share nothing and start fast.
@@ -18,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow.parquet as pq
 from torch.utils.data import Dataset
 
 from g2p.data.corpus import corpus_camera, decode_frame, episode_track
@@ -38,7 +40,10 @@ class CorpusDataset(Dataset):
         self.tok, self.cfg, self.camera = tok, cfg, corpus_camera(self.root)
         self.strategy = history if history is not None else build_history("vikeymem")
         self.targets = target_columns(cfg.paradigm)
-        table = pd.read_parquet(index, columns=["episode_id", "step", "instruction", "dist_to_goal", *self.targets])
+        columns = ["episode_id", "step", "instruction", "dist_to_goal", *self.targets]
+        table = pd.read_parquet(index, columns=columns + (["path_angle"] if "path_angle" in pq.read_schema(index).names else []))
+        if "path_angle" not in table:  # a corpus from before the column: no heading target
+            table["path_angle"] = np.nan
         self.table = table if rows is None else table.iloc[np.asarray(rows)].reset_index(drop=True)
         self._episodes: OrderedDict[str, dict] = OrderedDict()
         self._cache = cache_episodes
@@ -60,7 +65,7 @@ class CorpusDataset(Dataset):
     def __getitem__(self, i: int) -> Encoded:
         row = self.table.iloc[i]
         return replace(self._encode(row, self._answers(row), generate=False),
-                       progress=(float(row["dist_to_goal"]), float(row["step"])))
+                       progress=(float(row["dist_to_goal"]), float(row["step"]), float(row["path_angle"])))
 
     def prompt(self, i: int, answers: tuple[str, ...] = ()) -> Encoded:
         """Sample ``i`` as the model sees it at inference: the chat up to an open answer turn."""

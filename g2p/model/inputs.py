@@ -191,7 +191,9 @@ class Encoded:
     pixel_values: np.ndarray
     image_flags: np.ndarray
     image_keys: tuple[bytes | None, ...] | None = None
-    progress: tuple[float, float] | None = None  # training: (distance to the goal in m, step), the progress monitor's
+    # training: (distance to the goal in m, step, path angle in rad), the progress monitor's and the
+    # heading readout's targets
+    progress: tuple[float, float, float] | None = None
 
     @property
     def n_images(self) -> int:

@@ -17,7 +17,9 @@ samples; action-only answers train with ``L_CE`` alone. Two research options (no
 the leading digits, ``loss.directive_weight`` weighs the tokens of directive-code answers in
 ``L_CE``, and ``loss.progress_weight`` adds a progress monitor (after Ma et al., 2019's
 self-monitoring agent): :func:`progress_loss` of a linear readout of the answer state
-(:attr:`g2p.model.vlm.Goal2PixelVLM.progress`) against the sample's distance to the goal and step.
+(:attr:`g2p.model.vlm.Goal2PixelVLM.progress`) against the sample's distance to the goal and step,
+and ``loss.heading_weight`` a second readout (:attr:`~g2p.model.vlm.Goal2PixelVLM.heading`) against
+the sine and cosine of the path's egocentric direction (:func:`heading_targets`).
 """
 from __future__ import annotations
 
@@ -97,17 +99,29 @@ def progress_targets(dist_to_goal: torch.Tensor, step: torch.Tensor) -> torch.Te
                         step.float() / PROGRESS_SCALE[1]], dim=-1)
 
 
+def heading_targets(path_angle: torch.Tensor) -> torch.Tensor:
+    """``(B, 2)`` targets of the heading readout: the sine and cosine of the path's egocentric angle
+    (radians, positive to the left), so a turn's side is the sign of the first."""
+    if torch.isnan(path_angle).any():
+        raise ValueError("loss.heading_weight needs every sample's path_angle, and this corpus has none (it was "
+                         "built before the column existed): build it again (python -m g2p.data, python -m g2p "
+                         "onpolicy) into a new folder")
+    a = path_angle.float()
+    return torch.stack([torch.sin(a), torch.cos(a)], dim=-1)
+
+
 def progress_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """The progress monitor's mean squared error, ``pred`` and ``target (B, 2)`` (:func:`progress_targets`)."""
+    """A readout's mean squared error, ``pred`` and ``target (B, 2)`` (:func:`progress_targets`,
+    :func:`heading_targets`)."""
     return F.mse_loss(pred.float(), target.float())
 
 
 def goal2pixel_loss(logits: torch.Tensor, targets: torch.Tensor, rows: torch.Tensor, digit_ids: list[int],
-                    cfg: LossConfig, progress: tuple[torch.Tensor, torch.Tensor] | None = None
-                    ) -> dict[str, torch.Tensor]:
-    """The objective and its parts: ``loss``, ``ce``, ``num``, ``ang``, ``prog`` and ``coord_samples``.
-    ``progress``: the progress monitor's ``(prediction, target)``, counted when ``cfg.progress_weight``
-    is positive."""
+                    cfg: LossConfig, progress: tuple[torch.Tensor, torch.Tensor] | None = None,
+                    heading: tuple[torch.Tensor, torch.Tensor] | None = None) -> dict[str, torch.Tensor]:
+    """The objective and its parts: ``loss``, ``ce``, ``num``, ``ang``, ``prog``, ``head`` and
+    ``coord_samples``. ``progress`` and ``heading``: the two readouts' ``(prediction, target)``,
+    counted where ``cfg.progress_weight``, ``cfg.heading_weight`` are positive."""
     z, gt, coord_rows = coordinate_digits(logits, targets, rows, digit_ids, with_rows=True)
     directives = directive_rows(gt, coord_rows) if cfg.directive_weight != 1.0 else None  # the paper's: no lookup
     ce = cross_entropy(logits, targets, rows, directives, cfg.directive_weight)
@@ -120,12 +134,14 @@ def goal2pixel_loss(logits: torch.Tensor, targets: torch.Tensor, rows: torch.Ten
     else:
         num, ang = zero, zero
     loss = ce + cfg.num_weight * num + cfg.ang_weight * ang
-    prog = zero
-    if cfg.progress_weight > 0:
-        if progress is None:
-            raise ValueError(f"loss.progress_weight={cfg.progress_weight} needs the answer state's progress readout "
-                             "and the samples' targets (the batch has no 'progress')")
-        prog = progress_loss(*progress)
-        loss = loss + cfg.progress_weight * prog
-    return {"loss": loss, "ce": ce.detach(), "num": num.detach(), "ang": ang.detach(), "prog": prog.detach(),
-            "coord_samples": torch.tensor(float(len(z)))}
+    readout = {}
+    for name, weight, given in (("prog", cfg.progress_weight, progress), ("head", cfg.heading_weight, heading)):
+        readout[name] = zero
+        if weight > 0:
+            if given is None:
+                raise ValueError(f"loss.{'progress' if name == 'prog' else 'heading'}_weight={weight} needs the answer "
+                                 "state's readout and the samples' targets (the batch has no 'progress')")
+            readout[name] = progress_loss(*given)
+            loss = loss + weight * readout[name]
+    return {"loss": loss, "ce": ce.detach(), "num": num.detach(), "ang": ang.detach(),
+            **{k: v.detach() for k, v in readout.items()}, "coord_samples": torch.tensor(float(len(z)))}

@@ -110,9 +110,11 @@ class Goal2PixelVLM(InternVLForConditionalGeneration):
     def __init__(self, config: InternVLConfig) -> None:
         super().__init__(config)
         self.semantic = SemanticEmbeddings(config.text_config.hidden_size)
-        # the progress monitor's readout (loss.progress_weight, a research option; zero and unused otherwise)
-        with torch.random.fork_rng(devices=[]):  # its construction draws nothing from the seeded generator
+        # the progress monitor's and the heading readouts (loss.progress_weight, loss.heading_weight, research
+        # options; zero and unused otherwise)
+        with torch.random.fork_rng(devices=[]):  # their construction draws nothing from the seeded generator
             self.progress = nn.Linear(config.text_config.hidden_size, 2)
+            self.heading = nn.Linear(config.text_config.hidden_size, 2)
         self.post_init()
 
     def _init_weights(self, module: nn.Module) -> None:
@@ -120,7 +122,8 @@ class Goal2PixelVLM(InternVLForConditionalGeneration):
         if isinstance(module, SemanticEmbeddings):  # also for checkpoints that lack them
             init.zeros_(module.directive)
             init.zeros_(module.trajectory)
-        if module is getattr(self, "progress", None):  # zeros: no random draw, so the other weights are unchanged
+        if module is getattr(self, "progress", None) or module is getattr(self, "heading", None):
+            # zeros: no random draw, so the other weights are unchanged (also for checkpoints that lack them)
             init.zeros_(module.weight)
             init.zeros_(module.bias)
 

@@ -2,18 +2,25 @@
 evaluation that ended without a STOP, what the GT oracle (``oracle_pixel``) would have answered
 there, the median depth of the view's central ninth (how far the wall ahead is), and, with
 ``--model``, the evaluated model's probabilities of the turn and STOP answers there (the
-region rule's scores, the whole walked trajectory as its history).
+region rule's scores, the whole walked trajectory as its history), and the share of its turn
+mass on the side the oracle turns to (section 21); ``--checkpoint DIR`` asks another model at the
+same poses (the evaluation's settings otherwise), and a model trained with ``loss.heading_weight``
+has its heading readout's side scored there too.
 
-    OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/research/stuck_poses.py EVAL_FOLDER [--model]
+    OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/research/stuck_poses.py EVAL_FOLDER [--model] [--checkpoint DIR]
 """
 import collections
 import sys
 
+import dataclasses
+
 import numpy as np
 import pandas as pd
+import torch
 
 from g2p.agent import Trajectory, View
 from g2p.config import stored_eval_config
+from g2p.model.decode import prefill
 from g2p.policies import OraclePixel, build_policy
 from g2p.records import open_split
 from g2p.sim import SceneSimulators
@@ -22,8 +29,13 @@ out = sys.argv[1]
 cfg = stored_eval_config(out)
 _, episodes = open_split(cfg.dataset.root, cfg.split, cfg.dataset.role, cfg.languages)
 sims = SceneSimulators(cfg.sim.name, cfg.dataset.scenes, cfg.sim.sim_config(cfg.dataset))
-model = build_policy(cfg) if "--model" in sys.argv[2:] else None
-oracle, regions, depth, probs = OraclePixel("pixel"), collections.Counter(), [], []
+if "--checkpoint" in sys.argv:
+    checkpoint = sys.argv[sys.argv.index("--checkpoint") + 1]
+    cfg = dataclasses.replace(cfg, policy=dataclasses.replace(cfg.policy, params={**cfg.policy.params,
+                                                                                  "checkpoint": checkpoint}))
+model = build_policy(cfg) if {"--model", "--checkpoint"} & set(sys.argv[2:]) else None
+reads_heading = model is not None and bool(model.model.heading.weight.any())
+oracle, regions, depth, probs, sides, heading = OraclePixel("pixel"), collections.Counter(), [], [], [], []
 try:
     for r in pd.read_parquet(f"{out}/records.parquet").itertuples():
         if r.called_stop:
@@ -37,13 +49,19 @@ try:
             obs = sim.reset(p, float(h))
             traj.add(obs)
         view = View(e, obs, traj, "pixel")
-        regions[oracle.canvas.region_of(oracle.coord(view)).name] += 1
+        region = oracle.canvas.region_of(oracle.coord(view)).name
+        regions[region] += 1
+        sides.append({"LEFT": 0, "RIGHT": 1}.get(region, -1))
         h, w = obs.depth.shape
         depth.append(float(np.median(obs.depth[h // 3: 2 * h // 3, w // 3: 2 * w // 3])))
         if model is not None:
             sample = model._encode(model.tok, model.input_cfg, model._chat(
                 model.input_cfg, model.history, e.instruction.text, obs.rgb, traj, ()), generate=True)
             probs.append(np.exp(model.directive_logprobs([sample])[0]))
+            if reads_heading:
+                with torch.no_grad():
+                    batch, _ = model._batch([sample], 1)
+                    heading.append(model.model.heading(prefill(model.model, batch, model.prefix)[3])[0].numpy())
 finally:
     sims.close()
 print(f"{out}: {sum(regions.values())} episodes ended without STOP; the oracle's answer at their last pose: "
@@ -54,3 +72,12 @@ if probs:
     print(f"the model's probabilities there, 10 / 50 / 90 %: TURN (left + right) "
           f"{np.round(np.percentile(turn, [10, 50, 90]), 3)}, STOP {np.round(np.percentile(p[:, 2], [10, 50, 90]), 3)}; "
           f"a forward pixel the rest")
+    side = np.array(sides)
+    turned = side >= 0  # the oracle turns there: the model's share of its turn mass on the oracle's side
+    right = p[turned, side[turned]] / np.maximum(turn[turned], 1e-12)
+    print(f"of the turn mass, the share on the oracle's side (where it turns, {turned.sum()} poses): mean "
+          f"{right.mean():.3f}, above half at {(right > 0.5).mean():.3f} of them")
+    if heading:
+        said = np.where(np.array(heading)[:, 0] >= 0, 0, 1)[turned]  # the readout's sine: >= 0 is left
+        print(f"the heading readout's side (its sine's sign) agrees with the oracle's at {(said == side[turned]).mean():.3f} "
+              f"of those poses")
