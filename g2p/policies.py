@@ -462,7 +462,9 @@ class HalfOracle(_LearnedWithOracle):
     oracle's where the oracle also says forward. ``oracle="stop"``: the oracle's turns and forward
     pixels, and STOP only where the VLM says so (where the oracle alone would stop, the forward
     fallback pixel, as ``clock_oracle`` does): the VLM's STOP decision scored on its own, beside
-    ``clock_oracle``'s. Every other parameter is ``vlm``'s."""
+    ``clock_oracle``'s. ``oracle="move"``, its complement: STOP where the oracle stops, and
+    everywhere else the VLM's turn or forward pixel (the region rule with STOP never allowed): the
+    VLM's turn half scored on its own. Every other parameter is ``vlm``'s."""
 
     name, own, deterministic = "half_oracle", "oracle", True
 
@@ -470,14 +472,17 @@ class HalfOracle(_LearnedWithOracle):
     def _learned_params(cls, oracle, params: dict) -> dict:
         if oracle == "region":  # a directive only where its probability is 1: the pixel inside the image
             return {**params, "decode": "region", "stop_threshold": 1.0, "turn_threshold": 1.0}
+        if oracle == "move":  # the region rule without its STOP: a turn or a forward pixel
+            return {**params, "decode": "region", "stop_threshold": 1.0}
         return params
 
     @staticmethod
     def _check_own(oracle) -> None:
-        if oracle not in ("region", "pixel", "stop"):
+        if oracle not in ("region", "pixel", "stop", "move"):
             raise ValueError(f"policy.params.oracle={oracle!r}: choose region (the oracle's region, the VLM's "
-                             f"forward pixel), pixel (the VLM's region, the oracle's forward pixel) or stop (the "
-                             f"oracle's turns and pixels, the VLM's STOP)")
+                             f"forward pixel), pixel (the VLM's region, the oracle's forward pixel), stop (the "
+                             f"oracle's turns and pixels, the VLM's STOP) or move (the VLM's turns and pixels, the "
+                             f"oracle's STOP)")
 
     def __init__(self, paradigm: str, learned: "VLMPolicy", oracle: str, canvas: Canvas = Canvas()) -> None:
         super().__init__(paradigm, learned, canvas)
@@ -497,6 +502,9 @@ class HalfOracle(_LearnedWithOracle):
             if mine is not None and self.canvas.region_of(mine) == Region.STOP:
                 return render_pixel_answer(self.paradigm, view.round, mine, self.canvas)
             return render_pixel_answer(self.paradigm, view.round, walk_on(gt, self.canvas), self.canvas)
+        if self.oracle == "move":  # the oracle's STOP alone
+            return render_pixel_answer(self.paradigm, view.round, gt, self.canvas) \
+                if self.canvas.region_of(gt) == Region.STOP else learned
         if self.oracle == "region":
             if not gt_forward:
                 return render_pixel_answer(self.paradigm, view.round, gt, self.canvas)

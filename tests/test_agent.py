@@ -403,6 +403,9 @@ class _FixedOracle:
     ("stop", (999, 500), "500, 700", "999, 500"),  # else the oracle's turn ...
     ("stop", (400, 600), "000, 500", "400, 600"),  # ... or pixel, whatever the model's other answer
     ("stop", (500, 999), "500, 700", "500, 970"),  # the oracle alone would stop: walk on
+    ("move", (500, 999), "000, 500", "500, 999"),  # the oracle's STOP, whatever the model says
+    ("move", (999, 500), "000, 500", "000, 500"),  # else the model's turn ...
+    ("move", (400, 600), "500, 700", "500, 700"),  # ... or its pixel
 ])
 def test_half_oracle_takes_one_half_of_the_decision_from_each(oracle, gt, learned, answer):
     from g2p.agent import View
@@ -478,7 +481,7 @@ def test_half_oracle_drives_episodes_with_the_oracles_region(unseen, tmp_path):
     lo, hi = canvas.rgb_cells
     codes = {"000, 500", "999, 500", "500, 999"}
     out = {}
-    for oracle in ("region", "pixel"):
+    for oracle in ("region", "pixel", "move"):
         cfg = _eval(unseen, tmp_path / oracle, policy="half_oracle", max_steps=40, episodes_subset=3)
         cfg.policy.params.update(checkpoint=str(tmp_path / "model"), oracle=oracle)
         summary = evaluate(cfg)
@@ -490,6 +493,8 @@ def test_half_oracle_drives_episodes_with_the_oracles_region(unseen, tmp_path):
             xy = np.array([int(x) for x in text.split(", ")])
             assert text in codes or ((xy >= lo) & (xy <= hi)).all(), text
     assert (region.success >= region.called_stop).all() and (out["pixel"].calls > 0).all()
+    move = out["move"]  # the model never says STOP there: every STOP is the oracle's, at the goal
+    assert (move.success >= move.called_stop).all()
     with pytest.raises(ValueError, match="policy.params.oracle='both'"):
         cfg.policy.params["oracle"] = "both"
         evaluate(cfg)

@@ -919,6 +919,31 @@ def test_killed_training_resumes_to_the_same_weights(corpus, tmp_path):
     assert other.returncode != 0 and "another configuration" in other.stderr  # never resumes another config's run
 
 
+def test_training_with_both_readouts_logs_and_trains_them(corpus, tmp_path):
+    """loss.progress_weight and loss.heading_weight through the Trainer: both parts logged, both
+    heads moved off their zero start; without them neither part is logged and both heads stay zero."""
+    from g2p.config import TrainConfig
+    from g2p.model.vlm import Goal2PixelVLM
+    from g2p.train import train
+
+    for name, weights in (("on", (1.0, 1.0)), ("off", (0.0, 0.0))):
+        cfg = TrainConfig(corpus=str(corpus.root), heldout_corpus=str(corpus.root), out=str(tmp_path / name))
+        cfg.paradigm.name, cfg.history.name = "pixel", "vikeymem"
+        cfg.loss.progress_weight, cfg.loss.heading_weight = weights
+        s = cfg.train
+        s.max_steps, s.batch_size, s.workers, s.wandb, s.progress, s.heldout_samples, s.logging_steps = \
+            3, 2, 0, "disabled", False, 0, 1
+        train(cfg)
+        curve = json.loads((tmp_path / name / "train_record.json").read_text())["loss_curve"]
+        m = Goal2PixelVLM.from_pretrained(tmp_path / name / "model")
+        logged = {"loss_prog", "loss_head"} & set(curve[-1])
+        if name == "on":
+            assert logged == {"loss_prog", "loss_head"} and curve[0]["loss_head"] > 0
+            assert m.progress.weight.any() and m.heading.weight.any()
+        else:
+            assert not logged and not m.progress.weight.any() and not m.heading.weight.any()
+
+
 def test_each_training_of_one_process_has_its_own_wandb_run(corpus, tmp_path):
     """A sweep's warm worker trains one row after another in one process: each run gets its own
     offline wandb run in its own folder (transformers' callback never closes the run it opens)."""

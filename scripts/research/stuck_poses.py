@@ -8,6 +8,10 @@ same poses (the evaluation's settings otherwise), and a model trained with ``los
 has its heading readout's side scored there too.
 
     OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/research/stuck_poses.py EVAL_FOLDER [--model] [--checkpoint DIR]
+        [--save FILE.csv]
+
+(``--save``: one row per pose, the episode, the oracle's answer and the model's probabilities,
+for a paired comparison of two models at the same poses.)
 """
 import collections
 import sys
@@ -36,6 +40,7 @@ if "--checkpoint" in sys.argv:
 model = build_policy(cfg) if {"--model", "--checkpoint"} & set(sys.argv[2:]) else None
 reads_heading = model is not None and bool(model.model.heading.weight.any())
 oracle, regions, depth, probs, sides, heading = OraclePixel("pixel"), collections.Counter(), [], [], [], []
+ids = []
 try:
     for r in pd.read_parquet(f"{out}/records.parquet").itertuples():
         if r.called_stop:
@@ -50,6 +55,7 @@ try:
             traj.add(obs)
         view = View(e, obs, traj, "pixel")
         region = oracle.canvas.region_of(oracle.coord(view)).name
+        ids.append((r.episode_id, region))
         regions[region] += 1
         sides.append({"LEFT": 0, "RIGHT": 1}.get(region, -1))
         h, w = obs.depth.shape
@@ -77,6 +83,9 @@ if probs:
     right = p[turned, side[turned]] / np.maximum(turn[turned], 1e-12)
     print(f"of the turn mass, the share on the oracle's side (where it turns, {turned.sum()} poses): mean "
           f"{right.mean():.3f}, above half at {(right > 0.5).mean():.3f} of them")
+    if "--save" in sys.argv:
+        pd.DataFrame({"episode_id": [i for i, _ in ids], "oracle": [g for _, g in ids], "p_left": p[:, 0],
+                      "p_right": p[:, 1], "p_stop": p[:, 2]}).to_csv(sys.argv[sys.argv.index("--save") + 1], index=False)
     if heading:
         said = np.where(np.array(heading)[:, 0] >= 0, 0, 1)[turned]  # the readout's sine: >= 0 is left
         print(f"the heading readout's side (its sine's sign) agrees with the oracle's at {(said == side[turned]).mean():.3f} "
