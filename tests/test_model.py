@@ -19,7 +19,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
-from safetensors.torch import load_file
+from safetensors.torch import load_file, save_file
 from transformers import InternVLForConditionalGeneration
 
 from g2p.canvas import Canvas, Region
@@ -699,6 +699,18 @@ def test_heading_readout_regresses_the_paths_direction(tok, corpus, tmp_path):
         goal2pixel_loss(logits, targets, rows, digits, cfg)
     with pytest.raises(ValueError, match="heading_weight=-1"):
         LossConfig(heading_weight=-1)
+    # a checkpoint saved before the head existed loads with it at zero, every other weight as saved
+    with torch.no_grad():
+        m.heading.weight.fill_(1.0), m.progress.weight.fill_(2.0)
+    m.save_pretrained(tmp_path / "ckpt")
+    assert torch.equal(Goal2PixelVLM.from_pretrained(tmp_path / "ckpt").heading.weight, m.heading.weight)
+    weights = load_file(tmp_path / "ckpt" / "model.safetensors")
+    kept = {k: v for k, v in weights.items() if "heading" not in k}
+    assert len(kept) == len(weights) - 2
+    save_file(kept, tmp_path / "ckpt" / "model.safetensors", metadata={"format": "pt"})
+    again = Goal2PixelVLM.from_pretrained(tmp_path / "ckpt")
+    assert not again.heading.weight.any() and not again.heading.bias.any()
+    assert torch.equal(again.progress.weight, m.progress.weight)
     # a corpus built before the column: readable, and the heading target refuses it by name
     old = tmp_path / "old"
     shutil.copytree(corpus.root, old, symlinks=True)

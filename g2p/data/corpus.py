@@ -14,8 +14,9 @@ A sample row holds the step's targets for every paradigm (GT pixel with its regi
 waypoint and continuous RGB pixel ``rgb_x, rgb_y``, next action, next four actions, the
 action-pixel strings), the uncapped ViKeyMem keyframe count so far (the paper's statistic),
 the Euclidean distance to the goal, and ``path_angle``, the egocentric angle of the next
-waypoints' mean direction (``PixelTargets.direction``; a research option's target). History frames are not stored per strategy: an
-episode's poses and views are what every strategy reads, so :func:`episode_track` rebuilds
+waypoints' mean direction (``PixelTargets.direction``; a research option's target). History
+frames are not stored per strategy: an episode's poses and views are what every strategy
+reads, so :func:`episode_track` rebuilds
 its :class:`~g2p.track.Track` and the configured strategy selects from it, in training as at
 evaluation (:class:`g2p.history.HistoryConfig`). The blue dots on history frame k at step t
 are ``uv[k, :t + 1][visible[k, :t + 1]]`` (:mod:`g2p.history.overlay`).

@@ -6,10 +6,11 @@ the history frames the configured strategy selects (latest first, at most its
 trajectory dots ``uv[k, :t + 1][visible[k, :t + 1]]``, and the paradigm's target strings,
 encoded by :func:`g2p.model.inputs.encode`, with the step's distance to the goal and step index
 (the progress monitor's targets, ``loss.progress_weight``) and its ``path_angle`` (the heading
-readout's, ``loss.heading_weight``; NaN for a corpus built before the column existed). The strategy is the object the agent uses at
-evaluation (:meth:`g2p.history.HistoryConfig.build`), so training and evaluation select the
-same frames. Episode arrays (and their tracks) are read lazily and kept in a small per-worker
-cache, so ``DataLoader`` worker processes share nothing and start fast.
+readout's, ``loss.heading_weight``; NaN for a corpus built before the column existed). The
+strategy is the object the agent uses at evaluation (:meth:`g2p.history.HistoryConfig.build`),
+so training and evaluation select the same frames. Episode arrays (and their tracks) are read
+lazily and kept in a small per-worker cache, so ``DataLoader`` worker processes share nothing
+and start fast.
 """
 from __future__ import annotations
 
@@ -41,8 +42,9 @@ class CorpusDataset(Dataset):
         self.strategy = history if history is not None else build_history("vikeymem")
         self.targets = target_columns(cfg.paradigm)
         columns = ["episode_id", "step", "instruction", "dist_to_goal", *self.targets]
-        table = pd.read_parquet(index, columns=columns + (["path_angle"] if "path_angle" in pq.read_schema(index).names else []))
-        if "path_angle" not in table:  # a corpus from before the column: no heading target
+        has_angle = "path_angle" in pq.read_schema(index).names  # not in a corpus from before the column
+        table = pd.read_parquet(index, columns=columns + ["path_angle"] * has_angle)
+        if not has_angle:  # no heading target (loss.heading_weight refuses it by name)
             table["path_angle"] = np.nan
         self.table = table if rows is None else table.iloc[np.asarray(rows)].reset_index(drop=True)
         self._episodes: OrderedDict[str, dict] = OrderedDict()

@@ -135,13 +135,13 @@ def goal2pixel_loss(logits: torch.Tensor, targets: torch.Tensor, rows: torch.Ten
         num, ang = zero, zero
     loss = ce + cfg.num_weight * num + cfg.ang_weight * ang
     readout = {}
-    for name, weight, given in (("prog", cfg.progress_weight, progress), ("head", cfg.heading_weight, heading)):
-        readout[name] = zero
+    for part, option, given in (("prog", "progress_weight", progress), ("head", "heading_weight", heading)):
+        weight, readout[part] = getattr(cfg, option), zero
         if weight > 0:
             if given is None:
-                raise ValueError(f"loss.{'progress' if name == 'prog' else 'heading'}_weight={weight} needs the answer "
-                                 "state's readout and the samples' targets (the batch has no 'progress')")
-            readout[name] = progress_loss(*given)
-            loss = loss + weight * readout[name]
+                raise ValueError(f"loss.{option}={weight} needs the answer state's readout and the samples' "
+                                 "targets (the batch has no 'progress')")
+            readout[part] = progress_loss(*given)
+            loss = loss + weight * readout[part]
     return {"loss": loss, "ce": ce.detach(), "num": num.detach(), "ang": ang.detach(),
             **{k: v.detach() for k, v in readout.items()}, "coord_samples": torch.tensor(float(len(z)))}
