@@ -13,8 +13,8 @@ import sys
 import numpy as np
 import pandas as pd
 import torch
+from walked import prompt_at, walk  # this folder is on the path of a script run from it
 
-from g2p.agent import Trajectory
 from g2p.config import stored_eval_config
 from g2p.heldout import roc_auc
 from g2p.model.decode import prefill
@@ -36,16 +36,10 @@ try:
     for n, r in enumerate(records.itertuples()):
         e, path = episodes[r.episode_id], np.asarray(r.trajectory, dtype=np.float64).reshape(-1, 3)
         sim = sims.get(e.scene_id)
-        obs = sim.reset(path[0], float(r.headings[0]))
-        traj = Trajectory(sim.config.camera, obs, keep_frames=True)
-        for t in range(len(path)):
-            if t:
-                obs = sim.reset(path[t], float(r.headings[t]))
-                traj.add(obs)
+        for t, obs, traj in walk(sim, r):
             if t % every:
                 continue
-            sample = model._encode(model.tok, model.input_cfg, model._chat(
-                model.input_cfg, model.history, e.instruction.text, obs.rgb, traj, ()), generate=True)
+            sample = prompt_at(model, e, obs, traj)
             p_stop = float(np.exp(model.directive_logprobs([sample])[0][2]))
             with torch.no_grad():
                 batch, _ = model._batch([sample], 1)

@@ -22,7 +22,9 @@ import numpy as np
 import pandas as pd
 import torch
 
-from g2p.agent import Trajectory, View
+from walked import prompt_at, walk  # this folder is on the path of a script run from it
+
+from g2p.agent import View
 from g2p.config import stored_eval_config
 from g2p.model.decode import prefill
 from g2p.policies import OraclePixel, build_policy
@@ -45,14 +47,11 @@ try:
     for r in pd.read_parquet(f"{out}/records.parquet").itertuples():
         if r.called_stop:
             continue
-        e, path = episodes[r.episode_id], np.asarray(r.trajectory, dtype=np.float64).reshape(-1, 3)
+        e = episodes[r.episode_id]
         sim = sims.get(e.scene_id)
         oracle.reset(e, sim)
-        obs = sim.reset(path[0], float(r.headings[0]))
-        traj = Trajectory(sim.config.camera, obs, keep_frames=model is not None)
-        for p, h in zip(path[1:], r.headings[1:]):  # the walked trajectory, its last pose the stuck one
-            obs = sim.reset(p, float(h))
-            traj.add(obs)
+        for _, obs, traj in walk(sim, r, keep_frames=model is not None):  # its last pose the stuck one
+            pass
         view = View(e, obs, traj, "pixel")
         region = oracle.canvas.region_of(oracle.coord(view)).name
         ids.append((r.episode_id, region))
@@ -61,8 +60,7 @@ try:
         h, w = obs.depth.shape
         depth.append(float(np.median(obs.depth[h // 3: 2 * h // 3, w // 3: 2 * w // 3])))
         if model is not None:
-            sample = model._encode(model.tok, model.input_cfg, model._chat(
-                model.input_cfg, model.history, e.instruction.text, obs.rgb, traj, ()), generate=True)
+            sample = prompt_at(model, e, obs, traj)
             probs.append(np.exp(model.directive_logprobs([sample])[0]))
             if reads_heading:
                 with torch.no_grad():
