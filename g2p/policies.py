@@ -277,6 +277,7 @@ class VLMPolicy:
     def __post_init__(self) -> None:
         from g2p.model.decode import OutputGrammar, PromptPrefix, greedy
         from g2p.model.inputs import collate, encode_chat, prompt_prefix, trajectory_chat
+        from g2p.model.tokenizer import digit_token_ids
 
         if self.decode not in ("greedy", "region"):
             raise ValueError(f"policy.params.decode={self.decode!r}: choose greedy or region")
@@ -297,6 +298,7 @@ class VLMPolicy:
         self._encode, self._chat = encode_chat, trajectory_chat
         self.grammars: dict[int, object] = {}
         self._prompt_prefix, self.prefix_ids = PromptPrefix, prompt_prefix(self.tok, self.input_cfg)
+        self.volatile = tuple(digit_token_ids(self.tok))  # a lead ends before a digit (a stated step count)
         self.prefix = None  # the prompt prefix's cached states, built at the first decision
         self.features = ByContent(lambda t: t.element_size() * t.nelement(), 128 << 20)  # shared by forks
 
@@ -382,7 +384,7 @@ class VLMPolicy:
         batch = self._collate(samples, self.tok.pad_token_id, left_pad=True)
         batch["image_features"] = self.visual_features(samples, batch["pixel_values"])
         if self.prefix is None:
-            self.prefix = self._prompt_prefix(self.model, self.prefix_ids)
+            self.prefix = self._prompt_prefix(self.model, self.prefix_ids, self.volatile)
         return batch, self.grammars.get(round_) if self.constrained else None
 
     def _region_rule(self) -> dict:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import copy
+import itertools
 from dataclasses import replace
 import json
 import os
@@ -63,6 +64,18 @@ def test_tokenizer_matches_qwen2_and_internvl3_ids(tok):
     assert tok.convert_tokens_to_ids(["<|im_start|>", "<|im_end|>", "<img>", "</img>", "<IMG_CONTEXT>"]) == \
         [151644, 151645, 151665, 151666, IMAGE_TOKEN_ID]
     assert tok.eos_token_id == 151645
+
+
+def test_a_prompt_tokenised_piece_by_piece_between_its_images_is_the_whole_prompt_tokenised(tok):
+    from g2p.model.inputs import _chat_tokens, _expand_images
+
+    prompts = [(p, v) for p in PARADIGMS for v in ("v1", "short")] + [("pixel", "short_steps")]
+    for (paradigm, version), words, n in itertools.product(
+            prompts, ["walk  past the sofa,\n then stop. ", "Go up 2 stairs; wait by the caf\u00e9's door"], (0, 1, 3)):
+        user = render_prompt(load_template(paradigm, version), words, n, steps=17)
+        text = f"<|im_start|>user\n{_expand_images(user)}<|im_end|>\n<|im_start|>assistant\n"
+        assert text.count("<img></img>") == n + 1
+        assert _chat_tokens(tok, text) == tuple(tok(text, add_special_tokens=False)["input_ids"]), (paradigm, version, n)
 
 
 def test_pixel_prompt_is_appendix_a_verbatim():
@@ -186,6 +199,18 @@ def test_sparse_lookup_gradient_sums_to_the_dense_one(tok):
 
 
 # --- images and semantic-token flags ----------------------------------------------------------
+def test_preprocess_squares_the_image_and_normalises_each_channel():
+    img = np.zeros((2, 4, 3), np.uint8)
+    img[..., 0], img[..., 1], img[..., 2] = 255, 128, 0
+    x, placement = preprocess(img, 4)  # the square's side: no resize
+    assert placement == (4, 0, 1) and x.shape == (3, 4, 4) and x.dtype == np.float32
+    fill = [-0.485 / 0.229, -0.456 / 0.224, -0.406 / 0.225]  # the black squaring fill, normalised
+    inside = [(1 - 0.485) / 0.229, (128 / 255 - 0.456) / 0.224, -0.406 / 0.225]
+    for c in range(3):
+        np.testing.assert_allclose(x[c, [0, 3]], fill[c], rtol=1e-6)
+        np.testing.assert_allclose(x[c, 1:3], inside[c], rtol=1e-6)
+
+
 def test_directive_tokens_of_the_padded_canvas():
     canvas = Canvas()  # 320 x 262: pads x < 32, x >= 288, rows >= 256; squared with 29 rows above
     _, placement = preprocess(canvas.pad(_rgb()), 112)
@@ -468,6 +493,47 @@ def test_constrained_decoding_always_parses(tok, paradigm, round):
     assert all(parse_output(paradigm, t, round).failure in (None, "empty", "malformed") for t in free.texts)
 
 
+def test_a_prompts_lead_is_kept_by_its_instruction_and_ends_before_a_stated_step(tok):
+    """The text between the shared prefix and a prompt's first image or digit (the instruction
+    and the template around it) is computed once per instruction and kept; with a template that
+    states the step count after the instruction, every decision of the episode finds it kept."""
+    m = load_model(ModelConfig(), seed=2).eval()
+    cfg = ModelConfig(prompt="short_steps").input_config()
+    prefix = PromptPrefix(m, prompt_prefix(tok, cfg), volatile=tuple(digit_token_ids(tok)))
+    shared = [(k.clone(), v.clone()) for k, v in prefix.states]
+    digits = set(digit_token_ids(tok)) | {IMAGE_TOKEN_ID}
+
+    def batch(steps, words):
+        rows = [encode(tok, cfg, w, _rgb(i), [_rgb(i + 5)], [np.zeros((0, 2))], generate=True, steps=t)
+                for i, (w, t) in enumerate(zip(words, steps))]
+        return rows, collate(rows, tok.pad_token_id, left_pad=True)
+
+    def lead_length(row):  # up to the stated step count (the instruction has no digit)
+        return next(i for i, t in enumerate(row.input_ids) if i >= len(prefix) and t in digits)
+
+    def check(b):
+        full, kept = prefill(m, b), prefill(m, b, prefix)
+        torch.testing.assert_close(kept[3], full[3], atol=1e-5, rtol=1e-4)
+        assert torch.equal(kept[1][:, -1], full[1][:, -1]) and torch.equal(kept[0].sum(-1), full[0].sum(-1))
+        return kept
+
+    walk = "walk past the sofa and stop at the door"
+    rows, b = batch([0], [walk])
+    assert check(b)[1].shape[1] == len(rows[0].input_ids) - lead_length(rows[0])  # what follows the lead ran
+    (states,) = prefix.leads.items.values()
+    assert states[0][0].shape[2] == lead_length(rows[0]) > len(prefix)
+    for (k, v), (k0, v0) in zip(prefix.states, shared):  # the shared prefix's states were read, not written
+        assert torch.equal(k, k0) and torch.equal(v, v0)
+    rows, b = batch([1, 12], [walk, walk])  # the same episode later: the lead found kept
+    check(b)
+    assert len(prefix.leads.items) == 1 and (prefix.leads.hits, prefix.leads.misses) == (1, 1)  # one look-up per lead
+    rows, b = batch([3, 3], ["turn left at the lamp", "go up the stairs and wait"])  # two more instructions
+    check(b)
+    assert len(prefix.leads.items) == 3
+    plain = PromptPrefix(m, prompt_prefix(tok, cfg))  # without the digits the lead runs to the image
+    assert plain.lead_end(torch.from_numpy(rows[0].input_ids)) == int(np.argmax(rows[0].input_ids == IMAGE_TOKEN_ID))
+
+
 def test_the_cached_prompt_prefix_and_forced_tokens_change_no_answer_and_save_passes(tok, tiny_input):
     from g2p.model.inputs import preprocessed
     from g2p.policies import VLMPolicy
@@ -482,7 +548,9 @@ def test_the_cached_prompt_prefix_and_forced_tokens_change_no_answer_and_save_pa
     prefix = PromptPrefix(m, ids)
     mask, pos, _, hidden = prefill(m, b)
     pmask, ppos, _, phidden = prefill(m, b, prefix)
-    assert ppos.shape[1] == mask.shape[1] - int(mask.argmax(-1).min()) - len(ids)  # only what follows the prefix ran
+    first_image = [int(np.argmax(s.input_ids == IMAGE_TOKEN_ID)) for s in samples]  # where each row's lead ends
+    begin = mask.argmax(-1)
+    assert ppos.shape[1] == mask.shape[1] - min(int(b_) + f for b_, f in zip(begin, first_image))  # only the images on ran
     assert torch.equal(pmask.sum(-1), mask.sum(-1))  # and attended to the same tokens
     assert torch.equal(ppos[:, -1], pos[:, -1]) and torch.allclose(phidden, hidden, atol=1e-5)
     other = collate([encode(tok, InputConfig(image_size=112, paradigm="one_action"), "go", _rgb(0), [], [],

@@ -23,7 +23,8 @@ from dataclasses import dataclass
 import torch
 from transformers import DynamicCache
 
-from g2p.model.tokenizer import IM_END, digit_token_ids
+from g2p.memo import ByContent, digest
+from g2p.model.tokenizer import IM_END, IMAGE_TOKEN_ID, digit_token_ids
 from g2p.paradigms import output_forms
 
 WILDCARD = -1
@@ -55,16 +56,24 @@ class OutputGrammar:
 
 
 class PromptPrefix:
-    """Prefix caching (vLLM's): the key/value states of the tokens every prompt starts with
-    (:func:`g2p.model.inputs.prompt_prefix`: the chat header and App. A's text up to the
-    instruction, about half of a tiny-model prompt) computed once, so a prefill runs only
-    what follows. Causal attention makes them the states the full prefill computes."""
+    """Prefix caching (vLLM's automatic prefix caching, in two levels). The key/value states of
+    the tokens every prompt starts with (:func:`g2p.model.inputs.prompt_prefix`: the chat header
+    and App. A's text up to the instruction) are computed once. Each prompt's *lead*, what
+    follows them up to its first image or its first token of ``volatile`` (the digits a
+    template states the step count in), is the instruction and the template's text around it:
+    the same at every decision of an episode. Its states are computed at the episode's first
+    decision from the shared ones and kept by the lead's content (least recently used out,
+    ``max_bytes`` in all), so a prefill runs only the images and what follows them. Causal
+    attention makes a prefix's states those the full prefill computes."""
 
-    def __init__(self, model, ids: list[int]) -> None:
+    def __init__(self, model, ids: list[int], volatile: tuple[int, ...] = (), max_bytes: int = 64 << 20) -> None:
+        self.model = model
         self.ids = torch.tensor(ids, dtype=torch.long, device=model.device)
+        self.ends = torch.tensor([IMAGE_TOKEN_ID, *volatile], dtype=torch.long, device=model.device)
         with torch.no_grad():
             out = model.model.language_model(inputs_embeds=model.get_input_embeddings()(self.ids[None]), use_cache=True)
         self.states = [(k, v) for k, v, *_ in out.cache]
+        self.leads = ByContent(lambda states: sum(k.nbytes + v.nbytes for k, v in states), max_bytes)
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -80,6 +89,44 @@ class PromptPrefix:
 
     def cache(self, n: int) -> DynamicCache:
         return DynamicCache(ddp_cache_data=[(k.expand(n, -1, -1, -1), v.expand(n, -1, -1, -1)) for k, v in self.states])
+
+    def lead_end(self, row: torch.Tensor) -> int:
+        """Where the lead of ``row`` (one prompt's tokens, no padding, beginning with the shared
+        prefix) ends: at its first image or volatile token after the prefix (``len(self)``: no lead)."""
+        ends = torch.nonzero(torch.isin(row[len(self.ids):], self.ends))
+        return len(self.ids) + int(ends[0, 0]) if len(ends) else len(self.ids)
+
+    @torch.no_grad()
+    def rows_cache(self, ids: torch.Tensor, begin: torch.Tensor) -> tuple[torch.Tensor, DynamicCache]:
+        """Per left-padded row, how many of its tokens the cache holds (prefix and lead), and one
+        cache of them all: each row's states right-aligned, zeros before them (the mask of
+        :func:`prefill` skips them). The leads not kept are computed together, in one pass."""
+        p = len(self.ids)
+        rows = [ids[i, b:] for i, b in enumerate(begin.tolist())]
+        ends = [self.lead_end(r) for r in rows]
+        keys = [digest(r[:e].cpu().numpy()) if e > p else None for r, e in zip(rows, ends)]
+        found = {k: self.leads.get(k) for k in dict.fromkeys(keys) if k is not None}
+        todo = {k: r[p:e] for r, e, k in zip(rows, ends, keys) if k is not None and found[k] is None}
+        if todo:  # the new leads, left-padded among themselves, after the shared prefix's states
+            n = max(len(t) for t in todo.values())
+            pads = [n - len(t) for t in todo.values()]
+            tokens = torch.stack([torch.cat([t.new_zeros(k), t]) for k, t in zip(pads, todo.values())])
+            mask = torch.cat([tokens.new_ones((len(todo), p)),
+                              (torch.arange(n, device=ids.device)[None] >= torch.tensor(pads, device=ids.device)[:, None]).long()], 1)
+            out = self.model.model.language_model(inputs_embeds=self.model.get_input_embeddings()(tokens), attention_mask=mask,
+                                                  position_ids=(mask.cumsum(-1) - 1)[:, p:], cache=self.cache(len(todo)),
+                                                  use_cache=True)
+            layers = [(k, v) for k, v, *_ in out.cache]
+            for i, (key, pad) in enumerate(zip(todo, pads)):  # each lead's states without its padding
+                found[key] = [tuple(torch.cat([x[i:i + 1, :, :p], x[i:i + 1, :, p + pad:]], dim=2) for x in layer)
+                              for layer in layers]
+                self.leads.put(key, found[key])
+        states = [self.states if k is None else found[k] for k in keys]
+        lengths = torch.tensor(ends, device=ids.device)
+        width, pad = max(ends), torch.nn.functional.pad
+        cache = [tuple(torch.cat([pad(s[layer][j], (0, 0, width - e, 0)) for e, s in zip(ends, states)]) for j in (0, 1))
+                 for layer in range(len(self.states))]
+        return lengths, DynamicCache(ddp_cache_data=cache)
 
 
 @dataclass(frozen=True)
@@ -128,14 +175,16 @@ def prefill(model, batch: dict[str, torch.Tensor], prefix: PromptPrefix | None =
     if begin is None:
         pos = (mask.cumsum(-1) - 1).clamp(min=0)
         out = model.model.language_model(inputs_embeds=embeds, attention_mask=mask, position_ids=pos, use_cache=True)
-    else:  # the rows after the prefix, left-padded among themselves, attend to its cached states
-        p, width = len(prefix), mask.shape[1]
-        keep = width - int(begin.min()) - p
+    else:  # each row after its kept prefix, left-padded among themselves, attends to the prefix's cached states
+        lengths, cache = prefix.rows_cache(batch["input_ids"], begin)
+        kept, width = int(lengths.max()), mask.shape[1]
+        keep = width - int((begin + lengths).min())
         cols = torch.arange(width - keep, width, device=mask.device)
-        mask = torch.cat([mask.new_ones((len(mask), p)), (cols[None] >= (begin[:, None] + p)).to(mask.dtype)], dim=1)
-        pos = (mask.cumsum(-1) - 1).clamp(min=0)[:, p:]
+        held = torch.arange(kept, device=mask.device)[None] >= (kept - lengths)[:, None]
+        mask = torch.cat([held.to(mask.dtype), (cols[None] >= (begin + lengths)[:, None]).to(mask.dtype)], dim=1)
+        pos = (mask.cumsum(-1) - 1).clamp(min=0)[:, kept:]
         out = model.model.language_model(inputs_embeds=embeds[:, width - keep:], attention_mask=mask, position_ids=pos,
-                                         cache=prefix.cache(len(mask)), use_cache=True)
+                                         cache=cache, use_cache=True)
     return mask, pos, out.cache, out.last_hidden_state[:, -1]
 
 

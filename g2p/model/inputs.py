@@ -125,8 +125,12 @@ def preprocess(img: np.ndarray, image_size: int) -> tuple[np.ndarray, tuple[int,
     sq[dy:dy + h, dx:dx + w] = img
     if side != image_size:
         sq = np.asarray(Image.fromarray(sq).resize((image_size, image_size), Image.BICUBIC))
-    x = (sq.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
-    return x.transpose(2, 0, 1), (side, dx, dy)
+    return np.stack([_NORMALISED[:, c][sq[..., c]] for c in range(3)]), (side, dx, dy)
+
+
+# each channel's 256 values normalised, (v / 255 - mean) / std in float32 as an array expression would
+# compute them, so a look-up gives the same bits at a third of the time
+_NORMALISED = (np.arange(256, dtype=np.float32)[:, None] / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
 
 
 _PREPROCESSED = ByContent(lambda out: out[0].nbytes)
@@ -310,7 +314,7 @@ def encode_chat(tok, cfg: InputConfig, c: Chat, generate: bool = False) -> Encod
     ids, labels = [], []
 
     def add(text: str, supervised: bool) -> None:
-        t = _tokens(tok, text)
+        t = _chat_tokens(tok, text)
         ids.extend(t)
         labels.extend(t if supervised else [IGNORE] * len(t))
 
@@ -339,7 +343,20 @@ def _expand_images(text: str) -> str:
     return text.replace("<image>", f"{IMG_START}{IMG_END}")
 
 
-@functools.lru_cache(maxsize=4096)  # an episode asks with the same prompt text decision after decision
+def _chat_tokens(tok, text: str) -> tuple[int, ...]:
+    """The tokens of ``text``, piece by piece between its image slots (``<img></img>``): special
+    tokens split a text before it is tokenised, so the pieces' tokens joined are the text's. Each
+    piece is kept (:func:`_tokens`): an episode's prompts differ from decision to decision only
+    in the history count, so every piece but that short one is tokenised once per episode."""
+    pair = f"{IMG_START}{IMG_END}"
+    first, *rest = text.split(pair)
+    out = _tokens(tok, first)
+    for piece in rest:
+        out += _tokens(tok, pair) + _tokens(tok, piece)
+    return out
+
+
+@functools.lru_cache(maxsize=4096)
 def _tokens(tok, text: str) -> tuple[int, ...]:
     return tuple(tok(text, add_special_tokens=False)["input_ids"])
 
