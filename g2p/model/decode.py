@@ -107,26 +107,40 @@ class PromptPrefix:
         keys = [digest(r[:e].cpu().numpy()) if e > p else None for r, e in zip(rows, ends)]
         found = {k: self.leads.get(k) for k in dict.fromkeys(keys) if k is not None}
         todo = {k: r[p:e] for r, e, k in zip(rows, ends, keys) if k is not None and found[k] is None}
-        if todo:  # the new leads, left-padded among themselves, after the shared prefix's states
-            n = max(len(t) for t in todo.values())
-            pads = [n - len(t) for t in todo.values()]
-            tokens = torch.stack([torch.cat([t.new_zeros(k), t]) for k, t in zip(pads, todo.values())])
-            mask = torch.cat([tokens.new_ones((len(todo), p)),
-                              (torch.arange(n, device=ids.device)[None] >= torch.tensor(pads, device=ids.device)[:, None]).long()], 1)
-            out = self.model.model.language_model(inputs_embeds=self.model.get_input_embeddings()(tokens), attention_mask=mask,
-                                                  position_ids=(mask.cumsum(-1) - 1)[:, p:], cache=self.cache(len(todo)),
-                                                  use_cache=True)
-            layers = [(k, v) for k, v, *_ in out.cache]
-            for i, (key, pad) in enumerate(zip(todo, pads)):  # each lead's states without its padding
-                found[key] = [tuple(torch.cat([x[i:i + 1, :, :p], x[i:i + 1, :, p + pad:]], dim=2) for x in layer)
-                              for layer in layers]
-                self.leads.put(key, found[key])
+        if todo:
+            found.update(self._compute(todo))
         states = [self.states if k is None else found[k] for k in keys]
-        lengths = torch.tensor(ends, device=ids.device)
-        width, pad = max(ends), torch.nn.functional.pad
-        cache = [tuple(torch.cat([pad(s[layer][j], (0, 0, width - e, 0)) for e, s in zip(ends, states)]) for j in (0, 1))
+        width = max(ends)
+        cache = [tuple(torch.cat([_left_pad(s[layer][j], width - e) for e, s in zip(ends, states)]) for j in (0, 1))
                  for layer in range(len(self.states))]
+        lengths = torch.tensor(ends, device=ids.device)
         return lengths, DynamicCache(ddp_cache_data=cache)
+
+    def _compute(self, todo: dict[bytes, torch.Tensor]) -> dict[bytes, list]:
+        """The states of new leads (key -> the lead's tokens after the shared prefix), in one
+        pass: left-padded among themselves after the shared prefix's states, then each kept
+        without its padding."""
+        p, n = len(self.ids), max(len(t) for t in todo.values())
+        pads = [n - len(t) for t in todo.values()]
+        tokens = torch.stack([_left_pad(t, k) for t, k in zip(todo.values(), pads)])
+        after = torch.arange(n, device=tokens.device)[None] >= torch.tensor(pads, device=tokens.device)[:, None]
+        mask = torch.cat([tokens.new_ones((len(todo), p)), after.long()], dim=1)
+        out = self.model.model.language_model(inputs_embeds=self.model.get_input_embeddings()(tokens), attention_mask=mask,
+                                              position_ids=(mask.cumsum(-1) - 1)[:, p:], cache=self.cache(len(todo)),
+                                              use_cache=True)
+        layers = [(k, v) for k, v, *_ in out.cache]
+        new = {}
+        for i, (key, pad) in enumerate(zip(todo, pads)):
+            new[key] = [tuple(torch.cat([x[i:i + 1, :, :p], x[i:i + 1, :, p + pad:]], dim=2) for x in layer)
+                        for layer in layers]
+            self.leads.put(key, new[key])
+        return new
+
+
+def _left_pad(x: torch.Tensor, n: int) -> torch.Tensor:
+    """``x`` with ``n`` zeros before it along its sequence axis (the last of a token row, the
+    third of a ``(1, heads, length, dim)`` key/value state)."""
+    return torch.nn.functional.pad(x, (n, 0) if x.dim() == 1 else (0, 0, n, 0))
 
 
 @dataclass(frozen=True)
