@@ -314,7 +314,8 @@ def answer_scores(model, state, tok, grammar: OutputGrammar, answers: list[str])
     """``(rows, len(answers))``: each answer's log-probability as the whole answer under the
     grammar (at each node the model's distribution renormalised over the tokens the trie
     allows, so a forced token is certain), all rows and answers in one forward pass from the
-    :func:`prefill` state."""
+    :func:`prefill` state; at each node only the allowed tokens are scored, not the whole vocabulary
+    (the full head over every answer position was 88 % of a region-rule decision's time)."""
     mask, pos, cache, hidden = state
     n, k = len(mask), len(answers)
     seqs = [tok(a, add_special_tokens=False)["input_ids"] for a in answers]
@@ -328,7 +329,7 @@ def answer_scores(model, state, tok, grammar: OutputGrammar, answers: list[str])
                                      cache=DynamicCache(ddp_cache_data=[(kk[rep], vv[rep]) for kk, vv, *_ in cache]),
                                      use_cache=True)
     states = torch.cat([hidden[rep, None], out.last_hidden_state], dim=1)  # the state predicting each answer token
-    logits = model.lm_head(states).float()
+    head = model.lm_head.weight  # only the tokens a node allows are scored (a few of 151k), as _decode does
     total = torch.zeros(n * k, device=hidden.device)
     for a, seq in enumerate(seqs):
         node = 0
@@ -338,7 +339,7 @@ def answer_scores(model, state, tok, grammar: OutputGrammar, answers: list[str])
                 raise ValueError(f"answer {answers[a]!r} is outside the paradigm's output language")
             if len(options) > 1:
                 rows = torch.arange(a, n * k, k, device=hidden.device)
-                lp = logits[rows, t][:, options].log_softmax(-1)
+                lp = (states[rows, t] @ head[options].T).float().log_softmax(-1)
                 total[rows] += lp[:, options.index(token)]
             node = grammar.advance(node, token)
     return total.view(n, k)
