@@ -8,6 +8,8 @@
                                 batch=8 episodes in lock-step over batch=1: same episodes and answers, each
                                 in a fresh process (no memo carried over), one thread (goal >= 3)
   vlm_decisions_per_s           decisions per second of policy time at batch=1 (inputs built, forward, decode)
+  vlm_region_decisions_per_s    the same with policy.params.decode=region (the research evaluations' rule:
+                                the three directive answers scored whole, then the pixel decoded)
 """
 from __future__ import annotations
 
@@ -39,23 +41,24 @@ def run() -> dict[str, tuple[float, str]]:
     assert summary["complete"] and summary["episodes"] == EPISODES
     with get_context("spawn").Pool(1, maxtasksperchild=1) as pool:  # each in a fresh process: the second
         # would otherwise find the first's frames drawn and preprocessed (the same episodes, the same answers)
-        one, eight = (pool.apply(vlm_decisions_per_s, (batch,)) for batch in (1, 8))
+        one, eight, region = (pool.apply(vlm_decisions_per_s, a) for a in ((1,), (8,), (1, "region")))
     return {
         "oracle_eval_1000_episodes_s": (wall, "s"),
         "oracle_pixel_sr": (summary["success"]["mean"], "SR"),
         "harness_overhead_ms": (summary["harness_ms_per_decision"], "ms/decision"),
         "eval_batched_speedup": (eight / one, "x"),
         "vlm_decisions_per_s": (one, "decisions/s"),
+        "vlm_region_decisions_per_s": (region, "decisions/s"),
     }
 
 
-def vlm_decisions_per_s(batch: int, episodes: int = 48, max_steps: int = 20) -> float:
+def vlm_decisions_per_s(batch: int, decode: str = "greedy", episodes: int = 48, max_steps: int = 20) -> float:
     """Decisions per second of policy time (the records' ``policy_s``: the model's share, no
     simulator, no start-up) of ``policy=vlm`` (the tiny preset, random weights) on ``episodes``
     embedded episodes cut at ``max_steps`` actions, ``batch`` of them in lock-step (48 episodes:
     six per slot at batch 8, so the last episodes running alone weigh little, as in a shard of
-    hundreds). Only decisions the model was asked count: a stuck episode's repeats, answered
-    without asking (``calls_repeated``), take no policy time."""
+    hundreds), decided by ``decode`` (``greedy`` or ``region``). Only decisions the model was asked
+    count: a stuck episode's repeats, answered without asking (``calls_repeated``), take no policy time."""
     import torch
 
     from g2p.model.vlm import ModelConfig, load_model
@@ -66,7 +69,8 @@ def vlm_decisions_per_s(batch: int, episodes: int = 48, max_steps: int = 20) -> 
     with tempfile.TemporaryDirectory() as tmp:
         root = build_dataset(spec, Path(tmp) / "data", progress=False)
         load_model(ModelConfig()).save_pretrained(Path(tmp) / "model")
-        cfg = EvalConfig(policy=PolicyConfig(name="vlm", params={"checkpoint": str(Path(tmp) / "model")}),
+        params = {"checkpoint": str(Path(tmp) / "model"), "decode": decode}
+        cfg = EvalConfig(policy=PolicyConfig(name="vlm", params=params),
                          dataset=DatasetConfig.embedded_at(root), out=str(Path(tmp) / "eval"), progress=False,
                          batch=batch, max_steps=max_steps)
         cfg.paradigm.name, cfg.history.name = "pixel", "vikeymem"
