@@ -361,17 +361,27 @@ class VLMPolicy:
             return self._region_first(batch, grammar)
         return self._greedy(self.model, batch, self.tok, grammar, scores=False, prefix=self.prefix).texts
 
-    def directive_logprobs(self, samples: list) -> "np.ndarray":
+    def prefilled(self, samples: list) -> tuple:
+        """The :func:`g2p.model.decode.prefill` state of encoded samples of round 1, for a caller
+        that reads both the directive scores and the answer state (its last hidden state, ``[3]``:
+        what the progress and heading readouts read) from one prefill."""
+        from g2p.model.decode import prefill
+
+        batch, _ = self._batch(samples, 1)
+        return prefill(self.model, {k: v.to(self.model.device) for k, v in batch.items()}, self.prefix)
+
+    def directive_logprobs(self, samples: list, state: tuple | None = None) -> "np.ndarray":
         """``(samples, 3)``: the log-probability of TURN_LEFT's, TURN_RIGHT's and STOP's exact
         answer to each encoded sample (pixel paradigm, round 1), as the region rule scores them
-        (:func:`g2p.model.decode.answer_scores`; a forward pixel holds the rest)."""
-        from g2p.model.decode import OutputGrammar, answer_scores, prefill
+        (:func:`g2p.model.decode.answer_scores`; a forward pixel holds the rest); ``state``: the
+        samples' :meth:`prefilled` state, if the caller has it."""
+        from g2p.model.decode import OutputGrammar, answer_scores
 
         if self.input_cfg.paradigm != "pixel":
             raise ValueError(f"directive scores are the pixel paradigm's codes; this policy answers "
                              f"{self.input_cfg.paradigm!r}")
-        batch, grammar = self._batch(samples, 1)
-        state = prefill(self.model, {k: v.to(self.model.device) for k, v in batch.items()}, self.prefix)
+        state = state if state is not None else self.prefilled(samples)
+        grammar = self.grammars.get(1) if self.constrained else None
         if grammar is None:  # unconstrained decoding: the scores are still the grammar's
             grammar = self.grammars.setdefault(1, OutputGrammar(self.tok, "pixel"))
         return answer_scores(self.model, state, self.tok, grammar, DIRECTIVE_ANSWERS).cpu().numpy()

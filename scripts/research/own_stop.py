@@ -17,7 +17,6 @@ from walked import prompt_at, walk  # this folder is on the path of a script run
 
 from g2p.config import stored_eval_config
 from g2p.heldout import roc_auc
-from g2p.model.decode import prefill
 from g2p.model.losses import PROGRESS_SCALE
 from g2p.policies import build_policy
 from g2p.records import open_split
@@ -40,10 +39,10 @@ try:
             if t % every:
                 continue
             sample = prompt_at(model, e, obs, traj)
-            p_stop = float(np.exp(model.directive_logprobs([sample])[0][2]))
+            state = model.prefilled([sample])  # one prefill for the STOP score and the readout
+            p_stop = float(np.exp(model.directive_logprobs([sample], state)[0][2]))
             with torch.no_grad():
-                batch, _ = model._batch([sample], 1)
-                readout = model.model.progress(prefill(model.model, batch, model.prefix)[3])[0]
+                readout = model.model.progress(state[3])[0]
             rows.append({"episode_id": r.episode_id, "t": t, "p_stop": p_stop,
                          "readout_m": float(readout[0]) * PROGRESS_SCALE[0],
                          "geodesic_m": float(sim.geodesic_distance(path[t][None], e.goal)[0])})

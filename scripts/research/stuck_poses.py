@@ -26,7 +26,6 @@ from walked import prompt_at, walk  # this folder is on the path of a script run
 
 from g2p.agent import View
 from g2p.config import stored_eval_config
-from g2p.model.decode import prefill
 from g2p.policies import OraclePixel, build_policy
 from g2p.records import open_split
 from g2p.sim import SceneSimulators
@@ -61,11 +60,11 @@ try:
         depth.append(float(np.median(obs.depth[h // 3: 2 * h // 3, w // 3: 2 * w // 3])))
         if model is not None:
             sample = prompt_at(model, e, obs, traj)
-            probs.append(np.exp(model.directive_logprobs([sample])[0]))
+            state = model.prefilled([sample])  # one prefill for the directive scores and the readout
+            probs.append(np.exp(model.directive_logprobs([sample], state)[0]))
             if reads_heading:
                 with torch.no_grad():
-                    batch, _ = model._batch([sample], 1)
-                    heading.append(model.model.heading(prefill(model.model, batch, model.prefix)[3])[0].numpy())
+                    heading.append(model.model.heading(state[3])[0].numpy())
 finally:
     sims.close()
 print(f"{out}: {sum(regions.values())} episodes ended without STOP; the oracle's answer at their last pose: "
