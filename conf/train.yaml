@@ -8,6 +8,7 @@ defaults:
   - scale: smoke
   - paradigm: pixel
   - history: vikeymem
+  - dagger: none
   - _self_
 
 train:

@@ -166,8 +166,27 @@ class Groups:
 
 
 @dataclass
+class DaggerConfig:
+    """``dagger=none|one_round``: DAgger rounds after the configured training (Ross et al. 2011, as
+    VLN-CE's baselines train; a research deviation of Sec. 3.2's data, docs/cpu_instrument.md sections
+    20-22). A sweep (:mod:`g2p.sweep`) expands a row with ``rounds > 0`` into a chain of stages: the model
+    trained as configured, then per round a rollout on train (``policy=dagger`` with ``beta`` and the
+    learner's rule ``rollout``, evaluation overrides), its poses labelled by the oracle onto the last
+    corpus (:mod:`g2p.data.onpolicy`, tag ``r{round}``), and ``steps`` more training steps there from the
+    last model. ``python -m g2p.train`` runs one training only and refuses ``rounds > 0``."""
+
+    name: str = "none"
+    rounds: int = 0
+    beta: float = 0.5  # the probability of the oracle's answer at a rollout's call
+    steps: int = 2000  # training steps per round, from the previous round's model
+    rollout: list[str] = field(default_factory=list)  # evaluation overrides: the learner's rule in the rollouts
+
+
+@dataclass
 class TrainConfig(Groups):
     train: TrainSettings = field(default_factory=TrainSettings)
+    # left out of the stage key while it is the default, so a model trained before the option existed keeps its key
+    dagger: DaggerConfig = field(default_factory=DaggerConfig, metadata={"keyed_unless_default": True})
     corpus: str = "${runs}/data/${dataset.name}/${scale.name}/corpus/train"
     heldout_corpus: str = volatile("${runs}/data/${dataset.name}/${scale.name}/corpus/val_seen")
     out: str = volatile("${runs}/train/${dataset.name}-${scale.name}/"
@@ -242,7 +261,8 @@ def model_inputs(cfg: TrainConfig | EvalConfig):
 def identity(obj):
     """A config as plain data without its :func:`volatile` fields (what :func:`stage_key` hashes)."""
     if is_dataclass(obj):
-        return {f.name: identity(getattr(obj, f.name)) for f in fields(obj) if not f.metadata.get("volatile")}
+        return {f.name: identity(getattr(obj, f.name)) for f in fields(obj) if not f.metadata.get("volatile") and
+                not (f.metadata.get("keyed_unless_default") and getattr(obj, f.name) == f.default_factory())}
     if isinstance(obj, dict):
         return {k: identity(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

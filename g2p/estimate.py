@@ -7,7 +7,8 @@ A stage's cost is its work times a rate:
 * train: optimisation steps x samples per step / the model preset's training samples per
   second, plus the held-out curve's greedy answers (:mod:`g2p.heldout`);
 * eval: episodes x (low-level actions x simulator seconds per action + VLM calls x seconds
-  per call), with actions and calls per episode from the policy's kind and the horizon.
+  per call), with actions and calls per episode from the policy's kind and the horizon;
+* onpolicy: a DAgger rollout's episodes labelled into a corpus.
 
 :class:`Rates` holds defaults measured on the reference laptop (2 cores, one task per core,
 ``OMP_NUM_THREADS=1``; the numbers and commands are in ``docs/cpu_instrument.md``);
@@ -33,11 +34,13 @@ class Rates:
     warm_stage_start_s: float = 5.6
     generate_episode_s: float = 0.16  # one embedded episode generated (cpu: 700 in 110 s)
     corpus_episode_s: float = 0.38  # one episode rolled out into a corpus (cpu: 480 in 184 s)
+    onpolicy_episode_s: float = 0.18  # one rollout's poses labelled into a corpus (cpu: 480 in 44 s on 2 cores)
     # tiny: 3.4 measured with torch's single-tensor AdamW, x1.22 for the fused one (bench_train fused_adamw_speedup)
     train_samples_per_s: dict[str, float] = field(default_factory=lambda: {"tiny": 4.1})
     heldout_sample_s: float = 0.05  # one greedy held-out answer (128 in 6.3 s)
     sim_action_s: float = 0.003  # one low-level action: its RGB-D render, the history track, the harness (2.8 ms: 604 steps of policy=vlm)
-    call_s: dict[str, float] = field(default_factory=lambda: {"vlm": 0.12, "openai": 0.2})  # other policies: ~0
+    # other policies: ~0; dagger: vlm's at the calls the oracle leaves it (beta 0.5)
+    call_s: dict[str, float] = field(default_factory=lambda: {"vlm": 0.12, "dagger": 0.06, "openai": 0.2})
     batched_call_share: float = 0.52  # a call's time in a batch of 8 over alone (bench_eval: 1.93x at batch=8)
     fallback_samples_per_s: float = 1.0  # a preset never measured (cluster models on a laptop: unknown)
 
@@ -58,7 +61,7 @@ class Rates:
 
 def stage_seconds(kind: str, cfg, rates: Rates) -> float:
     """Estimated seconds of one stage (a :class:`g2p.data.stage.DataJob`, ``TrainConfig`` or ``EvalConfig``)."""
-    work = {"data": _data_s, "train": _train_s}.get(kind, _eval_s)(cfg, rates)
+    work = {"data": _data_s, "train": _train_s, "onpolicy": _onpolicy_s}.get(kind, _eval_s)(cfg, rates)
     return rates.stage_start_s + work
 
 
@@ -81,6 +84,10 @@ def _train_s(cfg, rates: Rates) -> float:
     return steps * per_step / rate + points * s.heldout_samples * rates.heldout_sample_s
 
 
+def _onpolicy_s(job, rates: Rates) -> float:
+    return job.episodes * rates.onpolicy_episode_s
+
+
 def _corpus_samples(cfg) -> float:
     index = Path(cfg.corpus) / "index.parquet"
     if index.exists():
@@ -91,12 +98,18 @@ def _corpus_samples(cfg) -> float:
     return z.train_scenes * z.episodes_per_scene * STEPS_PER_EPISODE
 
 
-def _eval_s(cfg, rates: Rates) -> float:
+def split_episodes(cfg) -> float:
+    """The episodes an evaluation config runs: its split's size at the scale (embedded data) or as
+    published (``dataset.episodes``; NaN where unknown)."""
     z = cfg.scale.data
     if cfg.dataset.embedded:
-        episodes = z.unseen_scenes * z.unseen_episodes_per_scene if cfg.split == "val_unseen" else z.val_seen_episodes
-    else:
-        episodes = cfg.dataset.episodes.get(cfg.split, math.nan)
+        return {"val_unseen": z.unseen_scenes * z.unseen_episodes_per_scene,
+                "train": z.train_scenes * z.episodes_per_scene}.get(cfg.split, z.val_seen_episodes)
+    return cfg.dataset.episodes.get(cfg.split, math.nan)
+
+
+def _eval_s(cfg, rates: Rates) -> float:
+    episodes = split_episodes(cfg)
     actions = min(cfg.max_steps, 2 * STEPS_PER_EPISODE)  # a learned agent wanders; oracles take ~1x
     paradigm, horizon = cfg.paradigm.name, cfg.horizon.steps
     per_call = {"one_action": 1, "four_actions": 4}.get(paradigm, horizon or 20)

@@ -8,7 +8,11 @@ expands it into *stages* and each experiment's manifest (:func:`g2p.experiment.m
   (:class:`g2p.data.stage.DataJob`, with the scale's sizes and the sim group's settings);
 * ``train`` -- one :class:`~g2p.config.TrainConfig` (needs its corpus);
 * ``eval``  -- one :class:`~g2p.config.EvalConfig` (needs its checkpoint), split into
-  ``scale.eval_shards`` array tasks whose records merge by episode id.
+  ``scale.eval_shards`` array tasks whose records merge by episode id;
+* ``onpolicy`` -- one DAgger round's corpus (:class:`g2p.data.onpolicy.OnpolicyJob`: a rollout's
+  poses labelled by the oracle onto the last corpus). A row with ``dagger=...`` trains a chain:
+  train, then per round eval (the rollout on train), onpolicy, train from the last model
+  (:func:`_trained`); its evaluations read the last model.
 
 A stage is identified by :func:`~g2p.config.stage_key` (the hash of the fields that affect
 its result) and written to a folder named by its groups and that key, so the full model,
@@ -38,22 +42,27 @@ from typing import Any, Iterator
 import submitit
 from tqdm import tqdm
 
-from g2p.config import EMBEDDED, EvalConfig, TrainConfig, compose_config, hydra_context, route, stage_key
+from g2p.config import (EMBEDDED, DaggerConfig, EvalConfig, TrainConfig, compose_config, hydra_context, route,
+                        stage_key)
+from g2p.data.onpolicy import OnpolicyJob
 from g2p.data.stage import DataJob, compose_data_job, run_data
-from g2p.estimate import format_duration
+from g2p.estimate import format_duration, split_episodes
 from g2p.experiment import Experiment, manifest
 from g2p.provenance import job_identity
-from g2p.store import atomic_write, git_commit
+from g2p.store import atomic_write, config_hash, git_commit
 
 log = logging.getLogger(__name__)
 
 
+KINDS = ("data", "train", "eval", "onpolicy")
+
+
 @dataclass(frozen=True)
 class Stage:
-    kind: str  # data | train | eval
+    kind: str  # data | train | eval | onpolicy
     key: str
     out: str
-    cfg: Any  # TrainConfig | EvalConfig | DataJob
+    cfg: Any  # TrainConfig | EvalConfig | DataJob | OnpolicyJob
     needs: tuple[str, ...] = ()  # keys of the stages it reads
     tasks: int = 1  # array tasks (evaluation shards)
 
@@ -104,14 +113,13 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, common: li
             for model, seed, (row, spec) in product(models if exp.per_model else models[:1], seeds, exp.rows.items()):
                 shared = [f"dataset={dataset}", f"model={model}", f"train.seed={seed}", *spec.overrides]
                 tcfg = compose_config("train", route(base + shared, TrainConfig))
-                tkey = stage_key(tcfg)
-                tcfg = replace(tcfg, out=_keyed(tcfg.out, tkey))
                 subset = [f"languages=[{','.join(exp.languages)}]"] if exp.languages and tcfg.dataset.multilingual else []
                 ecfg = compose_config("evaluate", route(base + shared + list(exp.eval), EvalConfig) + subset)
                 trained = "checkpoint" in ecfg.policy.params  # a trained policy reads this row's model
                 if trained:  # the row trains its model (once, however many rows evaluate it)
-                    stages.setdefault(tkey, Stage("train", tkey, tcfg.out, tcfg, needs=(data.key,)))
-                    ecfg.policy.params["checkpoint"] = f"{tcfg.out}/model"
+                    last = _trained(stages, tcfg, base, shared, data)
+                    tkey, tout = last.key, last.out
+                    ecfg.policy.params["checkpoint"] = f"{tout}/model"
                 ekey = stage_key(ecfg)
                 ecfg = replace(ecfg, out=_keyed(ecfg.out, ekey), shards=ecfg.scale.eval_shards)
                 needs = (data.key, tkey) if trained else (data.key,)
@@ -120,11 +128,63 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, common: li
                 stages[ekey] = Stage("eval", ekey, ecfg.out, ecfg, needs, tasks=ecfg.shards)
                 shown = model if trained else str(ecfg.policy.params.get("model", ecfg.policy.name))  # zero-shot: the endpoint's
                 rows.append({"dataset": dataset, "row": row, "model": shown, "seed": seed,
-                             "train": tkey if trained else None, "train_out": tcfg.out if trained else None,
+                             "train": tkey if trained else None, "train_out": tout if trained else None,
                              "eval": ekey, "eval_out": ecfg.out})
         manifests[exp.name] = manifest(exp, scale, common, list(datasets), list(seeds), rows, scale_cfg.pipeline_check)
-    order = {"data": 0, "train": 1, "eval": 2}
-    return Plan(dict(sorted(stages.items(), key=lambda kv: order[kv[1].kind])), manifests)
+    return Plan(_in_dependency_order(stages), manifests)
+
+
+def _in_dependency_order(stages: dict[str, Stage]) -> dict[str, Stage]:
+    """The stages by depth (the longest chain of stages they need), then as planned: the data, the
+    trainings and the evaluations of their models, and a DAgger chain's rounds after them in turn."""
+    depth: dict[str, int] = {}
+
+    def of(key: str) -> int:
+        if key not in depth:
+            depth[key] = 1 + max((of(n) for n in stages[key].needs), default=-1)
+        return depth[key]
+
+    return dict(sorted(stages.items(), key=lambda kv: of(kv[0])))
+
+
+def _trained(stages: dict[str, Stage], tcfg: TrainConfig, base: list[str], shared: list[str], data: Stage) -> Stage:
+    """Add the stages that train a row's model to ``stages``; return the last. Without DAgger one
+    training; with ``dagger.rounds`` (:class:`~g2p.config.DaggerConfig`) a chain: the same training
+    (shared with a row without DAgger), then per round a rollout of the last model on train
+    (``policy=dagger`` and the rule ``dagger.rollout``; the row's own evaluation overrides, e.g. an
+    instruction control, do not reach it), its poses labelled onto the last corpus, and
+    ``dagger.steps`` steps from the last model on that corpus."""
+    dagger, cfg = tcfg.dagger, replace(tcfg, dagger=DaggerConfig())
+
+    def add(kind: str, key: str, out: str, stage_cfg, needs: tuple[str, ...], tasks: int = 1) -> Stage:
+        return stages.setdefault(key, Stage(kind, key, out, stage_cfg, needs, tasks))
+
+    key = stage_key(cfg)
+    cfg = replace(cfg, out=_keyed(tcfg.out, key))
+    last = add("train", key, cfg.out, cfg, (data.key,))
+    corpus = data
+    own = route(route(shared, TrainConfig), EvalConfig)  # the row's model, not its evaluation's overrides
+    for r in range(1, dagger.rounds + 1):
+        ecfg = compose_config("evaluate", route(base + own, EvalConfig) + [
+            "policy=dagger", f"policy.params.beta={dagger.beta}", "split=train", *dagger.rollout])
+        if ecfg.paradigm.name != "pixel":
+            raise ValueError(f"dagger={dagger.name} rolls out policy=dagger, a pixel-paradigm policy; the row's "
+                             f"paradigm is {ecfg.paradigm.name} (use dagger=none there)")
+        ecfg.policy.params["checkpoint"] = f"{last.out}/model"
+        ekey = stage_key(ecfg)
+        ecfg = replace(ecfg, out=_keyed(ecfg.out, ekey), shards=ecfg.scale.eval_shards, videos="none", qualitative=0)
+        roll = add("eval", ekey, ecfg.out, ecfg, (data.key, last.key), ecfg.shards)
+        tag = f"r{r}"
+        okey = config_hash({"rollout": roll.key, "base": corpus.key, "tag": tag})
+        job = OnpolicyJob(roll.out, cfg.corpus, f"{Path(tcfg.corpus).parent}/train-{tag}-{okey[:8]}", tag, okey,
+                          split_episodes(ecfg))
+        corpus = add("onpolicy", okey, job.out, job, (data.key, roll.key))
+        cfg = replace(cfg, model=replace(cfg.model, path=f"{last.out}/model"), corpus=job.out,
+                      train=replace(cfg.train, max_steps=dagger.steps))
+        key = stage_key(cfg)
+        cfg = replace(cfg, out=_keyed(f"{tcfg.out}-{tag}", key))
+        last = add("train", key, cfg.out, cfg, (data.key, corpus.key, last.key))
+    return last
 
 
 def _data_stage(dataset: str, base: list[str]) -> Stage:
@@ -139,6 +199,8 @@ def complete(stage: Stage) -> bool:
     if stage.kind == "data":
         return all((Path(stage.cfg.corpus) / f).exists() for f in ("index.parquet", "stats.json")) and \
             (out / "provenance.json").exists()
+    if stage.kind == "onpolicy":  # the index and stats are written once every episode is labelled
+        return all((out / f).exists() for f in ("index.parquet", "stats.json", "corpus.json"))
     if stage.kind == "train":
         rec = out / "train_record.json"
         return rec.exists() and json.loads(rec.read_text()).get("config_hash") == stage.key and \
@@ -207,6 +269,9 @@ class StageTask(submitit.helpers.Checkpointable):
     def _run(stage: Stage, task: int) -> dict:
         if stage.kind == "data":
             return _run_data(stage.cfg)
+        if stage.kind == "onpolicy":
+            summary = stage.cfg.run()
+            return {"episodes": summary.episodes, "samples": summary.samples, "built_now": summary.built_now}
         if stage.kind == "train":
             from g2p.train import train
 

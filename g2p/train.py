@@ -192,6 +192,11 @@ def last_checkpoint(out: Path) -> Path | None:
 
 def train(cfg: TrainConfig) -> dict:
     """Train one configuration to ``cfg.out``; return its record (also ``cfg.out/train_record.json``)."""
+    if cfg.dagger.rounds:
+        raise ValueError(f"dagger={cfg.dagger.name} (rounds={cfg.dagger.rounds}) is a chain of rollouts, corpora and "
+                         f"trainings that a sweep runs as stages: python -m experiments with a row that takes "
+                         f"dagger={cfg.dagger.name}. python -m g2p.train trains one model (a round by hand: "
+                         f"model.path=PREVIOUS/model corpus=ONPOLICY_CORPUS)")
     out = Path(cfg.out)
     key = stage_key(cfg)
     record_file = out / RECORD

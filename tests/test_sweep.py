@@ -206,6 +206,8 @@ def test_stage_estimates_follow_the_rates(tmp_path):
     from types import SimpleNamespace
 
     from g2p.config import EvalConfig, TrainConfig
+    from dataclasses import replace
+
     from g2p.estimate import Rates, format_duration, plan_seconds, stage_seconds
 
     rates = Rates(train_samples_per_s={"tiny": 4.0}, heldout_sample_s=0.5, sim_action_s=0.01, call_s={"vlm": 0.1},
@@ -217,6 +219,13 @@ def test_stage_estimates_follow_the_rates(tmp_path):
     e.policy.name, e.paradigm.name = "vlm", "pixel"
     episodes = e.scale.data.unseen_scenes * e.scale.data.unseen_episodes_per_scene
     assert stage_seconds("eval", e, rates) == pytest.approx(episodes * (40 * 0.01 + 40 / 5 * 0.1))  # t5: a call per 5
+    e.split = "train"  # a DAgger rollout runs every train episode
+    train_episodes = e.scale.data.train_scenes * e.scale.data.episodes_per_scene
+    assert stage_seconds("eval", e, rates) == pytest.approx(train_episodes * (40 * 0.01 + 40 / 5 * 0.1))
+    from g2p.data.onpolicy import OnpolicyJob
+
+    job = OnpolicyJob("roll", "base", "out", "r1", "k", episodes=train_episodes)
+    assert stage_seconds("onpolicy", job, replace(rates, onpolicy_episode_s=0.5)) == pytest.approx(0.5 * train_episodes)
     stages = {"d": SimpleNamespace(needs=(), tasks=1), "t": SimpleNamespace(needs=("d",), tasks=1),
               "e": SimpleNamespace(needs=("t",), tasks=2), "f": SimpleNamespace(needs=("d",), tasks=1)}
     est = {"d": 10.0, "t": 100.0, "e": 40.0, "f": 20.0}
@@ -280,3 +289,90 @@ def test_diagnostic_rows_evaluate_the_model_the_main_row_trains(tmp_path):
     assert (evals["gt_regions"].policy.name, evals["gt_regions"].policy.params["oracle"]) == ("half_oracle", "region")
     assert evals["gt_pixels"].policy.params["oracle"] == "pixel"
     assert evals["gt_turns"].policy.params["oracle"] == "stop"
+
+
+def test_a_dagger_row_trains_a_chain_whose_first_model_is_the_rows_without_it(tmp_path):
+    dagger = next(e for e in CATALOGUE if e.name == "dagger")
+    assert not dagger.default  # experiments=[all] leaves it out
+    main = next(e for e in CATALOGUE if e.name == "table1_main")
+    plain = sweep.plan([main], "smoke", str(tmp_path), datasets=("embedded_r2r",))
+    (tmp_path / "two_rounds.yaml").write_text(
+        "artefact: a\nreport: table\ntable: {name: t, title: t, source: s, columns: [r2r.success]}\n"
+        "rows:\n  goal2pixel: {}\n  dagger: [dagger=one_round, dagger.rounds=2, dagger.steps=7]\neval: [policy=vlm]\n")
+    p = sweep.plan([load_experiment(tmp_path / "two_rounds.yaml")], "smoke", str(tmp_path), datasets=("embedded_r2r",))
+    kinds = [s.kind for s in p.stages.values()]
+    # the data, round 0's training, per round a rollout, a corpus and a training; an evaluation per row
+    assert sorted(kinds) == sorted(["data"] + ["train"] * 3 + ["eval"] * 2 + ["onpolicy"] * 2 + ["eval"] * 2)
+    order = list(p.stages)
+    assert all(order.index(n) < order.index(k) for k, s in p.stages.items() for n in s.needs)  # dependency order
+    rows = {r["row"]: r for r in p.manifests["two_rounds"]["rows"]}
+    (main_model,) = {r["train"] for r in plain.manifests["table1_main"]["rows"]}
+    assert rows["goal2pixel"]["train"] == main_model  # round 0 is the paper's training, shared
+    (data,) = [s for s in p.stages.values() if s.kind == "data"]
+    last, model = p.stages[rows["dagger"]["train"]], p.stages[main_model]
+    assert p.stages[rows["dagger"]["eval"]].cfg.policy.params["checkpoint"] == f"{last.out}/model"
+    chain, stage = [], last  # walk back from the last model: train <- onpolicy <- rollout <- train ...
+    while stage.key != main_model:
+        corpus = p.stages[stage.needs[1]]
+        roll = p.stages[corpus.needs[1]]
+        chain.append((stage, corpus, roll))
+        stage = p.stages[stage.needs[2]]
+    assert len(chain) == 2
+    previous = model
+    for r, (train, corpus, roll) in enumerate(reversed(chain), 1):
+        ecfg = roll.cfg
+        assert (ecfg.policy.name, ecfg.policy.params["beta"], ecfg.split) == ("dagger", 0.5, "train")
+        assert ecfg.policy.params["checkpoint"] == f"{previous.out}/model" and roll.needs == (data.key, previous.key)
+        assert ecfg.policy.params["decode"] == "region" and ecfg.policy.params["stop_threshold"] == 0.08  # the rule
+        assert corpus.cfg.tag == f"r{r}" and corpus.cfg.rollout == roll.out
+        assert corpus.cfg.base == (data.cfg.corpus if r == 1 else chain[-1][1].out)
+        assert corpus.out.startswith(f"{tmp_path}/data/embedded_r2r/smoke/corpus/train-r{r}-")
+        assert train.cfg.model.path == f"{previous.out}/model" and train.cfg.corpus == corpus.out
+        assert train.cfg.train.max_steps == 7 and train.cfg.dagger.rounds == 0  # each round trains one model
+        assert train.cfg.loss == model.cfg.loss and train.cfg.heldout_corpus == model.cfg.heldout_corpus
+        previous = train
+    # the row's evaluation overrides (an instruction control) do not reach the chain: both rows read one model
+    ctl = sweep.plan([main], "smoke", str(tmp_path), ["dagger=one_round"], datasets=("embedded_r2r",))
+    assert len({r["train"] for r in ctl.manifests["table1_main"]["rows"]}) == 1
+    assert [s.cfg.instructions for s in ctl.stages.values() if s.kind == "eval" and s.cfg.split == "train"] == \
+        ["original"]
+    with pytest.raises(ValueError, match="paradigm is one_action"):
+        sweep.plan([dagger], "smoke", str(tmp_path), ["paradigm=one_action"], datasets=("embedded_r2r",))
+
+
+def test_train_refuses_dagger_rounds_and_names_the_sweep():
+    from g2p.config import compose_config
+    from g2p.train import train
+
+    cfg = compose_config("train", ["dagger=one_round", "runs=/nonexistent"])
+    with pytest.raises(ValueError, match="python -m experiments"):
+        train(cfg)
+
+
+@pytest.mark.slow
+def test_a_dagger_sweep_runs_its_chain_end_to_end_then_launches_nothing(tmp_path):
+    runs = tmp_path / "runs"
+    (tmp_path / "one_round.yaml").write_text(
+        "artefact: a\nreport: table\ntable: {name: t, title: t, source: s, columns: [r2r.success]}\n"
+        "rows:\n  goal2pixel: {}\n  dagger: [dagger=one_round]\neval: [policy=vlm]\n")
+    quick = ["scale.train_max_steps=2", "scale.eval_max_steps=10", "scale.data.train_scenes=1",
+             "scale.data.episodes_per_scene=2", "scale.data.val_seen_episodes=2", "dagger.steps=2"]
+    p = sweep.plan([load_experiment(tmp_path / "one_round.yaml")], "smoke", str(runs), quick,
+                   datasets=("embedded_r2r",))
+    assert sorted(s.kind for s in p.stages.values()) == ["data", "eval", "eval", "eval", "onpolicy", "train", "train"]
+    first = sweep.run(p, None, 1, progress=False)  # inline, in dependency order
+    assert not first.failed and len(first.ran) == 7
+    (corpus,) = runs.glob("data/embedded_r2r/smoke/corpus/train-r1-*")
+    ids = set(pd.read_parquet(corpus / "index.parquet").episode_id)
+    base = {i for i in ids if "~" not in i}
+    assert len(base) == 2 and ids == base | {f"{i}~r1" for i in base}  # every train episode, rolled out once
+    (r1,) = runs.glob("train/*/*-r1-*/train_record.json")
+    record = json.loads(r1.read_text())
+    (r0,) = [p for p in runs.glob("train/*/*") if "-r1-" not in p.name]
+    assert record["config"]["model"]["path"] == f"{r0}/model" and record["config"]["corpus"] == str(corpus)
+    assert record["steps"] == 2
+    rows = {r["row"]: r for r in p.manifests["one_round"]["rows"]}
+    assert (rows["goal2pixel"]["train_out"], rows["dagger"]["train_out"]) == (str(r0), str(r1.parent))
+    again = sweep.run(sweep.plan([load_experiment(tmp_path / "one_round.yaml")], "smoke", str(runs), quick,
+                                 datasets=("embedded_r2r",)), None, 1, progress=False)
+    assert not again.ran and len(again.skipped) == 7

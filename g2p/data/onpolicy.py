@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, fields, is_dataclass
+from dataclasses import asdict, dataclass, fields, is_dataclass
 from pathlib import Path
 from typing import get_type_hints
 
@@ -41,6 +41,23 @@ from g2p.store import atomic_write, config_hash, stale_temps
 from g2p.track import Track
 
 TAG = "onpolicy"  # an on-policy episode is {episode_id}~{tag}: one tag per DAgger round
+
+
+@dataclass(frozen=True)
+class OnpolicyJob:
+    """One DAgger round's corpus as a sweep stage (:mod:`g2p.sweep`, ``dagger=...``): the poses of
+    the rollout evaluation ``rollout`` labelled onto the corpus ``base`` into ``out``. ``key`` is the
+    stage's identity, made by the sweep from the rollout's and the base's keys and the tag."""
+
+    rollout: str
+    base: str
+    out: str
+    tag: str
+    key: str
+    episodes: float = float("nan")  # the rollout's, for the plan's estimate (g2p.estimate)
+
+    def run(self, workers: int = 1) -> CorpusSummary:
+        return build_onpolicy_corpus(self.rollout, self.base, self.out, workers=workers, progress=False, tag=self.tag)
 
 
 def _dataclass(cls, data: dict):

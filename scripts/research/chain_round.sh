@@ -1,0 +1,50 @@
+#!/bin/bash
+# docs/cpu_instrument.md section 23: one more DAgger round on top of a chain model, then its STOP rule chosen on
+# val_seen and its val_unseen run at that rule.
+#   chain_round.sh PREV CORPUS NEXT TAG STEPS ROLL_STOP [BETA]
+# rolls PREV (policy=dagger, BETA default 0.5, PREV's val_seen rule: region, STOP ROLL_STOP, turns pooled at 0.4)
+# on train, labels its poses (`g2p onpolicy`, tag TAG) onto CORPUS into corpus-NEXT, trains NEXT = PREV + STEPS
+# steps there (the readouts' loss of section 22), evaluates NEXT on val_seen at STOP 0.08, 0.05 and 0.03 and on
+# val_unseen at the best of them (ties: the higher threshold). Each step is skipped when its output exists.
+set -e
+cd "$(dirname "$0")/../.."
+export OMP_NUM_THREADS=1
+PY=${PY:-.venv/bin/python}
+R=${R:-runs/research}
+PREV=$1 CORPUS=$2 NEXT=$3 TAG=$4 STEPS=$5 ROLL_STOP=$6 BETA=${7:-0.5}
+COMMON="scale=cpu model.prompt=short_steps"
+TRAIN="$COMMON loss.num_weight=3.0 loss.progress_weight=5 loss.heading_weight=5 train.heldout_points=8 train.progress=false"
+RULE="paradigm=pixel policy.params.decode=region policy.params.digits=mean policy.params.turns=pooled
+      policy.params.turn_threshold=0.4 videos=none progress=false"
+step() { echo "$(date +%T) $*"; }
+if [ ! -f $R/corpus-$NEXT/index.parquet ]; then
+  step roll $PREV
+  $PY -m g2p.evaluate policy=dagger policy.params.beta=$BETA policy.params.checkpoint=$R/$PREV/model $COMMON $RULE \
+      policy.params.stop_threshold=$ROLL_STOP split=train batch=1 workers=2 out=$R/roll-$PREV > $R/roll-$PREV.log 2>&1
+  $PY -m g2p onpolicy $R/roll-$PREV --base $CORPUS --out $R/corpus-$NEXT --tag $TAG --workers 2 \
+      > $R/corpus-$NEXT.log 2>&1
+fi
+[ -f $R/$NEXT/model/config.json ] || { step $NEXT; $PY -m g2p.train $TRAIN model.path=$R/$PREV/model \
+    corpus=$R/corpus-$NEXT train.max_steps=$STEPS out=$R/$NEXT > $R/$NEXT.log 2>&1; }
+evaluate() {  # split stop out [more overrides] [log suffix]; skipped once every episode is recorded
+  grep -q '"complete": true' $R/$3/summary.json 2>/dev/null && return
+  step "$3 $4"
+  $PY -m g2p.evaluate policy=vlm policy.params.checkpoint=$R/$NEXT/model $COMMON $RULE \
+      policy.params.stop_threshold=$2 split=$1 batch=8 out=$R/$3 $4 > $R/$3$5.log 2>&1
+}
+evaluate val_seen 0.08 eval-$NEXT-vs-s0.08 "shards=2 shard=0" .s0 & evaluate val_seen 0.05 eval-$NEXT-vs-s0.05; wait
+evaluate val_seen 0.08 eval-$NEXT-vs-s0.08 "shards=2 shard=1" .s1 & evaluate val_seen 0.03 eval-$NEXT-vs-s0.03; wait
+evaluate val_seen 0.08 eval-$NEXT-vs-s0.08
+STOP=$($PY - "$R" "$NEXT" <<'PY'
+import json, sys
+r, nxt = sys.argv[1:]
+sr = {s: json.load(open(f"{r}/eval-{nxt}-vs-s{s}/summary.json"))["success"]["mean"] for s in ("0.08", "0.05", "0.03")}
+print(max(sr, key=lambda s: (sr[s], float(s))))
+PY
+)
+step "val_seen rule: STOP $STOP"
+evaluate val_unseen $STOP eval-$NEXT-vu-s$STOP "shards=2 shard=0" .s0 &
+evaluate val_unseen $STOP eval-$NEXT-vu-s$STOP "shards=2 shard=1" .s1
+wait
+evaluate val_unseen $STOP eval-$NEXT-vu-s$STOP  # the two shards' records merged into one summary
+step done
