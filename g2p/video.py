@@ -94,7 +94,8 @@ def episode_video_frames(record, episode, sim, reference: np.ndarray, icfg: Inpu
         track = traj.track()
         picked = [int(k) for k in strategy.select(track, step)]
         c = chat(icfg, episode.instruction.text, obs.rgb, [traj.rgb[k] for k in picked],
-                 [trajectory_dots(track, k, step) for k in picked], generate=True, steps=step)
+                 [trajectory_dots(track, k, step) for k in picked], generate=True, steps=step,
+                 headings=track.headings[:step + 1])
         decision = parse_output(icfg.paradigm, texts[-1], len(texts))
         oracle_coord = oracle.coord(View(episode, obs, traj, "pixel"))
         final = i == len(calls) - 1

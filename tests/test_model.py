@@ -69,10 +69,11 @@ def test_tokenizer_matches_qwen2_and_internvl3_ids(tok):
 def test_a_prompt_tokenised_piece_by_piece_between_its_images_is_the_whole_prompt_tokenised(tok):
     from g2p.model.inputs import _chat_tokens, _expand_images
 
-    prompts = [(p, v) for p in PARADIGMS for v in ("v1", "short")] + [("pixel", "short_steps")]
+    prompts = [(p, v) for p in PARADIGMS for v in ("v1", "short")] + [("pixel", "short_steps"),
+                                                                      ("pixel", "short_steps_actions")]
     for (paradigm, version), words, n in itertools.product(
             prompts, ["walk  past the sofa,\n then stop. ", "Go up 2 stairs; wait by the caf\u00e9's door"], (0, 1, 3)):
-        user = render_prompt(load_template(paradigm, version), words, n, steps=17)
+        user = render_prompt(load_template(paradigm, version), words, n, steps=17, headings=np.array([0.0, 0.3, 0.3]))
         text = f"<|im_start|>user\n{_expand_images(user)}<|im_end|>\n<|im_start|>assistant\n"
         assert text.count("<img></img>") == n + 1
         assert _chat_tokens(tok, text) == tuple(tok(text, add_special_tokens=False)["input_ids"]), (paradigm, version, n)
@@ -113,6 +114,43 @@ def test_the_short_prompt_keeps_every_input_and_drops_the_prose(tok):
     ids = {v: len(encode(tok, ModelConfig(prompt=v).input_config(), "go", _rgb(), [_rgb(1)],
                          [np.array([[50.0, 60.0]])], generate=True).input_ids) for v in ("v1", "short")}
     assert ids["short"] < ids["v1"] - 200
+
+
+def test_the_last_actions_are_read_off_the_headings_alike_in_training_and_in_the_agent(tok, corpus, r2r):
+    """model.prompt=short_steps_actions: the last five moves as words after the step count, from the
+    corpus episode's headings in training and the trajectory's in the agent."""
+    from g2p.agent import Trajectory
+    from g2p.data.episodes import load_split, split_path
+    from g2p.data.generate import scenes_dir
+    from g2p.labels import Action
+    from g2p.model.inputs import last_actions, trajectory_chat
+    from g2p.sim import make_simulator
+
+    d = np.radians(15)
+    h = np.cumsum([0.3, d, d, 0, 0, -d, 0])  # the start, left, left, forward, forward, right, forward
+    assert last_actions(h[:1]) == "none" and last_actions(h[:3]) == "left, left"
+    assert last_actions(h) == "left, forward, forward, right, forward"  # the last five, oldest first
+    assert last_actions(np.array([np.pi - 0.1, -np.pi + 0.16])) == "left"  # across the wrap
+    t = load_template("pixel", "short_steps_actions")
+    assert render_prompt(t, "go", 2, steps=6, headings=h).startswith(
+        "Instruction: go Steps taken: 6. Last actions: left, forward, forward, right, forward.\n")
+    with pytest.raises(ValueError, match="no headings were given"):
+        render_prompt(t, "go", 2, steps=6)
+    cfg = ModelConfig(prompt="short_steps_actions").input_config()
+    data = CorpusDataset(corpus.root, tok, cfg, rows=np.arange(30))
+    ep = data._episode(data.table.episode_id[20])
+    step = int(data.table.step[20])
+    said = f"Last actions: {last_actions(ep['headings'][:step + 1])}."
+    assert said in tok.decode(data[20].input_ids) and said in tok.decode(data.prompt(20).input_ids)
+    e = load_split(split_path(r2r, "train")).episodes[0]
+    sim = make_simulator("embedded", e.scene_id, scenes_dir(r2r))
+    obs = sim.reset(e.start_position, e.start_heading)
+    trajectory = Trajectory(sim.config.camera, obs, keep_frames=True)
+    for a in (Action.MOVE_FORWARD, Action.TURN_LEFT, Action.TURN_LEFT, Action.TURN_RIGHT):
+        obs = sim.step(a)
+        trajectory.add(obs)
+    assert "Steps taken: 4. Last actions: forward, left, left, right." in trajectory_chat(
+        cfg, build_history("vikeymem"), e.instruction.text, obs.rgb, trajectory).users[0]
 
 
 def test_the_steps_prompt_states_the_actions_taken_in_training_and_in_the_agent(tok, corpus, r2r):

@@ -87,7 +87,8 @@ class CorpusDataset(Dataset):
     def _encode(self, row, answers: tuple[str, ...], generate: bool) -> Encoded:
         ep, t, frames = self._episode(row["episode_id"]), int(row["step"]), self._history(row)
         return encode(self.tok, self.cfg, row["instruction"], _frame(ep, t), [_frame(ep, k) for k in frames],
-                      self._dots(row, frames), answers=answers, generate=generate, steps=t)
+                      self._dots(row, frames), answers=answers, generate=generate, steps=t,
+                      headings=ep["headings"][:t + 1])
 
     def _episode(self, episode_id: str) -> dict:
         if episode_id in self._episodes:

@@ -50,6 +50,20 @@ HISTORY_SLOT = "<image> (latest), <image>, ...., <image>, <image> (oldest)"
 # a template with this slot states the low-level actions taken so far (the agent's own clock; the
 # ``*.short_steps`` templates, a research deviation of App. A's prompt: docs/cpu_instrument.md section 19)
 STEPS_SLOT = "<Steps Taken>"
+# a template with this slot states the agent's last low-level moves as words, read off its headings
+# (``*.short_steps_actions``, a research deviation: docs/cpu_instrument.md section 23)
+ACTIONS_SLOT = "<Last Actions>"
+LAST_ACTIONS = 5
+
+
+def last_actions(headings: np.ndarray, n: int = LAST_ACTIONS) -> str:
+    """The last ``n`` low-level moves of a walk with ``headings`` (radians, one per pose, left
+    positive), oldest first: ``left`` / ``right`` where the heading changed, else ``forward`` (a
+    step blocked by a wall is still one); ``none`` at the start."""
+    h = np.asarray(headings, dtype=np.float64)[-(n + 1):]
+    turn = np.angle(np.exp(1j * np.diff(h)))  # wrapped to (-pi, pi]
+    words = np.where(turn > 1e-6, "left", np.where(turn < -1e-6, "right", "forward"))
+    return ", ".join(words) if len(words) else "none"
 
 
 @dataclass(frozen=True)
@@ -98,14 +112,21 @@ def load_template(paradigm: str, version: str = "v1", round: int = 1) -> str:
     return text
 
 
-def render_prompt(template: str, instruction: str, n_history: int, steps: int | None = None) -> str:
+def render_prompt(template: str, instruction: str, n_history: int, steps: int | None = None,
+                  headings: np.ndarray | None = None) -> str:
     """Fill the template: the instruction, ``<N>``, the history slot with ``n_history``
-    images latest first (with no history the history line is dropped), and where the template
-    has :data:`STEPS_SLOT`, ``steps``: the low-level actions taken before this decision."""
+    images latest first (with no history the history line is dropped), where the template
+    has :data:`STEPS_SLOT`, ``steps``: the low-level actions taken before this decision, and
+    where it has :data:`ACTIONS_SLOT`, the last of them read off ``headings`` (the walk's, one
+    per pose up to this one: :func:`last_actions`)."""
     if STEPS_SLOT in template:
         if steps is None:
             raise ValueError(f"the prompt template states the steps taken ({STEPS_SLOT}) but none were given")
         template = template.replace(STEPS_SLOT, str(int(steps)))
+    if ACTIONS_SLOT in template:
+        if headings is None:
+            raise ValueError(f"the prompt template states the last actions ({ACTIONS_SLOT}) but no headings were given")
+        template = template.replace(ACTIONS_SLOT, last_actions(headings))
     if n_history == 0:
         body = "\n".join(line for line in template.split("\n") if HISTORY_SLOT not in line)
     else:
@@ -224,9 +245,10 @@ _DRAWN = ByContent(lambda out: out[0].nbytes + (out[1].nbytes if out[1] is not N
 
 def chat(cfg: InputConfig, instruction: str, current: np.ndarray, history: list[np.ndarray],
          dots: list[np.ndarray], answers: tuple[str, ...] = (), generate: bool = False,
-         frame_keys: list[bytes] | None = None, steps: int | None = None) -> Chat:
-    """The chat of one decision step (see :func:`encode`; ``steps`` for a template that states
-    them, :func:`render_prompt`). ``frame_keys``: a content digest of
+         frame_keys: list[bytes] | None = None, steps: int | None = None,
+         headings: np.ndarray | None = None) -> Chat:
+    """The chat of one decision step (see :func:`encode`; ``steps`` and ``headings`` for a
+    template that states them, :func:`render_prompt`). ``frame_keys``: a content digest of
     each history frame as given (an agent's :meth:`g2p.agent.Trajectory.frame_key`); with them
     a frame drawn with the same dots before is not drawn again, and the chat carries each
     image's key, so nothing downstream digests the image (:func:`encode_chat`, :mod:`g2p.remote`)."""
@@ -246,7 +268,7 @@ def chat(cfg: InputConfig, instruction: str, current: np.ndarray, history: list[
         images.append(drawn)
         masks.append(touched)
         keys.append(key)
-    users = [render_prompt(load_template(cfg.paradigm, cfg.prompt_version), instruction, len(history), steps)]
+    users = [render_prompt(load_template(cfg.paradigm, cfg.prompt_version), instruction, len(history), steps, headings)]
     if cfg.paradigm == "action_pixel_seq" and (answers[:1] == (SELECT_PIXEL,) and (len(answers) > 1 or generate)):
         users.append(load_template(cfg.paradigm, cfg.prompt_version, round=2))
     if len(answers) != len(users) - int(generate):
@@ -271,22 +293,23 @@ def trajectory_chat(cfg: InputConfig, strategy, instruction: str, current: np.nd
     frames = [int(k) for k in strategy.select(track, t)]
     return chat(cfg, instruction, current, [trajectory.rgb[k] for k in frames],
                 [trajectory_dots(track, k, t) for k in frames], answers=answers, generate=True,
-                frame_keys=[trajectory.frame_key(k) for k in frames], steps=t)
+                frame_keys=[trajectory.frame_key(k) for k in frames], steps=t, headings=track.headings[:t + 1])
 
 
 def encode(tok, cfg: InputConfig, instruction: str, current: np.ndarray, history: list[np.ndarray],
            dots: list[np.ndarray], answers: tuple[str, ...] = (), generate: bool = False,
-           steps: int | None = None) -> Encoded:
+           steps: int | None = None, headings: np.ndarray | None = None) -> Encoded:
     """Encode one decision step.
 
     ``current`` is the ``(H, W, 3)`` RGB observation, ``history`` the history frames latest
     first and ``dots`` their trajectory pixels ``(N_k, 2)``. ``answers`` are the assistant
     turns (training targets, or round 1's answer when generating round 2); ``generate`` ends
     the chat with an open assistant turn for the model to complete; ``steps``: the low-level
-    actions taken before this step, for a template that states them.
+    actions taken before this step, and ``headings`` the walk's up to it, for a template that
+    states them.
     """
-    return encode_chat(tok, cfg, chat(cfg, instruction, current, history, dots, answers, generate, steps=steps),
-                       generate)
+    return encode_chat(tok, cfg, chat(cfg, instruction, current, history, dots, answers, generate, steps=steps,
+                                      headings=headings), generate)
 
 
 def encode_chat(tok, cfg: InputConfig, c: Chat, generate: bool = False) -> Encoded:
@@ -334,7 +357,8 @@ def prompt_prefix(tok, cfg: InputConfig) -> list[int]:
     """The tokens every prompt of ``cfg`` starts with: the chat header and the prompt text
     before the instruction (two prompts that differ only in their instruction agree up to there)."""
     rgb = np.zeros((cfg.canvas.rgb_height, cfg.canvas.rgb_width, 3), dtype=np.uint8)
-    a, b = (encode(tok, cfg, words, rgb, [], [], generate=True, steps=0).input_ids for words in ("left", "right"))
+    a, b = (encode(tok, cfg, words, rgb, [], [], generate=True, steps=0, headings=np.zeros(1)).input_ids
+            for words in ("left", "right"))
     n = min(len(a), len(b))
     return a[:int(np.argmax(a[:n] != b[:n]))].tolist()
 
