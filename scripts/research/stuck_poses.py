@@ -4,11 +4,11 @@ there, the median depth of the view's central ninth (how far the wall ahead is),
 ``--model``, the evaluated model's probabilities of the turn and STOP answers there (the
 region rule's scores, the whole walked trajectory as its history), and the share of its turn
 mass on the side the oracle turns to (section 21); ``--checkpoint DIR`` asks another model at the
-same poses (the evaluation's settings otherwise), and a model trained with ``loss.heading_weight``
+same poses (the evaluation's settings otherwise; ``--prompt VERSION`` its prompt), and a model trained with ``loss.heading_weight``
 has its heading readout's side scored there too.
 
     OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/research/stuck_poses.py EVAL_FOLDER [--model] [--checkpoint DIR]
-        [--save FILE.csv]
+        [--prompt VERSION] [--save FILE.csv]
 
 (``--save``: one row per pose, the episode, the oracle's answer and the model's probabilities,
 for a paired comparison of two models at the same poses.)
@@ -38,6 +38,8 @@ if "--checkpoint" in sys.argv:
     checkpoint = sys.argv[sys.argv.index("--checkpoint") + 1]
     cfg = dataclasses.replace(cfg, policy=dataclasses.replace(cfg.policy, params={**cfg.policy.params,
                                                                                   "checkpoint": checkpoint}))
+if "--prompt" in sys.argv:  # the other model's prompt version (section 23: short_steps_actions)
+    cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, prompt=sys.argv[sys.argv.index("--prompt") + 1]))
 model = build_policy(cfg) if {"--model", "--checkpoint"} & set(sys.argv[2:]) else None
 reads_heading = model is not None and bool(model.model.heading.weight.any())
 oracle, regions, depth, probs, sides, heading = OraclePixel("pixel"), collections.Counter(), [], [], [], []
