@@ -60,7 +60,8 @@ class Rates:
 
 
 def stage_seconds(kind: str, cfg, rates: Rates) -> float:
-    """Estimated seconds of one stage (a :class:`g2p.data.stage.DataJob`, ``TrainConfig`` or ``EvalConfig``)."""
+    """Estimated seconds of one stage (a :class:`g2p.data.stage.DataJob`, ``TrainConfig``, ``EvalConfig`` or
+    :class:`g2p.data.onpolicy.OnpolicyJob`)."""
     work = {"data": _data_s, "train": _train_s, "onpolicy": _onpolicy_s}.get(kind, _eval_s)(cfg, rates)
     return rates.stage_start_s + work
 
