@@ -41,6 +41,12 @@ def select(names: list[str]) -> list:
     return [known[n] for n in names]
 
 
+def _shown(by_kind: dict) -> dict:
+    """A figure per stage kind as printed: data, train and eval always, a DAgger row's onpolicy stages where
+    the plan has them."""
+    return {k: v for k, v in by_kind.items() if v or k != "onpolicy"}
+
+
 def print_plan(p: sweep.Plan, rates: Rates, parallel: int) -> dict[str, float]:
     """Print each stage still to run with its estimated time (:mod:`g2p.estimate`) and the
     sweep's estimated wall time; return the estimates (stage key -> seconds)."""
@@ -49,8 +55,8 @@ def print_plan(p: sweep.Plan, rates: Rates, parallel: int) -> dict[str, float]:
     for k, s in todo.items():
         print(f"  {s.label:<96} ~{format_duration(estimates[k])}")
     known = {k: v for k, v in estimates.items() if not math.isnan(v)}  # published datasets' sizes are unknown here
-    by_kind = {kind: sum(v for k, v in known.items() if todo[k].kind == kind) for kind in sweep.KINDS}
-    work = ", ".join(f"{kind} {format_duration(v)}" for kind, v in by_kind.items() if kind != "onpolicy" or v)
+    by_kind = _shown({kind: sum(v for k, v in known.items() if todo[k].kind == kind) for kind in sweep.KINDS})
+    work = ", ".join(f"{kind} {format_duration(v)}" for kind, v in by_kind.items())
     unknown = len(estimates) - len(known)
     print(f"estimated: {format_duration(plan_seconds(todo, estimates, parallel))} for {len(todo)} stages to run on "
           f"{parallel} task slot(s) (work: {work}"
@@ -70,10 +76,10 @@ def main(raw) -> int:
     executor, parallel = sweep.make_executor(launcher, Path(cfg.runs) / "submitit")
     parallel = cfg.parallel or parallel
     threads = cfg.threads or launcher.get("cpus_per_task") or max((os.cpu_count() or 1) // parallel, 1)
-    kinds = {k: sum(s.kind == k for s in p.stages.values()) for k in sweep.KINDS}
+    kinds = _shown({k: sum(s.kind == k for s in p.stages.values()) for k in sweep.KINDS})
     warm = cfg.warm and not cfg.inline and launcher["_target_"].endswith("LocalLauncher")
     print(f"scale={cfg.scale.name}: {len(chosen)} experiments -> {len(p.stages)} stages "
-          f"({', '.join(f'{n} {k}' for k, n in kinds.items() if n or k != 'onpolicy')}); "
+          f"({', '.join(f'{n} {k}' for k, n in kinds.items())}); "
           f"{'inline' if cfg.inline else launcher['_target_'].rsplit('.', 1)[-1]}{' (warm workers)' if warm else ''}, "
           f"{parallel} at a time")
     rates = Rates.measured(cfg.runs)

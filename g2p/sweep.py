@@ -163,14 +163,17 @@ def _trained(stages: dict[str, Stage], tcfg: TrainConfig, base: list[str], share
     cfg = replace(cfg, out=_keyed(tcfg.out, key))
     last = add("train", key, cfg.out, cfg, (data.key,))
     corpus = data
+    if not dagger.rounds:
+        return last
     own = route(route(shared, TrainConfig), EvalConfig)  # the row's model, not its evaluation's overrides
-    for r in range(1, dagger.rounds + 1):
-        ecfg = compose_config("evaluate", route(base + own, EvalConfig) + [
-            "policy=dagger", f"policy.params.beta={dagger.beta}", "split=train", *dagger.rollout])
-        if ecfg.paradigm.name != "pixel":
-            raise ValueError(f"dagger={dagger.name} rolls out policy=dagger, a pixel-paradigm policy; the row's "
-                             f"paradigm is {ecfg.paradigm.name} (use dagger=none there)")
-        ecfg.policy.params["checkpoint"] = f"{last.out}/model"
+    rollout = compose_config("evaluate", route(base + own, EvalConfig) + [
+        "policy=dagger", f"policy.params.beta={dagger.beta}", "split=train", *dagger.rollout])
+    if rollout.paradigm.name != "pixel":
+        raise ValueError(f"dagger={dagger.name} rolls out policy=dagger, a pixel-paradigm policy; the row's "
+                         f"paradigm is {rollout.paradigm.name} (use dagger=none there)")
+    for r in range(1, dagger.rounds + 1):  # each round's rollout: the same config, the last model
+        ecfg = replace(rollout, policy=replace(rollout.policy, params={**rollout.policy.params,
+                                                                       "checkpoint": f"{last.out}/model"}))
         ekey = stage_key(ecfg)
         ecfg = replace(ecfg, out=_keyed(ecfg.out, ekey), shards=ecfg.scale.eval_shards, videos="none", qualitative=0)
         roll = add("eval", ekey, ecfg.out, ecfg, (data.key, last.key), ecfg.shards)

@@ -291,15 +291,20 @@ def test_diagnostic_rows_evaluate_the_model_the_main_row_trains(tmp_path):
     assert evals["gt_turns"].policy.params["oracle"] == "stop"
 
 
+def _dagger_experiment(path: Path, overrides: str):
+    """A two-row experiment: the full model, and the same with ``overrides`` (a YAML list)."""
+    path.write_text("artefact: a\nreport: table\ntable: {name: t, title: t, source: s, columns: [r2r.success]}\n"
+                    f"rows:\n  goal2pixel: {{}}\n  dagger: {overrides}\neval: [policy=vlm]\n")
+    return load_experiment(path)
+
+
 def test_a_dagger_row_trains_a_chain_whose_first_model_is_the_rows_without_it(tmp_path):
     dagger = next(e for e in CATALOGUE if e.name == "dagger")
     assert not dagger.default  # experiments=[all] leaves it out
     main = next(e for e in CATALOGUE if e.name == "table1_main")
     plain = sweep.plan([main], "smoke", str(tmp_path), datasets=("embedded_r2r",))
-    (tmp_path / "two_rounds.yaml").write_text(
-        "artefact: a\nreport: table\ntable: {name: t, title: t, source: s, columns: [r2r.success]}\n"
-        "rows:\n  goal2pixel: {}\n  dagger: [dagger=one_round, dagger.rounds=2, dagger.steps=7]\neval: [policy=vlm]\n")
-    p = sweep.plan([load_experiment(tmp_path / "two_rounds.yaml")], "smoke", str(tmp_path), datasets=("embedded_r2r",))
+    two = _dagger_experiment(tmp_path / "two_rounds.yaml", "[dagger=one_round, dagger.rounds=2, dagger.steps=7]")
+    p = sweep.plan([two], "smoke", str(tmp_path), datasets=("embedded_r2r",))
     kinds = [s.kind for s in p.stages.values()]
     # the data, round 0's training, per round a rollout, a corpus and a training; an evaluation per row
     assert sorted(kinds) == sorted(["data"] + ["train"] * 3 + ["eval"] * 2 + ["onpolicy"] * 2 + ["eval"] * 2)
@@ -352,13 +357,10 @@ def test_train_refuses_dagger_rounds_and_names_the_sweep():
 @pytest.mark.slow
 def test_a_dagger_sweep_runs_its_chain_end_to_end_then_launches_nothing(tmp_path):
     runs = tmp_path / "runs"
-    (tmp_path / "one_round.yaml").write_text(
-        "artefact: a\nreport: table\ntable: {name: t, title: t, source: s, columns: [r2r.success]}\n"
-        "rows:\n  goal2pixel: {}\n  dagger: [dagger=one_round]\neval: [policy=vlm]\n")
+    one = _dagger_experiment(tmp_path / "one_round.yaml", "[dagger=one_round]")
     quick = ["scale.train_max_steps=2", "scale.eval_max_steps=10", "scale.data.train_scenes=1",
              "scale.data.episodes_per_scene=2", "scale.data.val_seen_episodes=2", "dagger.steps=2"]
-    p = sweep.plan([load_experiment(tmp_path / "one_round.yaml")], "smoke", str(runs), quick,
-                   datasets=("embedded_r2r",))
+    p = sweep.plan([one], "smoke", str(runs), quick, datasets=("embedded_r2r",))
     assert sorted(s.kind for s in p.stages.values()) == ["data", "eval", "eval", "eval", "onpolicy", "train", "train"]
     first = sweep.run(p, None, 1, progress=False)  # inline, in dependency order
     assert not first.failed and len(first.ran) == 7
@@ -373,6 +375,6 @@ def test_a_dagger_sweep_runs_its_chain_end_to_end_then_launches_nothing(tmp_path
     assert record["steps"] == 2
     rows = {r["row"]: r for r in p.manifests["one_round"]["rows"]}
     assert (rows["goal2pixel"]["train_out"], rows["dagger"]["train_out"]) == (str(r0), str(r1.parent))
-    again = sweep.run(sweep.plan([load_experiment(tmp_path / "one_round.yaml")], "smoke", str(runs), quick,
-                                 datasets=("embedded_r2r",)), None, 1, progress=False)
+    again = sweep.run(sweep.plan([one], "smoke", str(runs), quick, datasets=("embedded_r2r",)), None, 1,
+                      progress=False)
     assert not again.ran and len(again.skipped) == 7

@@ -7,7 +7,8 @@
 # steps there (the readouts' loss of section 22), evaluates NEXT on val_seen at STOP 0.08, 0.05 and 0.03 and on
 # val_unseen at the best of them (ties: the higher threshold). Each step is skipped when its output exists, the
 # rollout and its labelling also when NEXT is trained (a model trained by hand on CORPUS: only its evaluations run).
-# PROMPT (default short_steps) is model.prompt for NEXT's training and evaluations, PREV_PROMPT for PREV's rollout.
+# PROMPT (default short_steps) is model.prompt for NEXT's training and evaluations, PREV_PROMPT for PREV's rollout,
+# ROLL_RULE the rollout's decoding rule (default NEXT's evaluation rule).
 set -e
 cd "$(dirname "$0")/../.."
 export OMP_NUM_THREADS=1
@@ -20,10 +21,11 @@ COMMON="scale=cpu model.prompt=$PROMPT"
 TRAIN="$COMMON loss.num_weight=3.0 loss.progress_weight=5 loss.heading_weight=5 train.heldout_points=8 train.progress=false"
 RULE="paradigm=pixel policy.params.decode=region policy.params.digits=mean policy.params.turns=pooled
       policy.params.turn_threshold=0.4 videos=none progress=false"
+ROLL_RULE=${ROLL_RULE:-$RULE}  # section 22's first rollout took A2's rule: turns each (one_sitting_chain.sh)
 step() { echo "$(date +%T) $*"; }
 if [ ! -f $R/corpus-$NEXT/index.parquet ] && [ ! -f $R/$NEXT/model/config.json ]; then
   step roll $PREV
-  $PY -m g2p.evaluate policy=dagger policy.params.beta=$BETA policy.params.checkpoint=$R/$PREV/model $ROLL $RULE \
+  $PY -m g2p.evaluate policy=dagger policy.params.beta=$BETA policy.params.checkpoint=$R/$PREV/model $ROLL $ROLL_RULE \
       policy.params.stop_threshold=$ROLL_STOP split=train batch=1 workers=2 out=$R/roll-$PREV > $R/roll-$PREV.log 2>&1
   $PY -m g2p onpolicy $R/roll-$PREV --base $CORPUS --out $R/corpus-$NEXT --tag $TAG --workers 2 \
       > $R/corpus-$NEXT.log 2>&1
