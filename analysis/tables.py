@@ -110,14 +110,18 @@ class IncomparableRows(ValueError):
 
 def _decoding(out: Path) -> str:
     """How a learned policy's answers were decoded, where it is not the default greedy rule
-    (``policy.params.decode``, :func:`g2p.model.decode.region_first`): the label says so."""
-    claim = out / "eval.json"
+    (``policy.params.decode``, :func:`g2p.model.decode.region_first`), and which setting was chosen
+    on which split (a tuned evaluation's provenance, :mod:`g2p.tune`): the label says so."""
+    claim, prov = out / "eval.json", out / "provenance.json"
     params = json.loads(claim.read_text())["config"]["policy"].get("params") or {} if claim.exists() else {}
+    tuning = json.loads(prov.read_text()).get("tuning") if prov.exists() else None
+    chosen = (f"; {tuning['key'].rsplit('.', 1)[-1]} chosen on {tuning['split']} among "
+              f"{', '.join(str(c['value']) for c in tuning['candidates'])}") if tuning else ""
     if params.get("decode", "greedy") == "greedy":
-        return ""
+        return chosen.lstrip("; ")
     return (f"{params['decode']} decoding: STOP at p >= {params.get('stop_threshold')}, turns at "
             f"{params.get('turn_threshold')}{' pooled' if params.get('turns') == 'pooled' else ''}, "
-            f"{params.get('digits', 'argmax')} digits")
+            f"{params.get('digits', 'argmax')} digits{chosen}")
 
 
 def _mismatched(spec: TableSpec, rows: pd.DataFrame, allow_mixed: bool) -> dict[tuple[str, str], str]:

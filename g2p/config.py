@@ -167,13 +167,14 @@ class Groups:
 
 @dataclass
 class DaggerConfig:
-    """``dagger=none|one_round``: DAgger rounds after the configured training (Ross et al. 2011, as
+    """``dagger=none|one_round|chain``: DAgger rounds after the configured training (Ross et al. 2011, as
     VLN-CE's baselines train; a research deviation of Sec. 3.2's data, docs/cpu_instrument.md sections
     20-22). A sweep (:mod:`g2p.sweep`) expands a row with ``rounds > 0`` into a chain of stages: the model
     trained as configured, then per round a rollout on train (``policy=dagger`` with ``beta`` and the
     learner's rule ``rollout``, evaluation overrides), its poses labelled by the oracle onto the last
     corpus (:mod:`g2p.data.onpolicy`, tag ``r{round}``), and ``steps`` more training steps there from the
-    last model. ``python -m g2p.train`` runs one training only and refuses ``rounds > 0``."""
+    last model (``rollout`` may choose a setting on val_seen per round, ``tune.*``: :mod:`g2p.tune`).
+    ``python -m g2p.train`` runs one training only and refuses ``rounds > 0``."""
 
     name: str = "none"
     rounds: int = 0
@@ -213,6 +214,20 @@ class HorizonConfig:
 
 
 @dataclass
+class TuneConfig:
+    """``tune.key=K tune.values=[...]``: a policy setting chosen on ``split`` (never the reported one)
+    by the best ``metric`` (:mod:`g2p.tune`); no values: nothing is tuned."""
+
+    key: str = ""  # a dotted evaluation key, e.g. policy.params.stop_threshold
+    values: list[Any] = field(default_factory=list)
+    split: str = "val_seen"
+    metric: str = "success"  # a summary metric's mean (success, spl, ...)
+    # policy params the candidates run with over the evaluation's, e.g. {beta: 0.0}: a DAgger rollout's
+    # rule chosen on the learner's own episodes, without the oracle's answers mixed in
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
 class EvalConfig(Groups):
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     horizon: HorizonConfig = field(default_factory=HorizonConfig)
@@ -223,6 +238,8 @@ class EvalConfig(Groups):
     sim: SimSettings = field(default_factory=SimSettings)
     max_steps: int = 500
     episodes_subset: int = 0  # > 0: only the first N episode ids of the split (sorted), e.g. watch's fixed subset
+    # left out of the stage key while it is the default, so an evaluation from before the option keeps its key
+    tune: TuneConfig = field(default_factory=TuneConfig, metadata={"keyed_unless_default": True})
     shard: int = volatile(0)
     shards: int = volatile(1)
     workers: int = volatile(1)

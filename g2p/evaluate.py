@@ -17,6 +17,7 @@ whole split is merged and summarised is :mod:`g2p.records`; the policy comes fro
 """
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
@@ -29,6 +30,7 @@ import pandas as pd
 from omegaconf import OmegaConf
 from tqdm import tqdm
 
+from g2p import tune
 from g2p.agent import AgentConfig, fork, run_episode, run_episodes
 from g2p.config import EvalConfig, register_configs, stage_key
 from g2p.controls import control_instructions
@@ -38,6 +40,8 @@ from g2p.policies import build_policy, policy_class
 from g2p.records import episode_record, first_episodes, merge, open_split, shard_ids, write_record
 from g2p.sim import SceneSimulators, make_simulator
 from g2p.store import claim_folder, stale_temps
+
+log = logging.getLogger(__name__)
 
 
 # --- one episode -> one record ---------------------------------------------------------------
@@ -94,6 +98,9 @@ def evaluate(cfg: EvalConfig) -> dict:
         from g2p.video import check_spec
 
         check_spec(cfg.videos)
+    key, asked = stage_key(cfg), cfg  # a tuned evaluation's identity: its config before the choice (g2p.tune)
+    if cfg.tune.values:
+        cfg = _tuned(cfg)
     policy = policy_class(cfg.policy)
     policy.check(**cfg.policy.params)  # fail before anything is written
     split_file, episodes = open_split(cfg.dataset.root, cfg.split, cfg.dataset.role, cfg.languages)
@@ -104,7 +111,6 @@ def evaluate(cfg: EvalConfig) -> dict:
     records.mkdir(parents=True, exist_ok=True)
     for stale in stale_temps(records):
         stale.unlink()
-    key = stage_key(cfg)
     claim_folder(out, "eval.json", key, cfg)
     mine = shard_ids([e.episode_id for e in episodes.episodes], cfg.shards, cfg.shard)
     todo = [i for i in mine if not (records / f"{i}.parquet").exists()]
@@ -147,14 +153,34 @@ def evaluate(cfg: EvalConfig) -> dict:
     bar.close()
     summary = merge(out, episodes, published, cfg.split, fresh)
     if summary["complete"]:
-        finish(cfg, split_file, episodes)
+        finish(asked, split_file, episodes)
     return summary
 
 
+def _tuned(cfg: EvalConfig) -> EvalConfig:
+    """The config to run after :mod:`g2p.tune`'s choice, evaluating first the candidates not complete
+    yet (this shard's share of each, as this run was asked to do)."""
+    tune.check(cfg)
+    for c in tune.candidates(cfg):
+        if not tune.complete(c.out):
+            summary = evaluate(c)
+            if not summary["complete"]:
+                raise RuntimeError(f"tuning candidate {c.out}: {summary['episodes']} of {summary['expected']} "
+                                   f"episodes recorded (this shard is done); evaluate the other shards, then this "
+                                   f"one again to choose")
+    chosen, record = tune.choose(cfg)
+    log.info("tune %s on %s: %s", record["key"], record["split"],
+             ", ".join(f"{c['value']} {c['score']:.3f}" for c in record["candidates"]) + f" -> {record['chosen']}")
+    return chosen
+
+
 def finish(cfg: EvalConfig, split_file: Path, episodes: EpisodeSet) -> None:
-    """What a complete evaluation writes after its records: provenance, then the figures and
-    videos it asks for (each kept when it exists)."""
-    write_provenance(cfg, split_file, episodes)
+    """What a complete evaluation writes after its records: provenance (with the tuning record of a
+    tuned one, g2p.tune), then the figures and videos it asks for (each kept when it exists)."""
+    tuning = None
+    if cfg.tune.values:
+        cfg, tuning = tune.choose(cfg)
+    write_provenance(cfg, split_file, episodes, tuning)
     if cfg.qualitative:
         _qualitative(cfg, episodes, Path(cfg.out))
     if cfg.videos != "none":
@@ -163,13 +189,13 @@ def finish(cfg: EvalConfig, split_file: Path, episodes: EpisodeSet) -> None:
         evaluation_videos(cfg.out, cfg.videos, cfg, episodes)
 
 
-def write_provenance(cfg: EvalConfig, split_file: Path, episodes: EpisodeSet) -> dict:
+def write_provenance(cfg: EvalConfig, split_file: Path, episodes: EpisodeSet, tuning: dict | None = None) -> dict:
     """``provenance.json`` of a complete evaluation: environment, config, exactly which episodes
-    (and the language subset), the simulator settings, the DTW method and the checkpoint
-    (:mod:`g2p.provenance`)."""
+    (and the language subset), the simulator settings, the DTW method, the checkpoint and, when a
+    setting was tuned, every candidate's score and the choice (:mod:`g2p.provenance`)."""
     from g2p import provenance
 
-    extra = policy_class(cfg.policy).identity(**cfg.policy.params)
+    extra = policy_class(cfg.policy).identity(**cfg.policy.params) | ({"tuning": tuning} if tuning else {})
     return provenance.write(cfg.out, "eval", cfg, **provenance.dataset_identity(
         cfg.dataset.name, cfg.dataset.root, split_file, cfg.dataset.role, episodes.ids, episodes.languages), sim={**cfg.sim.settings(cfg.dataset), "success_distance": SUCCESS_DISTANCE_M},
         dtw=cfg.dtw, **extra)

@@ -8,7 +8,8 @@ expands it into *stages* and each experiment's manifest (:func:`g2p.experiment.m
   (:class:`g2p.data.stage.DataJob`, with the scale's sizes and the sim group's settings);
 * ``train`` -- one :class:`~g2p.config.TrainConfig` (needs its corpus);
 * ``eval``  -- one :class:`~g2p.config.EvalConfig` (needs its checkpoint), split into
-  ``scale.eval_shards`` array tasks whose records merge by episode id;
+  ``scale.eval_shards`` array tasks whose records merge by episode id; a tuned one
+  (``tune.values``, :mod:`g2p.tune`) also needs one eval stage per value on the tuning split;
 * ``onpolicy`` -- one DAgger round's corpus (:class:`g2p.data.onpolicy.OnpolicyJob`: a rollout's
   poses labelled by the oracle onto the last corpus). A row with ``dagger=...`` trains a chain:
   train, then per round eval (the rollout on train), onpolicy, train from the last model
@@ -42,6 +43,7 @@ from typing import Any, Iterator
 import submitit
 from tqdm import tqdm
 
+from g2p import tune
 from g2p.config import (EMBEDDED, DaggerConfig, EvalConfig, TrainConfig, compose_config, hydra_context, route,
                         stage_key)
 from g2p.data.onpolicy import OnpolicyJob
@@ -120,18 +122,32 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, common: li
                     last = _trained(stages, tcfg, base, shared, data)
                     tkey, tout = last.key, last.out
                     ecfg.policy.params["checkpoint"] = f"{tout}/model"
-                ekey = stage_key(ecfg)
-                ecfg = replace(ecfg, out=_keyed(ecfg.out, ekey), shards=ecfg.scale.eval_shards)
-                needs = (data.key, tkey) if trained else (data.key,)
-                if ekey in stages:  # shared: it owes the figures every experiment asks of it
-                    ecfg = replace(ecfg, qualitative=max(ecfg.qualitative, stages[ekey].cfg.qualitative))
-                stages[ekey] = Stage("eval", ekey, ecfg.out, ecfg, needs, tasks=ecfg.shards)
+                ev = _evaluation(stages, ecfg, (data.key, tkey) if trained else (data.key,))
+                ekey, ecfg = ev.key, ev.cfg
                 shown = model if trained else str(ecfg.policy.params.get("model", ecfg.policy.name))  # zero-shot: the endpoint's
                 rows.append({"dataset": dataset, "row": row, "model": shown, "seed": seed,
                              "train": tkey if trained else None, "train_out": tout if trained else None,
                              "eval": ekey, "eval_out": ecfg.out})
         manifests[exp.name] = manifest(exp, scale, common, list(datasets), list(seeds), rows, scale_cfg.pipeline_check)
     return Plan(_in_dependency_order(stages), manifests)
+
+
+def _evaluation(stages: dict[str, Stage], ecfg: EvalConfig, needs: tuple[str, ...]) -> Stage:
+    """Add an eval stage (keyed, in the scale's shards) to ``stages`` and return it; a tuned one
+    (``tune.values``, :mod:`g2p.tune`) needs a stage per candidate value on the tuning split. A stage
+    already planned keeps its place and owes the figures every experiment asks of it."""
+    ekey = stage_key(ecfg)
+    ecfg = replace(ecfg, out=_keyed(ecfg.out, ekey), shards=ecfg.scale.eval_shards)
+    if ecfg.tune.values:
+        tune.check(ecfg)
+        for c in tune.candidates(ecfg):
+            ckey = stage_key(c)
+            stages.setdefault(ckey, Stage("eval", ckey, c.out, replace(c, shards=ecfg.shards), needs, ecfg.shards))
+        needs = needs + tuple(stage_key(c) for c in tune.candidates(ecfg))
+    if ekey in stages:
+        ecfg = replace(ecfg, qualitative=max(ecfg.qualitative, stages[ekey].cfg.qualitative))
+    stages[ekey] = Stage("eval", ekey, ecfg.out, ecfg, needs, tasks=ecfg.shards)
+    return stages[ekey]
 
 
 def _in_dependency_order(stages: dict[str, Stage]) -> dict[str, Stage]:
@@ -174,9 +190,8 @@ def _trained(stages: dict[str, Stage], tcfg: TrainConfig, base: list[str], share
     for r in range(1, dagger.rounds + 1):  # each round's rollout: the same config, the last model
         ecfg = replace(rollout, policy=replace(rollout.policy, params={**rollout.policy.params,
                                                                        "checkpoint": f"{last.out}/model"}))
-        ekey = stage_key(ecfg)
-        ecfg = replace(ecfg, out=_keyed(ecfg.out, ekey), shards=ecfg.scale.eval_shards, videos="none", qualitative=0)
-        roll = add("eval", ekey, ecfg.out, ecfg, (data.key, last.key), ecfg.shards)
+        roll = _evaluation(stages, replace(ecfg, videos="none", qualitative=0), (data.key, last.key))
+        ecfg = roll.cfg
         tag = f"r{r}"
         okey = config_hash({"rollout": roll.key, "base": corpus.key, "tag": tag})
         job = OnpolicyJob(roll.out, cfg.corpus, f"{Path(tcfg.corpus).parent}/train-{tag}-{okey[:8]}", tag, okey,

@@ -529,3 +529,63 @@ def test_a_stuck_deterministic_episode_is_completed_unasked_with_the_same_record
     summary = json.loads((tmp_path / "True" / "summary.json").read_text())
     made = fast.calls.sum() - fast.calls_repeated.sum()
     assert summary["policy_s_per_call"] == pytest.approx(fast.policy_s.sum() / made)
+
+
+# --- a setting chosen on val_seen (g2p.tune) -----------------------------------------------------
+def _noisy(root, out, flip_rate, **kw) -> EvalConfig:
+    cfg = _eval(root, out, policy="noisy_oracle", **kw)
+    cfg.policy.params = {"pixel_sigma": 0.0, "flip_rate": flip_rate, "window": "canvas"}
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def seen(tmp_path_factory) -> Path:
+    spec = DatasetSpec(train_scenes=2, episodes_per_scene=1, val_seen_episodes=6, unseen_scenes=1,
+                       unseen_episodes_per_scene=4)
+    return build_dataset(spec, tmp_path_factory.mktemp("seen"), progress=False)
+
+
+def test_a_tuned_setting_is_chosen_on_val_seen_then_run_on_the_reported_split(seen, tmp_path):
+    from g2p.config import TuneConfig, stage_key
+
+    # flip_rate 1.0 turns every directive into another one (a STOP where the oracle turns, a turn where it
+    # stops); 0.0 is the oracle, which reaches every goal: the second value wins though listed second
+    cfg = _noisy(seen, tmp_path / "tuned", 0.5, tune=TuneConfig(key="policy.params.flip_rate", values=[1.0, 0.0]))
+    summary = evaluate(cfg)
+    assert summary["complete"] and summary["episodes"] == 4
+    prov = json.loads((tmp_path / "tuned" / "provenance.json").read_text())
+    tuning = prov["tuning"]
+    assert (tuning["key"], tuning["split"], tuning["chosen"]) == ("policy.params.flip_rate", "val_seen", 0.0)
+    (flipped, oracle) = tuning["candidates"]
+    assert (flipped["value"], oracle["value"], oracle["score"], oracle["episodes"]) == (1.0, 0.0, 1.0, 6)
+    assert flipped["score"] < 1.0 and flipped["episodes"] == 6
+    for c in tuning["candidates"]:  # each candidate a whole evaluation of val_seen, in the tuned one's folder
+        assert json.loads((Path(c["out"]) / "eval.json").read_text())["config"]["split"] == "val_seen"
+        assert Path(c["out"]) == tmp_path / "tuned" / f"tune-flip_rate={c['value']}"
+    claim = json.loads((tmp_path / "tuned" / "eval.json").read_text())
+    assert claim["config_hash"] == stage_key(cfg)  # its identity: the config as asked
+    assert claim["config"]["policy"]["params"]["flip_rate"] == 0.0 and claim["config"]["tune"]["values"] == []
+    direct = evaluate(_noisy(seen, tmp_path / "direct", 0.0))  # the chosen value, run by hand: the same episodes
+    cols = ["episode_id", "success", "spl", "steps"]
+    a, b = (pd.read_parquet(tmp_path / d / "records.parquet")[cols] for d in ("tuned", "direct"))
+    pd.testing.assert_frame_equal(a, b)
+    assert summary["success"] == direct["success"]
+    stamp = {f: f.stat().st_mtime_ns for f in (tmp_path / "tuned").rglob("records/*.parquet")}
+    assert len(stamp) == 4 + 2 * 6
+    evaluate(cfg)  # a rerun runs no episode, candidates included
+    assert {f: f.stat().st_mtime_ns for f in (tmp_path / "tuned").rglob("records/*.parquet")} == stamp
+
+
+@pytest.mark.parametrize("tune,match", [
+    ({"key": "policy.params.flip_rate", "values": [0.0], "split": "val_unseen"}, "never on the reported split"),
+    ({"key": "policy.parms.flip_rate", "values": [0.0]}, "no field 'parms'"),
+    ({"values": [0.0]}, "without tune.key"),
+    ({"key": "shards", "values": [2]}, "not a policy setting"),
+    ({"key": "policy.params.flip_rate", "values": [0.1, 0.1]}, "twice"),
+])
+def test_a_tuning_spec_that_cannot_work_fails_before_anything_runs(seen, tmp_path, tune, match):
+    from g2p.config import TuneConfig
+
+    with pytest.raises(ValueError, match=match):
+        evaluate(_noisy(seen, tmp_path, 0.0, tune=TuneConfig(**tune)))
+    assert not list(tmp_path.rglob("*.json"))

@@ -345,6 +345,40 @@ def test_a_dagger_row_trains_a_chain_whose_first_model_is_the_rows_without_it(tm
         sweep.plan([dagger], "smoke", str(tmp_path), ["paradigm=one_action"], datasets=("embedded_r2r",))
 
 
+def test_a_tuned_row_and_its_rollouts_choose_their_rule_on_val_seen_stages(tmp_path):
+    exp = _dagger_experiment(tmp_path / "tuned.yaml", "[dagger=chain, dagger.rounds=2, dagger.steps=7, "
+                             "tune.key=policy.params.stop_threshold, 'tune.values=[0.05,0.03]']")
+    p = sweep.plan([exp], "smoke", str(tmp_path), datasets=("embedded_r2r",))
+    order = list(p.stages)
+    assert all(order.index(n) < order.index(k) for k, s in p.stages.items() for n in s.needs)  # dependency order
+    rows = {r["row"]: r for r in p.manifests["tuned"]["rows"]}
+    (data,) = [s for s in p.stages.values() if s.kind == "data"]
+    rollouts = [s for s in p.stages.values() if s.kind == "eval" and s.cfg.split == "train"]
+    assert len(rollouts) == 2
+    for roll in rollouts:  # each rollout needs the data, the last model and one val_seen stage per threshold
+        model = roll.needs[1]
+        candidates = [p.stages[k] for k in roll.needs[2:]]
+        assert roll.needs[:2] == (data.key, model) and roll.cfg.tune.values == [0.08, 0.05, 0.03]
+        for c, value in zip(candidates, [0.08, 0.05, 0.03]):
+            params = c.cfg.policy.params
+            assert (c.kind, c.cfg.split, c.cfg.policy.name, params["beta"], params["stop_threshold"]) == \
+                ("eval", "val_seen", "dagger", 0.0, value)  # the learner alone, at each value
+            assert params["checkpoint"] == roll.cfg.policy.params["checkpoint"] == f"{p.stages[model].out}/model"
+            assert c.needs == (data.key, model) and c.out == f"{roll.out}/tune-stop_threshold={value}"
+            assert not c.cfg.tune.values and c.tasks == roll.tasks
+    ev = p.stages[rows["dagger"]["eval"]]  # the row's own evaluation: its threshold chosen by policy=vlm on val_seen
+    candidates = [p.stages[k] for k in ev.needs[2:]]
+    assert [(c.cfg.policy.name, c.cfg.split, c.cfg.policy.params["stop_threshold"]) for c in candidates] == \
+        [("vlm", "val_seen", 0.05), ("vlm", "val_seen", 0.03)]
+    assert ev.cfg.split == "val_unseen" and ev.needs[:2] == (data.key, rows["dagger"]["train"])
+    plain = p.stages[rows["goal2pixel"]["eval"]]
+    assert len(plain.needs) == 2 and not plain.cfg.tune.values  # the row without it tunes nothing
+    assert sorted(s.kind for s in p.stages.values()) == sorted(
+        ["data"] + ["train"] * 3 + ["onpolicy"] * 2 + ["eval"] * (2 + 2 * 3 + 2 + 2))
+    with pytest.raises(ValueError, match="never on the reported split"):
+        sweep.plan([exp], "smoke", str(tmp_path), ["tune.split=val_unseen"], datasets=("embedded_r2r",))
+
+
 def test_train_refuses_dagger_rounds_and_names_the_sweep():
     from g2p.config import compose_config
     from g2p.train import train
@@ -357,13 +391,20 @@ def test_train_refuses_dagger_rounds_and_names_the_sweep():
 @pytest.mark.slow
 def test_a_dagger_sweep_runs_its_chain_end_to_end_then_launches_nothing(tmp_path):
     runs = tmp_path / "runs"
-    one = _dagger_experiment(tmp_path / "one_round.yaml", "[dagger=one_round]")
+    # one round whose rollout chooses its STOP threshold among 3 on val_seen (dagger=chain's rule)
+    one = _dagger_experiment(tmp_path / "one_round.yaml", "[dagger=chain, dagger.rounds=1]")
     quick = ["scale.train_max_steps=2", "scale.eval_max_steps=10", "scale.data.train_scenes=1",
              "scale.data.episodes_per_scene=2", "scale.data.val_seen_episodes=2", "dagger.steps=2"]
     p = sweep.plan([one], "smoke", str(runs), quick, datasets=("embedded_r2r",))
-    assert sorted(s.kind for s in p.stages.values()) == ["data", "eval", "eval", "eval", "onpolicy", "train", "train"]
+    assert sorted(s.kind for s in p.stages.values()) == ["data"] + ["eval"] * 6 + ["onpolicy", "train", "train"]
     first = sweep.run(p, None, 1, progress=False)  # inline, in dependency order
-    assert not first.failed and len(first.ran) == 7
+    assert not first.failed and len(first.ran) == 10
+    (roll,) = [s for s in p.stages.values() if s.kind == "eval" and s.cfg.split == "train"]
+    tuning = json.loads((Path(roll.out) / "provenance.json").read_text())["tuning"]
+    scores = [c["score"] for c in tuning["candidates"]]
+    assert tuning["chosen"] == [0.08, 0.05, 0.03][scores.index(max(scores))]  # the best, the first of ties
+    ran = json.loads((Path(roll.out) / "eval.json").read_text())["config"]  # what the rollout ran with
+    assert ran["policy"]["params"]["stop_threshold"] == tuning["chosen"] and ran["policy"]["params"]["beta"] == 0.5
     (corpus,) = runs.glob("data/embedded_r2r/smoke/corpus/train-r1-*")
     ids = set(pd.read_parquet(corpus / "index.parquet").episode_id)
     base = {i for i in ids if "~" not in i}
@@ -377,4 +418,4 @@ def test_a_dagger_sweep_runs_its_chain_end_to_end_then_launches_nothing(tmp_path
     assert (rows["goal2pixel"]["train_out"], rows["dagger"]["train_out"]) == (str(r0), str(r1.parent))
     again = sweep.run(sweep.plan([one], "smoke", str(runs), quick, datasets=("embedded_r2r",)), None, 1,
                       progress=False)
-    assert not again.ran and len(again.skipped) == 7
+    assert not again.ran and len(again.skipped) == 10

@@ -160,6 +160,12 @@ def test_a_row_decoded_by_the_region_rule_says_so_in_its_label(tmp_path):
     (tmp_path / "eval" / "embedded_r2r-no_angular" / "eval.json").write_text(
         json.dumps({"config": {"policy": {"name": "vlm", "params": {**params, "turns": "pooled"}}}}))
     assert "turns at 0.5 pooled, mean digits" in [line.label for line in _table(tmp_path).blocks[1][1]][1]
+    for dataset in ("embedded_r2r", "embedded_rxr"):  # a threshold chosen on val_seen (g2p.tune) names the split
+        (tmp_path / "eval" / f"{dataset}-no_angular" / "provenance.json").write_text(json.dumps({"tuning": {
+            "key": "policy.params.stop_threshold", "split": "val_seen", "chosen": 0.15,
+            "candidates": [{"value": 0.2}, {"value": 0.15}]}}))
+    assert [line.label for line in _table(tmp_path).blocks[1][1]][1].endswith(
+        "mean digits; stop_threshold chosen on val_seen among 0.2, 0.15)")
 
 
 def test_unreachable_goal_gives_finite_values_and_a_visible_count(tmp_path):

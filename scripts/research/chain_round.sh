@@ -8,7 +8,8 @@
 # val_unseen at the best of them (ties: the higher threshold). Each step is skipped when its output exists, the
 # rollout and its labelling also when NEXT is trained (a model trained by hand on CORPUS: only its evaluations run).
 # PROMPT (default short_steps) is model.prompt for NEXT's training and evaluations, PREV_PROMPT for PREV's rollout,
-# ROLL_RULE the rollout's decoding rule (default NEXT's evaluation rule).
+# ROLL_RULE the rollout's decoding rule (default NEXT's evaluation rule). VS_ROOT (e.g. runs/research/vs400, from
+# scripts/research/val_seen_large.py) chooses the rule on that dataset's val_seen instead (outputs eval-NEXT-vs400-s*).
 set -e
 cd "$(dirname "$0")/../.."
 export OMP_NUM_THREADS=1
@@ -32,19 +33,23 @@ if [ ! -f $R/corpus-$NEXT/index.parquet ] && [ ! -f $R/$NEXT/model/config.json ]
 fi
 [ -f $R/$NEXT/model/config.json ] || { step $NEXT; $PY -m g2p.train $TRAIN model.path=$R/$PREV/model \
     corpus=$R/corpus-$NEXT train.max_steps=$STEPS out=$R/$NEXT > $R/$NEXT.log 2>&1; }
+VS=vs VS_DATA=  # where the rule is chosen: the cpu val_seen, or VS_ROOT's larger one
+[ -n "$VS_ROOT" ] && VS=vs$(basename $VS_ROOT | tr -dc 0-9) VS_DATA="dataset.root=$VS_ROOT"
 evaluate() {  # split stop out [more overrides] [log suffix]; skipped once every episode is recorded
   grep -q '"complete": true' $R/$3/summary.json 2>/dev/null && return
   step "$3 $4"
   $PY -m g2p.evaluate policy=vlm policy.params.checkpoint=$R/$NEXT/model $COMMON $RULE \
       policy.params.stop_threshold=$2 split=$1 batch=8 out=$R/$3 $4 > $R/$3$5.log 2>&1
 }
-evaluate val_seen 0.08 eval-$NEXT-vs-s0.08 "shards=2 shard=0" .s0 & evaluate val_seen 0.05 eval-$NEXT-vs-s0.05; wait
-evaluate val_seen 0.08 eval-$NEXT-vs-s0.08 "shards=2 shard=1" .s1 & evaluate val_seen 0.03 eval-$NEXT-vs-s0.03; wait
-evaluate val_seen 0.08 eval-$NEXT-vs-s0.08
-STOP=$($PY - "$R" "$NEXT" <<'PY'
+evaluate val_seen 0.08 eval-$NEXT-$VS-s0.08 "$VS_DATA shards=2 shard=0" .s0 &
+evaluate val_seen 0.05 eval-$NEXT-$VS-s0.05 "$VS_DATA"; wait
+evaluate val_seen 0.08 eval-$NEXT-$VS-s0.08 "$VS_DATA shards=2 shard=1" .s1 &
+evaluate val_seen 0.03 eval-$NEXT-$VS-s0.03 "$VS_DATA"; wait
+evaluate val_seen 0.08 eval-$NEXT-$VS-s0.08 "$VS_DATA"
+STOP=$($PY - "$R" "$NEXT" "$VS" <<'PY'
 import json, sys
-r, nxt = sys.argv[1:]
-sr = {s: json.load(open(f"{r}/eval-{nxt}-vs-s{s}/summary.json"))["success"]["mean"] for s in ("0.08", "0.05", "0.03")}
+r, nxt, vs = sys.argv[1:]
+sr = {s: json.load(open(f"{r}/eval-{nxt}-{vs}-s{s}/summary.json"))["success"]["mean"] for s in ("0.08", "0.05", "0.03")}
 print(max(sr, key=lambda s: (sr[s], float(s))))
 PY
 )
