@@ -21,7 +21,7 @@ How much of it a scale makes is :class:`Sizes`, which ``conf/scale/*.yaml`` carr
 scale      train                         val_seen                      val_unseen
 =========  ============================  ============================  =====================
 smoke      3 scenes x 4 episodes = 12    6 (train scenes)              2 scenes x 4 = 8
-cpu        24 scenes x 20 = 480          60 (train scenes)             8 scenes x 20 = 160
+cpu        24 scenes x 20 = 480          400 (train scenes)            10 scenes x 40 = 400
 paper      200 scenes x 50 = 10,000      500 (train scenes)            30 scenes x 60 = 1,800
 =========  ============================  ============================  =====================
 """
