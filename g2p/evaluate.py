@@ -159,15 +159,14 @@ def evaluate(cfg: EvalConfig) -> dict:
 
 def _tuned(cfg: EvalConfig) -> EvalConfig:
     """The config to run after :mod:`g2p.tune`'s choice, evaluating first the candidates not complete
-    yet (this shard's share of each, as this run was asked to do)."""
+    yet (this shard's share of each, as this run was asked to do; shards run side by side each do
+    theirs, and the one that finds them all complete goes on)."""
     tune.check(cfg)
-    for c in tune.candidates(cfg):
-        if not tune.complete(c.out):
-            summary = evaluate(c)
-            if not summary["complete"]:
-                raise RuntimeError(f"tuning candidate {c.out}: {summary['episodes']} of {summary['expected']} "
-                                   f"episodes recorded (this shard is done); evaluate the other shards, then this "
-                                   f"one again to choose")
+    short = [c.out for c in tune.candidates(cfg) if not tune.complete(c.out) and not evaluate(c)["complete"]]
+    if short:
+        raise RuntimeError(f"this shard's share of the tuning candidates is recorded, but {', '.join(short)} "
+                           f"still miss(es) episodes of other shards: evaluate them (or this command with the other "
+                           f"shard=...), then this one again to choose")
     chosen, record = tune.choose(cfg)
     log.info("tune %s on %s: %s", record["key"], record["split"],
              ", ".join(f"{c['value']} {c['score']:.3f}" for c in record["candidates"]) + f" -> {record['chosen']}")

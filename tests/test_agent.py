@@ -589,3 +589,18 @@ def test_a_tuning_spec_that_cannot_work_fails_before_anything_runs(seen, tmp_pat
     with pytest.raises(ValueError, match=match):
         evaluate(_noisy(seen, tmp_path, 0.0, tune=TuneConfig(**tune)))
     assert not list(tmp_path.rglob("*.json"))
+
+
+def test_tuned_shards_side_by_side_each_do_their_share_of_every_candidate_then_choose(seen, tmp_path):
+    from g2p.config import TuneConfig
+
+    def shard(i: int) -> EvalConfig:
+        return _noisy(seen, tmp_path, 0.5, shards=2, shard=i,
+                      tune=TuneConfig(key="policy.params.flip_rate", values=[1.0, 0.0]))
+    with pytest.raises(RuntimeError, match="other shard"):  # the first shard: its half of both candidates
+        evaluate(shard(0))
+    halves = [len(list((tmp_path / f"tune-flip_rate={v}" / "records").glob("*.parquet"))) for v in (1.0, 0.0)]
+    assert halves == [3, 3] and not (tmp_path / "records").exists()
+    assert not evaluate(shard(1))["complete"]  # the second finds both candidates whole: chooses, runs its half
+    assert evaluate(shard(0))["complete"]  # the first again: its half of the chosen run
+    assert json.loads((tmp_path / "provenance.json").read_text())["tuning"]["chosen"] == 0.0
