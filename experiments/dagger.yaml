@@ -17,7 +17,7 @@ table:
   source: "none: docs/cpu_instrument.md sections 20-22"
   first_column: Method
   columns: [r2r.success, r2r.spl, r2r.ne, r2r.oracle_success, rxr.success, rxr.spl, rxr.ne, rxr.oracle_success]
-  reference: readouts_dagger
+  reference: readouts_chain
 rows:
   goal2pixel: {label: "Goal2Pixel (GT rollouts, Sec. 3.2)"}
   dagger: {label: "Goal2Pixel + one DAgger round (dagger=one_round)", overrides: [dagger=one_round]}

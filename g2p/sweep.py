@@ -114,7 +114,7 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, common: li
                 continue
             for model, seed, (row, spec) in product(models if exp.per_model else models[:1], seeds, exp.rows.items()):
                 shared = [f"dataset={dataset}", f"model={model}", f"train.seed={seed}", *spec.overrides]
-                tcfg = compose_config("train", route(base + shared, TrainConfig))
+                tcfg = _checked_steps(compose_config("train", route(base + shared, TrainConfig)))
                 subset = [f"languages=[{','.join(exp.languages)}]"] if exp.languages and tcfg.dataset.multilingual else []
                 ecfg = compose_config("evaluate", route(base + shared + list(exp.eval), EvalConfig) + subset)
                 trained = "checkpoint" in ecfg.policy.params  # a trained policy reads this row's model
@@ -130,6 +130,18 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, common: li
                              "eval": ekey, "eval_out": ecfg.out})
         manifests[exp.name] = manifest(exp, scale, common, list(datasets), list(seeds), rows, scale_cfg.pipeline_check)
     return Plan(_in_dependency_order(stages), manifests)
+
+
+def _checked_steps(tcfg: TrainConfig) -> TrainConfig:
+    """At a pipeline-check scale (smoke) every training of a sweep runs at most the scale's
+    ``train_max_steps``, whatever a row (``train.max_steps=3000``) or a DAgger round (``dagger.steps``)
+    asks: the check then takes minutes, and its numbers are no findings either way."""
+    cap = tcfg.scale.train_max_steps
+    if not tcfg.scale.pipeline_check or cap <= 0:
+        return tcfg
+    steps = cap if tcfg.train.max_steps <= 0 else min(tcfg.train.max_steps, cap)
+    return replace(tcfg, train=replace(tcfg.train, max_steps=steps),
+                   dagger=replace(tcfg.dagger, steps=min(tcfg.dagger.steps, cap)))
 
 
 def _evaluation(stages: dict[str, Stage], ecfg: EvalConfig, needs: tuple[str, ...]) -> Stage:

@@ -12,7 +12,8 @@ research chain chose each model's STOP threshold this way by hand, and a DAgger 
 
 * :func:`candidates` -- the per-value configs (what a sweep plans as eval stages of their own);
 * :func:`choose` -- read their summaries, return the config to run and the choice as a record
-  (``tuning.json`` next to the evaluation's summary: every value's score and the chosen one).
+  (every value's score and the chosen one: the ``tuning`` of the evaluation's provenance, which the
+  table's label reads).
 
 A tuned evaluation's identity (:func:`~g2p.config.stage_key`) is that of its config *before* the
 choice (the tuning spec and the policy as given), so a rerun finds its folder; its ``eval.json``

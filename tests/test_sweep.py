@@ -379,6 +379,15 @@ def test_a_tuned_row_and_its_rollouts_choose_their_rule_on_val_seen_stages(tmp_p
         sweep.plan([exp], "smoke", str(tmp_path), ["tune.split=val_unseen"], datasets=("embedded_r2r",))
 
 
+def test_a_pipeline_check_caps_every_training_whatever_a_row_asks(tmp_path):
+    exp = _dagger_experiment(tmp_path / "long.yaml", "[dagger=chain, dagger.rounds=1, train.max_steps=3000]")
+    steps = {scale: sorted(s.cfg.train.max_steps for s in sweep.plan([exp], scale, str(tmp_path), datasets=(
+        "embedded_r2r",)).stages.values() if s.kind == "train") for scale in ("smoke", "cpu")}
+    # cpu: the scale's epoch (goal2pixel), the row's round 0, its round; smoke: 8 each, so the capped round 0 is
+    # goal2pixel's training (one stage) and the round trains 8 more
+    assert steps == {"smoke": [8, 8], "cpu": [-1, 3000, 3000]}
+
+
 def test_train_refuses_dagger_rounds_and_names_the_sweep():
     from g2p.config import compose_config
     from g2p.train import train
