@@ -8,7 +8,7 @@
 # val_unseen at the best of them (ties: the higher threshold). Each step is skipped when its output exists, the
 # rollout and its labelling also when NEXT is trained (a model trained by hand on CORPUS: only its evaluations run).
 # PROMPT (default short_steps) is model.prompt for NEXT's training and evaluations, PREV_PROMPT for PREV's rollout,
-# ROLL_RULE the rollout's decoding rule (default NEXT's evaluation rule). VS_ROOT (e.g. runs/research/vs400, from
+# ROLL_RULE the rollout's decoding rule (default NEXT's evaluation rule), ROLL_OUT its folder (default roll-PREV). VS_ROOT (e.g. runs/research/vs400, from
 # scripts/research/val_seen_large.py) chooses the rule on that dataset's val_seen instead (outputs eval-NEXT-vs400-s*).
 set -e
 cd "$(dirname "$0")/../.."
@@ -18,6 +18,7 @@ R=${R:-runs/research}
 PREV=$1 CORPUS=$2 NEXT=$3 TAG=$4 STEPS=$5 ROLL_STOP=$6 BETA=${7:-0.5}
 PROMPT=${PROMPT:-short_steps}
 ROLL="scale=cpu model.prompt=${PREV_PROMPT:-short_steps}"  # PREV's
+RO=${ROLL_OUT:-roll-$PREV}  # the rollout's folder (another name for a second rollout of PREV, e.g. at another BETA)
 COMMON="scale=cpu model.prompt=$PROMPT"
 TRAIN="$COMMON loss.num_weight=3.0 loss.progress_weight=5 loss.heading_weight=5 train.heldout_points=8 train.progress=false"
 RULE="paradigm=pixel policy.params.decode=region policy.params.digits=mean policy.params.turns=pooled
@@ -27,8 +28,8 @@ step() { echo "$(date +%T) $*"; }
 if [ ! -f $R/corpus-$NEXT/index.parquet ] && [ ! -f $R/$NEXT/model/config.json ]; then
   step roll $PREV
   $PY -m g2p.evaluate policy=dagger policy.params.beta=$BETA policy.params.checkpoint=$R/$PREV/model $ROLL $ROLL_RULE \
-      policy.params.stop_threshold=$ROLL_STOP split=train batch=1 workers=2 out=$R/roll-$PREV > $R/roll-$PREV.log 2>&1
-  $PY -m g2p onpolicy $R/roll-$PREV --base $CORPUS --out $R/corpus-$NEXT --tag $TAG --workers 2 \
+      policy.params.stop_threshold=$ROLL_STOP split=train batch=1 workers=2 out=$R/$RO > $R/$RO.log 2>&1
+  $PY -m g2p onpolicy $R/$RO --base $CORPUS --out $R/corpus-$NEXT --tag $TAG --workers 2 \
       > $R/corpus-$NEXT.log 2>&1
 fi
 [ -f $R/$NEXT/model/config.json ] || { step $NEXT; $PY -m g2p.train $TRAIN model.path=$R/$PREV/model \
