@@ -152,10 +152,10 @@ def _evaluation(stages: dict[str, Stage], ecfg: EvalConfig, needs: tuple[str, ..
     ecfg = replace(ecfg, out=_keyed(ecfg.out, ekey), shards=ecfg.scale.eval_shards)
     if ecfg.tune.values:
         tune.check(ecfg)
-        for c in tune.candidates(ecfg):
-            ckey = stage_key(c)
-            stages.setdefault(ckey, Stage("eval", ckey, c.out, replace(c, shards=ecfg.shards), needs, ecfg.shards))
-        needs = needs + tuple(stage_key(c) for c in tune.candidates(ecfg))
+        keyed = [(stage_key(c), replace(c, shards=ecfg.shards)) for c in tune.candidates(ecfg)]
+        for ckey, c in keyed:
+            stages.setdefault(ckey, Stage("eval", ckey, c.out, c, needs, c.shards))
+        needs = needs + tuple(ckey for ckey, _ in keyed)
     if ekey in stages:
         ecfg = replace(ecfg, qualitative=max(ecfg.qualitative, stages[ekey].cfg.qualitative))
     stages[ekey] = Stage("eval", ekey, ecfg.out, ecfg, needs, tasks=ecfg.shards)
