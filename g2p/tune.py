@@ -79,10 +79,15 @@ def candidates(cfg: EvalConfig) -> list[EvalConfig]:
     return out
 
 
+def summary(out: str | Path) -> dict:
+    """The summary of the evaluation in ``out`` (empty before its first merge)."""
+    path = Path(out) / "summary.json"
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
 def complete(out: str | Path) -> bool:
     """Whether the evaluation in ``out`` has recorded every episode (its summary says so)."""
-    summary = Path(out) / "summary.json"
-    return summary.exists() and json.loads(summary.read_text()).get("complete", False)
+    return summary(out).get("complete", False)
 
 
 def choose(cfg: EvalConfig) -> tuple[EvalConfig, dict]:
@@ -90,13 +95,12 @@ def choose(cfg: EvalConfig) -> tuple[EvalConfig, dict]:
     candidate's summary must be complete."""
     scores = []
     for v, c in zip(cfg.tune.values, candidates(cfg)):
-        summary = Path(c.out) / "summary.json"
-        if not complete(c.out):
+        s = summary(c.out)  # read once: its completeness and its score
+        if not s.get("complete"):
             raise RuntimeError(f"tuning candidate {cfg.tune.key}={v} ({c.out}) is not complete: evaluate every "
                                f"shard of it first (a sweep plans it as a stage of its own)")
-        s = json.loads(summary.read_text())
         if not isinstance(s.get(cfg.tune.metric), dict) or "mean" not in s[cfg.tune.metric]:
-            raise ValueError(f"tune.metric={cfg.tune.metric!r} is not in {summary} (metrics: "
+            raise ValueError(f"tune.metric={cfg.tune.metric!r} is not in {c.out}/summary.json (metrics: "
                              f"{sorted(k for k, x in s.items() if isinstance(x, dict) and 'mean' in x)})")
         scores.append({"value": v, "score": s[cfg.tune.metric]["mean"], "episodes": s["episodes"], "out": c.out})
     best = max(range(len(scores)), key=lambda i: (scores[i]["score"], -i))  # ties: the value listed first
