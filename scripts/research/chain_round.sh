@@ -12,6 +12,7 @@
 # TRAIN_EXTRA more training overrides (e.g. loss.words_weight=5, section 25). VS_ROOT (e.g. runs/research/vs400, from
 # scripts/research/val_seen_large.py) chooses the rule on that dataset's val_seen instead (outputs eval-NEXT-vs400-s*).
 # RUNS (default runs) is the runs folder whose data stage built the datasets. ONLY_TRAIN=1 stops after NEXT's training.
+# PREV "-" makes NEXT a chain's first model (section 22's C0): trained from scratch on CORPUS, nothing rolled out.
 set -e
 cd "$(dirname "$0")/../.."
 export OMP_NUM_THREADS=1
@@ -29,15 +30,17 @@ RULE="paradigm=pixel policy.params.decode=region policy.params.digits=mean polic
       policy.params.turn_threshold=0.4 videos=none progress=false"
 ROLL_RULE=${ROLL_RULE:-$RULE}  # section 22's first rollout took A2's rule: turns each (one_sitting_chain.sh)
 step() { echo "$(date +%T) $*"; }
-if [ ! -f $R/corpus-$NEXT/index.parquet ] && [ ! -f $R/$NEXT/model/config.json ]; then
+FROM="model.path=$R/$PREV/model" ON=$R/corpus-$NEXT  # NEXT's start and its training corpus
+[ "$PREV" = - ] && FROM= ON=$CORPUS
+if [ "$PREV" != - ] && [ ! -f $R/corpus-$NEXT/index.parquet ] && [ ! -f $R/$NEXT/model/config.json ]; then
   step roll $PREV
   $PY -m g2p.evaluate policy=dagger policy.params.beta=$BETA policy.params.checkpoint=$R/$PREV/model $ROLL $ROLL_RULE \
       policy.params.stop_threshold=$ROLL_STOP split=train batch=1 workers=2 out=$R/$RO > $R/$RO.log 2>&1
   $PY -m g2p onpolicy $R/$RO --base $CORPUS --out $R/corpus-$NEXT --tag $TAG --workers 2 \
       > $R/corpus-$NEXT.log 2>&1
 fi
-[ -f $R/$NEXT/model/config.json ] || { step $NEXT; $PY -m g2p.train $TRAIN model.path=$R/$PREV/model \
-    corpus=$R/corpus-$NEXT train.max_steps=$STEPS out=$R/$NEXT > $R/$NEXT.log 2>&1; }
+[ -f $R/$NEXT/model/config.json ] || { step $NEXT; $PY -m g2p.train $TRAIN $FROM \
+    corpus=$ON train.max_steps=$STEPS out=$R/$NEXT > $R/$NEXT.log 2>&1; }
 [ -n "$ONLY_TRAIN" ] && exit 0
 VS=vs VS_DATA=  # where the rule is chosen: the cpu val_seen, or VS_ROOT's larger one
 [ -n "$VS_ROOT" ] && VS=vs$(basename $VS_ROOT | tr -dc 0-9) VS_DATA="dataset.root=$VS_ROOT"

@@ -1,6 +1,6 @@
 #!/bin/bash
 # docs/cpu_instrument.md section 27: section 23's chain (C0 -> C3) on the fixed data (FORMAT_VERSION 3). F0 is C0's
-# recipe, 3,000 steps on the GT corpus; then three DAgger rounds of 3,000 steps (chain_round.sh with ONLY_TRAIN=1),
+# recipe (chain_round.sh's loss), 3,000 steps on the GT corpus; then three DAgger rounds of 3,000 steps (chain_round.sh with ONLY_TRAIN=1),
 # each rollout at beta 0.5 with the region rule, pooled turns at 0.4 and STOP 0.05. Evaluations run separately
 # (runs/research/ev.sh in section 27; chain_round.sh without ONLY_TRAIN chooses the rule on val_seen first).
 # Needs the data: python -m g2p.data scale=cpu datasets=[embedded_r2r] workers=2 runs=runs/fixed
@@ -8,13 +8,10 @@
 set -e
 cd "$(dirname "$0")/../.."
 export OMP_NUM_THREADS=1 RUNS=${RUNS:-runs/fixed} ONLY_TRAIN=1
-PY=${PY:-.venv/bin/python}
 R=${R:-runs/research}
 mkdir -p $R
-export R PY
-[ -f $R/F0/model/config.json ] || { echo "$(date +%T) F0"; $PY -m g2p.train scale=cpu runs=$RUNS \
-    model.prompt=short_steps loss.num_weight=3.0 loss.progress_weight=5 loss.heading_weight=5 train.heldout_points=8 \
-    train.progress=false train.max_steps=3000 out=$R/F0 > $R/F0.log 2>&1; }
+export R
+scripts/research/chain_round.sh - $RUNS/data/embedded_r2r/cpu/corpus/train F0 - 3000 -
 scripts/research/chain_round.sh F0 $RUNS/data/embedded_r2r/cpu/corpus/train F1 r1 3000 0.05
 scripts/research/chain_round.sh F1 $R/corpus-F1 F2 r2 3000 0.05
 scripts/research/chain_round.sh F2 $R/corpus-F2 F3 r3 3000 0.05

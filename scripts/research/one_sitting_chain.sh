@@ -12,8 +12,6 @@ PY=${PY:-.venv/bin/python}
 R=${R:-runs/research}
 mkdir -p $R
 export R PY
-[ -f $R/C0/model/config.json ] || { echo "$(date +%T) C0"; $PY -m g2p.train scale=cpu model.prompt=short_steps \
-    loss.num_weight=3.0 loss.progress_weight=5 loss.heading_weight=5 train.heldout_points=8 train.progress=false \
-    train.max_steps=3000 out=$R/C0 > $R/C0.log 2>&1; }
+ONLY_TRAIN=1 scripts/research/chain_round.sh - runs/data/embedded_r2r/cpu/corpus/train C0 - 3000 -
 ROLL_RULE="paradigm=pixel policy.params.decode=region policy.params.digits=mean videos=none progress=false" \
     scripts/research/chain_round.sh C0 runs/data/embedded_r2r/cpu/corpus/train C1 onpolicy 2000 0.08
