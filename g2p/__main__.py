@@ -6,7 +6,7 @@ corpus with a train-split evaluation's poses labelled by the oracle (DAgger, res
     python -m g2p resume [--runs runs] [-- hydra/launcher=submitit_slurm ...]
     python -m g2p rescore [--runs runs | EVAL_FOLDER ...]
     python -m g2p video EVAL_FOLDER [EPISODE ...] [--videos N|failures|all] [--out FILE.mp4]
-    python -m g2p onpolicy EVAL_FOLDER --base CORPUS --out DIR [--tag onpolicy] [--workers N]
+    python -m g2p onpolicy EVAL_FOLDER --base CORPUS --out DIR [--tag onpolicy] [--workers N] [--per-call N]
 """
 from __future__ import annotations
 
@@ -42,13 +42,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, required=True, help="the new corpus's directory (train.corpus=... reads it)")
     p.add_argument("--tag", default="onpolicy", help="its episodes are {id}~TAG: one tag per DAgger round")
     p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--per-call", type=int, default=1, help="a pose's row once per call made there (a learner asking "
+                                                          "the same view at a wall), at most N times; 1: once per pose")
     args = ap.parse_args(argv)
     if args.command == "onpolicy":
         from g2p.data.corpus import format_stats
         from g2p.data.onpolicy import build_onpolicy_corpus
 
         try:
-            summary = build_onpolicy_corpus(args.run, args.base, args.out, workers=args.workers, tag=args.tag)
+            summary = build_onpolicy_corpus(args.run, args.base, args.out, workers=args.workers, tag=args.tag,
+                                            per_call=args.per_call)
         except (ValueError, FileNotFoundError) as e:  # a bad folder, corpus or tag: say which, no traceback
             print(f"python -m g2p onpolicy: {e}", file=sys.stderr)
             return 2

@@ -181,6 +181,8 @@ class DaggerConfig:
     beta: float = 0.5  # the probability of the oracle's answer at a rollout's call
     steps: int = 2000  # training steps per round, from the previous round's model
     rollout: list[str] = field(default_factory=list)  # evaluation overrides: the learner's rule in the rollouts
+    # a pose's on-policy row once per call the rollout made there, at most this many (g2p.data.onpolicy); 1: per pose
+    per_call: int = field(default=1, metadata={"keyed_unless_default": True})
 
 
 @dataclass

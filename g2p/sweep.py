@@ -205,9 +205,10 @@ def _trained(stages: dict[str, Stage], tcfg: TrainConfig, base: list[str], share
         roll = _evaluation(stages, replace(ecfg, videos="none", qualitative=0), (data.key, last.key))
         ecfg = roll.cfg
         tag = f"r{r}"
-        okey = config_hash({"rollout": roll.key, "base": corpus.key, "tag": tag})
+        okey = config_hash({"rollout": roll.key, "base": corpus.key, "tag": tag,
+                            **({"per_call": dagger.per_call} if dagger.per_call != 1 else {})})  # 1: the old keys
         job = OnpolicyJob(roll.out, cfg.corpus, f"{Path(tcfg.corpus).parent}/train-{tag}-{okey[:8]}", tag, okey,
-                          split_episodes(ecfg))
+                          split_episodes(ecfg), dagger.per_call)
         corpus = add("onpolicy", okey, job.out, job, (data.key, roll.key))
         cfg = replace(cfg, model=replace(cfg.model, path=f"{last.out}/model"), corpus=job.out,
                       train=replace(cfg.train, max_steps=dagger.steps))

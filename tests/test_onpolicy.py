@@ -98,3 +98,38 @@ def test_dagger_takes_the_oracles_answer_with_probability_beta(r2r, tmp_path):
     cfg.policy.params["beta"] = 1.5
     with pytest.raises(ValueError, match="policy.params.beta=1.5"):
         evaluate(cfg)
+
+
+def test_per_call_writes_a_pose_once_per_call_spent_there(r2r, corpus, tmp_path):
+    """forward_only walks into a wall and asks the same view there until max_steps (the agent's
+    repeats, written into the record's answers): with per_call=4 each pose's row appears once per
+    call made at it, capped at 4 and at least once (poses walked through without a call); the
+    wall's row 4 times, the rows themselves those of per_call=1, and another per_call is another
+    corpus (it refuses the first's folder)."""
+    from g2p.data.onpolicy import call_counts
+
+    run = tmp_path / "roll"
+    evaluate(_eval(r2r, run, policy="forward_only", max_steps=40))
+    records = pd.read_parquet(run / "records.parquet")
+    once = pd.read_parquet(build_onpolicy_corpus(run, corpus.root, tmp_path / "once", progress=False).root / "index.parquet")
+    capped = pd.read_parquet(build_onpolicy_corpus(run, corpus.root, tmp_path / "four", progress=False,
+                                                   per_call=4).root / "index.parquet")
+    walls = 0
+    for rec in records.itertuples():
+        poses = len(rec.trajectory) // 3
+        calls = call_counts(json.loads(rec.answers), poses)
+        assert calls.sum() == len(json.loads(rec.answers)) and len(calls) == poses
+        mine = capped[capped.episode_id == rec.episode_id + "~onpolicy"]
+        times = mine.groupby("step").size().reindex(range(poses)).to_numpy()
+        np.testing.assert_array_equal(times, np.clip(calls, 1, 4))
+        walls += int((calls >= 4).sum())
+        first = once[once.episode_id == rec.episode_id + "~onpolicy"]
+        pd.testing.assert_frame_equal(mine.groupby("step").head(1).reset_index(drop=True), first.reset_index(drop=True))
+    assert walls > 0, "forward_only met no wall within max_steps: the test shows nothing"
+    with pytest.raises(ValueError, match="fingerprint"):
+        build_onpolicy_corpus(run, corpus.root, tmp_path / "four", progress=False, per_call=2)
+    with pytest.raises(ValueError, match="per_call=0"):
+        build_onpolicy_corpus(run, corpus.root, tmp_path / "none", progress=False, per_call=0)
+    assert call_counts([(0, "a"), (2, "b"), (2, "c")], 4).tolist() == [1, 0, 2, 0]
+    with pytest.raises(ValueError, match="corrupt"):
+        call_counts([(5, "a")], 4)

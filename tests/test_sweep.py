@@ -388,6 +388,25 @@ def test_a_pipeline_check_caps_every_training_whatever_a_row_asks(tmp_path):
     assert steps == {"smoke": [8, 8], "cpu": [-1, 3000, 3000]}
 
 
+def test_dagger_per_call_reaches_each_rounds_corpus_and_only_its_keys(tmp_path):
+    """dagger.per_call=N builds each round's corpus with a pose's row once per call (at most N):
+    the onpolicy stages carry it and are new stages; the rollouts and the first model are the
+    same stages as without it, and per_call=1 (the default) plans exactly the stages of before."""
+    def onpolicy(overrides):
+        exp = _dagger_experiment(tmp_path / "pc.yaml", f"[dagger=one_round, dagger.rounds=2{overrides}]")
+        p = sweep.plan([exp], "smoke", str(tmp_path), datasets=("embedded_r2r",))
+        return p, {s.key: s.cfg for s in p.stages.values() if s.kind == "onpolicy"}
+
+    plain, before = onpolicy("")
+    same, once = onpolicy(", dagger.per_call=1")
+    four, walls = onpolicy(", dagger.per_call=4")
+    assert set(plain.stages) == set(same.stages) and once.keys() == before.keys()
+    assert [j.per_call for j in before.values()] == [1, 1] and [j.per_call for j in walls.values()] == [4, 4]
+    assert not walls.keys() & before.keys() and {j.out for j in walls.values()}.isdisjoint(j.out for j in before.values())
+    first = [k for k, s in plain.stages.items() if s.kind == "eval" and s.cfg.split == "train"][0]
+    assert first in four.stages  # round 1's rollout (of the first model) is shared
+
+
 def test_train_refuses_dagger_rounds_and_names_the_sweep():
     from g2p.config import compose_config
     from g2p.train import train

@@ -18,6 +18,15 @@ history the visited trajectory itself, as the agent sees its own. The output is 
 copied) plus one ``{episode_id}~{tag}`` episode per record (``tag``: ``onpolicy``, or one per
 round), and an index of both. Building is resumable per episode; ``corpus.json`` names the base
 corpus and the records it came from.
+
+A call that executes nothing (a forward pixel at a wall: ``no_motion``) leaves the pose as it was,
+so the trajectory holds a wall once however many calls the learner spent there, while DAgger's
+aggregate holds one sample per call (the learner asked the same view each time). ``per_call=N``
+(``--per-call``) writes each pose's row once per call made there, at most ``N`` times (a pose
+walked through without a call: once): at ``N = 1`` (the default) one row per pose, as before.
+At beta 0.5 a wall is left within about two calls (0.7 % more rows on section 27's F2 rollout); a
+rollout at a lower beta stays longer, and its walls weigh as often as the learner meets them
+(docs/cpu_instrument.md section 28).
 """
 from __future__ import annotations
 
@@ -55,9 +64,11 @@ class OnpolicyJob:
     tag: str
     key: str
     episodes: float = float("nan")  # the rollout's, for the plan's estimate (g2p.estimate)
+    per_call: int = 1  # a pose's row once per call made there, at most this many times
 
     def run(self, workers: int = 1) -> CorpusSummary:
-        return build_onpolicy_corpus(self.rollout, self.base, self.out, workers=workers, progress=False, tag=self.tag)
+        return build_onpolicy_corpus(self.rollout, self.base, self.out, workers=workers, progress=False, tag=self.tag,
+                                     per_call=self.per_call)
 
 
 def _dataclass(cls, data: dict):
@@ -67,13 +78,26 @@ def _dataclass(cls, data: dict):
                   for f in fields(cls) if f.name in data})
 
 
+def call_counts(answers: list, poses: int) -> np.ndarray:
+    """The calls made at each of a trajectory's ``poses`` poses: a record's ``answers`` are
+    ``(step, text)`` pairs, asked at pose ``step`` (the pose after ``step`` actions)."""
+    steps = np.asarray([s for s, _ in answers], dtype=np.int64)
+    if steps.size and not (0 <= steps.min() and steps.max() < poses):
+        raise ValueError(f"an answer at step {int(steps.max())} of a trajectory of {poses} poses: the record is corrupt")
+    return np.bincount(steps, minlength=poses)
+
+
 def build_onpolicy_corpus(folder: str | Path, base: str | Path, out: str | Path, workers: int = 1,
-                          progress: bool = True, tag: str = TAG) -> CorpusSummary:
+                          progress: bool = True, tag: str = TAG, per_call: int = 1) -> CorpusSummary:
     """Aggregate the poses of evaluation ``folder`` (split ``train``), labelled by the oracle,
     onto the corpus ``base`` (itself perhaps an aggregate of an earlier round, with another
-    ``tag``), into the corpus ``out`` (built or resumed)."""
+    ``tag``), into the corpus ``out`` (built or resumed); each pose's row in the index once per
+    call made there, at most ``per_call`` times (at least once)."""
     from g2p.config import stored_eval_config
 
+    if not isinstance(per_call, int) or isinstance(per_call, bool) or per_call < 1:
+        raise ValueError(f"per_call={per_call!r}: the most rows a pose gets, one per call made there; give an integer "
+                         f">= 1 (1: one row per pose)")
     folder, base, out = Path(folder), Path(base), Path(out)
     cfg = stored_eval_config(folder)
     if cfg.split != "train":
@@ -91,7 +115,7 @@ def build_onpolicy_corpus(folder: str | Path, base: str | Path, out: str | Path,
     from g2p.records import open_split
 
     split_file, split = open_split(cfg.dataset.root, "train", cfg.dataset.role, cfg.languages)
-    table = pd.read_parquet(records, columns=["episode_id", "trajectory", "headings", "actions"])
+    table = pd.read_parquet(records, columns=["episode_id", "trajectory", "headings", "actions", "answers"])
     suffix = f"~{tag}"
     base_index = pd.read_parquet(base / "index.parquet")
     if base_index["episode_id"].str.endswith(suffix).any():
@@ -100,9 +124,10 @@ def build_onpolicy_corpus(folder: str | Path, base: str | Path, out: str | Path,
     manifest = {"base": str(base), "tag": tag,
                 "base_fingerprint": base_manifest["fingerprint"],
                 "records": str(records), "records_sha256": sha256_file(records), "episodes_file": str(split_file),
-                "episodes_sha256": sha256_file(split_file), "episodes": len(table), "config": asdict(config)}
-    manifest["fingerprint"] = config_hash({**{k: manifest[k] for k in ("base_fingerprint", "records_sha256", "tag")},
-                                           "config": config.fingerprint()})
+                "episodes_sha256": sha256_file(split_file), "episodes": len(table), "per_call": per_call,
+                "config": asdict(config)}
+    keyed = ("base_fingerprint", "records_sha256", "tag") + ("per_call",) * (per_call != 1)  # 1: a corpus's old key
+    manifest["fingerprint"] = config_hash({**{k: manifest[k] for k in keyed}, "config": config.fingerprint()})
     _claim(out, manifest)
     (out / "episodes").mkdir(parents=True, exist_ok=True)
     for stale in stale_temps(out / "episodes"):
@@ -118,7 +143,8 @@ def build_onpolicy_corpus(folder: str | Path, base: str | Path, out: str | Path,
     bar = tqdm(total=len(table), initial=len(table) - len(todo), desc="on-policy corpus", unit="ep",
                disable=not progress)
     rate = build_each(_label_episode, [(*t, cfg.dataset.scenes, out, config, suffix) for t in todo], workers, bar)
-    mine = [pd.read_parquet(_parquet(out, r + suffix)) for r in table["episode_id"]]
+    mine = [_per_call(pd.read_parquet(_parquet(out, r.episode_id + suffix)), json.loads(r.answers), per_call)
+            for r in table.itertuples()]
     index = pd.concat([base_index, *mine], ignore_index=True)
     atomic_write(out / "index.parquet", lambda p: index.to_parquet(p, index=False))
     stats = {**corpus_stats(index, config.label.stop_radius, config.sim.camera.blind_distance),
@@ -126,6 +152,15 @@ def build_onpolicy_corpus(folder: str | Path, base: str | Path, out: str | Path,
                                       config.sim.camera.blind_distance)}
     atomic_write(out / "stats.json", lambda p: p.write_text(json.dumps(stats, indent=1)))
     return CorpusSummary(out, index["episode_id"].nunique(), len(index), len(todo), rate, stats)
+
+
+def _per_call(rows: pd.DataFrame, answers: list, per_call: int) -> pd.DataFrame:
+    """An on-policy episode's rows (one per pose, by ``step``), each repeated once per call made at
+    its pose, between 1 and ``per_call`` times."""
+    if per_call == 1:
+        return rows
+    times = np.clip(call_counts(answers, len(rows))[rows["step"].to_numpy()], 1, per_call)
+    return rows.loc[rows.index.repeat(times)].reset_index(drop=True)
 
 
 def _label_episode(e: Episode, positions: np.ndarray, headings: np.ndarray, actions: np.ndarray, scenes_dir: str,

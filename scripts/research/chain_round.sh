@@ -11,6 +11,8 @@
 # ROLL_RULE the rollout's decoding rule (default NEXT's evaluation rule), ROLL_OUT its folder (default roll-PREV),
 # TRAIN_EXTRA more training overrides (e.g. loss.words_weight=5, section 25). VS_ROOT (e.g. runs/research/vs400, from
 # scripts/research/val_seen_large.py) chooses the rule on that dataset's val_seen instead (outputs eval-NEXT-vs400-s*).
+# PER_CALL (default 1) is `g2p onpolicy --per-call`: a pose's row once per call the rollout made there, at most
+# PER_CALL times (section 28: the walls weighed by the calls spent at them).
 # RUNS (default runs) is the runs folder whose data stage built the datasets. ONLY_TRAIN=1 stops after NEXT's training.
 # PREV "-" makes NEXT a chain's first model (section 22's C0): trained from scratch on CORPUS, nothing rolled out.
 set -e
@@ -37,6 +39,7 @@ if [ "$PREV" != - ] && [ ! -f $R/corpus-$NEXT/index.parquet ] && [ ! -f $R/$NEXT
   $PY -m g2p.evaluate policy=dagger policy.params.beta=$BETA policy.params.checkpoint=$R/$PREV/model $ROLL $ROLL_RULE \
       policy.params.stop_threshold=$ROLL_STOP split=train batch=1 workers=2 out=$R/$RO > $R/$RO.log 2>&1
   $PY -m g2p onpolicy $R/$RO --base $CORPUS --out $R/corpus-$NEXT --tag $TAG --workers 2 \
+      --per-call ${PER_CALL:-1} \
       > $R/corpus-$NEXT.log 2>&1
 fi
 [ -f $R/$NEXT/model/config.json ] || { step $NEXT; $PY -m g2p.train $TRAIN $FROM \
