@@ -25,8 +25,9 @@ aggregate holds one sample per call (the learner asked the same view each time).
 (``--per-call``) writes each pose's row once per call made there, at most ``N`` times (a pose
 walked through without a call: once): at ``N = 1`` (the default) one row per pose, as before.
 At beta 0.5 a wall is left within about two calls (0.7 % more rows on section 27's F2 rollout); a
-rollout at a lower beta stays longer, and its walls weigh as often as the learner meets them
-(docs/cpu_instrument.md section 28).
+rollout at a lower beta stays longer, and its walls weigh as often as the learner meets them (at beta
+0.2 with N = 8: 3.6 % more rows; the round trained on them did not walk better, docs/cpu_instrument.md
+section 28).
 """
 from __future__ import annotations
 
