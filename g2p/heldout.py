@@ -246,14 +246,19 @@ class HeldOut:
         pred = np.array([parse_output("pixel", t).coord for t in texts], dtype=float)
         return float(np.linalg.norm(pred - self.table.loc[forward, ["u", "v"]].to_numpy(dtype=float), axis=1).mean())
 
+    def directive_probabilities(self, policy: VLMPolicy) -> np.ndarray:
+        """``(samples, 3)``: P(TURN_LEFT), P(TURN_RIGHT), P(STOP) as whole answers to each sample,
+        as ``policy``'s region rule scores them (:meth:`g2p.policies.VLMPolicy.directive_logprobs`)."""
+        n = len(self.table)
+        with torch.no_grad():
+            return np.exp(np.concatenate([policy.directive_logprobs([self.dataset.prompt(i) for i in
+                                                                     range(s, min(s + self.batch_size, n))])
+                                          for s in range(0, n, self.batch_size)]))
+
     def _directive_aucs(self, policy: VLMPolicy, labels: np.ndarray) -> dict:
         """``stop_auc``, ``turn_auc`` and ``side_auc`` from the directive answers' probabilities, with
         intervals."""
-        n = len(self.table)
-        p = np.exp(np.concatenate([policy.directive_logprobs([self.dataset.prompt(i) for i in
-                                                              range(s, min(s + self.batch_size, n))])
-                                   for s in range(0, n, self.batch_size)]))
-        return directive_aucs(p, labels, self.table["episode_id"].to_numpy())
+        return directive_aucs(self.directive_probabilities(policy), labels, self.table["episode_id"].to_numpy())
 
     def _policy(self, model, tok, **rule) -> VLMPolicy:
         """The policy answering with ``rule`` for ``model``, built once per model and rule, its

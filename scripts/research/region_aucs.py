@@ -96,11 +96,7 @@ def main() -> None:
           flush=True)
     for ckpt in ckpts:
         model = Goal2PixelVLM.from_pretrained(run / ckpt).eval()
-        policy = VLMPolicy(model, tok, held.dataset.cfg, held.dataset.strategy)
-        with torch.no_grad():
-            p = np.exp(np.concatenate([policy.directive_logprobs([held.dataset.prompt(i)
-                                                                  for i in range(s, min(s + 16, len(labels)))])
-                                       for s in range(0, len(labels), 16)]))
+        p = held.directive_probabilities(VLMPolicy(model, tok, held.dataset.cfg, held.dataset.strategy))
         aucs = directive_aucs(p, labels, episodes)  # the curve's measures, on this larger sample
         for name in ("stop_auc", "turn_auc", "side_auc"):
             lo, hi = aucs[f"{name}_ci"]

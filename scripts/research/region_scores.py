@@ -27,24 +27,6 @@ from g2p.model.vlm import Goal2PixelVLM
 CODES = [Region.LEFT, Region.RIGHT, Region.STOP]
 
 
-def directive_logp(m: Goal2PixelVLM, batch: dict, digits: torch.Tensor, code: Region) -> np.ndarray:
-    """log P(the directive ``code``'s exact answer) per sample of a collated pixel-paradigm batch
-    (each answer six digit tokens, ``digits`` the tokenizer's digit ids): the label's digits
-    replaced by the code's, teacher-forced."""
-    is_digit = torch.isin(batch["labels"], digits)
-    if not bool((is_digit.sum(-1) == 6).all()):
-        raise SystemExit("every held-out answer must hold six digit tokens (the pixel paradigm's XXX, YYY)")
-    u, v = DIRECTIVE_COORDS[code]
-    ids = digits[[int(c) for c in f"{u:03d}{v:03d}"]]
-    b = {k: t.clone() for k, t in batch.items()}
-    for key in ("input_ids", "labels"):
-        b[key][is_digit] = ids.repeat(len(is_digit))
-    with torch.no_grad():
-        logits, targets, rows = m.answer_logits(b)
-    lp = -F.cross_entropy(logits.float(), targets, reduction="none")
-    return torch.zeros(len(is_digit)).index_add_(0, rows, lp).numpy()
-
-
 def main() -> None:
     torch.set_num_threads(1)
     run = Path(sys.argv[1])
@@ -55,9 +37,23 @@ def main() -> None:
         raise SystemExit(f"{run} trained paradigm {cfg.paradigm.name}; this script scores the pixel paradigm's codes")
     region = held.table["region"].to_numpy()
     batch = collate([held.dataset[i] for i in range(len(held.table))], tok.pad_token_id)
+    is_digit = torch.isin(batch["labels"], digits)
+    if not bool((is_digit.sum(-1) == 6).all()):
+        raise SystemExit("every held-out answer must hold six digit tokens (the pixel paradigm's XXX, YYY)")
     for ckpt in sys.argv[2:] or ["model"]:
         m = Goal2PixelVLM.from_pretrained(run / ckpt).eval()
-        p = np.exp(np.stack([directive_logp(m, batch, digits, code) for code in CODES], 1))  # P(LEFT), P(RIGHT), P(STOP)
+        logp = []
+        for code in CODES:
+            u, v = DIRECTIVE_COORDS[code]
+            ids = digits[[int(c) for c in f"{u:03d}{v:03d}"]]
+            b = {k: t.clone() for k, t in batch.items()}
+            for key in ("input_ids", "labels"):
+                b[key][is_digit] = ids.repeat(len(region))
+            with torch.no_grad():
+                logits, targets, rows = m.answer_logits(b)
+            lp = -F.cross_entropy(logits.float(), targets, reduction="none")
+            logp.append(torch.zeros(len(region)).index_add_(0, rows, lp).numpy())
+        p = np.exp(np.stack(logp, 1))  # (samples, 3): P(LEFT), P(RIGHT), P(STOP) as whole answers
         mass = np.concatenate([1 - p.sum(1, keepdims=True), p], 1)  # forward first
         best = np.array([Region.RGB, *CODES])[mass.argmax(1)]
         print(f"{ckpt}: region acc. of the most massive region {np.mean(best == region):.3f} (constant "

@@ -2,7 +2,8 @@
 another by the share of states it stops at (docs/cpu_instrument.md section 28).
 
 The region rule (``policy.params.decode=region``) answers STOP where P(STOP), the whole answer
-"500, 999", exceeds ``stop_threshold``. A round trained on rows with fewer STOP labels scores
+"500, 999" (scored as the agent scores it: ``VLMPolicy.directive_logprobs``), exceeds
+``stop_threshold``. A round trained on rows with fewer STOP labels scores
 STOP lower everywhere, and a threshold fixed for the chain (0.05) may never be crossed. For a
 held-out sample of val_seen's GT states (the training run's curve sample, ``N`` rows), this
 prints per model P(STOP)'s AUC (STOP samples against the rest), the share of STOP and of other
@@ -20,22 +21,19 @@ import torch
 
 from g2p.canvas import Region
 from g2p.heldout import HeldOut, roc_auc
-from g2p.model.inputs import collate
-from g2p.model.tokenizer import digit_token_ids, load_tokenizer
+from g2p.model.tokenizer import load_tokenizer
 from g2p.model.vlm import Goal2PixelVLM
-from region_scores import directive_logp  # this folder is on the path of a script run from it
+from g2p.policies import VLMPolicy
 
 GRID = (0.1, 0.08, 0.05, 0.03, 0.02, 0.01, 0.005)
 
 
-def p_stop(run: Path, n: int, tok, digits: torch.Tensor, chunk: int = 32) -> tuple[np.ndarray, np.ndarray]:
-    """P(STOP) at the ``n`` held-out samples of ``run``'s curve, and which are STOP-labelled."""
+def p_stop(run: Path, n: int, tok) -> tuple[np.ndarray, np.ndarray]:
+    """P(STOP) at the ``n`` held-out samples of ``run``'s curve, as the region rule scores it in
+    the agent, and which samples are STOP-labelled."""
     held, _, _ = HeldOut.of_run(run, tok, samples=n)
-    m = Goal2PixelVLM.from_pretrained(run / "model").eval()
-    p = np.concatenate([np.exp(directive_logp(m, collate([held.dataset[i] for i in range(s, min(s + chunk, n))],
-                                                         tok.pad_token_id), digits, Region.STOP))
-                        for s in range(0, len(held.table), chunk)])
-    return p, held.table["region"].to_numpy() == Region.STOP
+    policy = VLMPolicy(Goal2PixelVLM.from_pretrained(run / "model").eval(), tok, held.dataset.cfg, held.dataset.strategy)
+    return held.directive_probabilities(policy)[:, 2], held.table["region"].to_numpy() == Region.STOP
 
 
 def main() -> None:
@@ -46,10 +44,9 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     tok = load_tokenizer()
-    digits = torch.tensor(digit_token_ids(tok))
     share = None
     for run in args.runs:
-        p, stop = p_stop(run, args.n, tok, digits)
+        p, stop = p_stop(run, args.n, tok)
         if share is None:
             share = float(np.mean(p[~stop] > args.ref))
             print(f"reference {run.name} at {args.ref}: STOP at {share:.4f} of the non-STOP samples")
