@@ -144,7 +144,7 @@ def build_onpolicy_corpus(folder: str | Path, base: str | Path, out: str | Path,
     bar = tqdm(total=len(table), initial=len(table) - len(todo), desc="on-policy corpus", unit="ep",
                disable=not progress)
     rate = build_each(_label_episode, [(*t, cfg.dataset.scenes, out, config, suffix) for t in todo], workers, bar)
-    mine = [_per_call(pd.read_parquet(_parquet(out, r.episode_id + suffix)), json.loads(r.answers), per_call)
+    mine = [_per_call(pd.read_parquet(_parquet(out, r.episode_id + suffix)), r.answers, per_call)
             for r in table.itertuples()]
     index = pd.concat([base_index, *mine], ignore_index=True)
     atomic_write(out / "index.parquet", lambda p: index.to_parquet(p, index=False))
@@ -155,12 +155,12 @@ def build_onpolicy_corpus(folder: str | Path, base: str | Path, out: str | Path,
     return CorpusSummary(out, index["episode_id"].nunique(), len(index), len(todo), rate, stats)
 
 
-def _per_call(rows: pd.DataFrame, answers: list, per_call: int) -> pd.DataFrame:
+def _per_call(rows: pd.DataFrame, answers: str, per_call: int) -> pd.DataFrame:
     """An on-policy episode's rows (one per pose, by ``step``), each repeated once per call made at
-    its pose, between 1 and ``per_call`` times."""
+    its pose (``answers``: the record's, as JSON), between 1 and ``per_call`` times."""
     if per_call == 1:
         return rows
-    times = np.clip(call_counts(answers, len(rows))[rows["step"].to_numpy()], 1, per_call)
+    times = np.clip(call_counts(json.loads(answers), len(rows))[rows["step"].to_numpy()], 1, per_call)
     return rows.loc[rows.index.repeat(times)].reset_index(drop=True)
 
 
