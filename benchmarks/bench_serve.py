@@ -182,6 +182,10 @@ def run() -> dict[str, tuple[float, str]]:
         for proc in (server, floor_server):
             proc.kill()
             proc.join(10)
+    import importlib.util
+
+    stack = [m if importlib.util.find_spec(m) else f"no {m}" for m in ("uvloop", "httptools")]
+    print(f"# uvicorn (loop and http 'auto'): {', '.join(stack)}")  # without them: asyncio and h11, ~1 ms slower
     print("# server-side mean ms per request: " + ", ".join(f"{k} {v:.1f}" for k, v in phases.items()) +
           f"; in-process decision {1000 * local:.1f}, served {1000 * served:.1f}")
     return {"serve_overhead_ms": (1000 * overhead, "ms/decision"), "serve_http_floor_ms": (1000 * floor, "ms"),
