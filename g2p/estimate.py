@@ -35,13 +35,17 @@ class Rates:
     generate_episode_s: float = 0.16  # one embedded episode generated (cpu: 700 in 110 s)
     corpus_episode_s: float = 0.38  # one episode rolled out into a corpus (cpu: 480 in 184 s)
     onpolicy_episode_s: float = 0.18  # one rollout's poses labelled into a corpus (cpu: 480 in 44 s on 2 cores)
-    # tiny: 3.4 measured with torch's single-tensor AdamW, x1.22 for the fused one (bench_train fused_adamw_speedup)
-    train_samples_per_s: dict[str, float] = field(default_factory=lambda: {"tiny": 4.1})
+    # tiny: the preset as conf/model/tiny.yaml sets it on the cpu corpus, 150 steps of batch 4 with another training on
+    # the other core (2026-12-22: 600 samples in 82.5 s; the research runs of docs/cpu_instrument.md: 7.0-9.4)
+    train_samples_per_s: dict[str, float] = field(default_factory=lambda: {"tiny": 7.3})
     heldout_sample_s: float = 0.05  # one greedy held-out answer (128 in 6.3 s)
-    sim_action_s: float = 0.003  # one low-level action: its RGB-D render, the history track, the harness (2.8 ms: 604 steps of policy=vlm)
+    # one low-level action: its RGB-D render, the history track, the harness (the records' sim_s + harness_s: 0.84 ms
+    # over the 86,790 actions of a 400-episode cpu val_unseen run of policy=vlm at batch 8, 2026-12-22)
+    sim_action_s: float = 0.001
     # other policies: ~0; dagger: vlm's at the calls the oracle leaves it (beta 0.5)
-    call_s: dict[str, float] = field(default_factory=lambda: {"vlm": 0.12, "dagger": 0.06, "openai": 0.2})
-    batched_call_share: float = 0.52  # a call's time in a batch of 8 over alone (bench_eval: 1.93x at batch=8)
+    # vlm: bench_eval's vlm_decisions_per_s 23.1 (tiny, batch 1); the 400-episode run above: 17.5 ms a call at batch 8
+    call_s: dict[str, float] = field(default_factory=lambda: {"vlm": 0.043, "dagger": 0.022, "openai": 0.2})
+    batched_call_share: float = 0.42  # a call's time in a batch of 8 over alone (bench_eval: 2.39x at batch=8)
     fallback_samples_per_s: float = 1.0  # a preset never measured (cluster models on a laptop: unknown)
 
     @classmethod
