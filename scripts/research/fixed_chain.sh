@@ -5,14 +5,18 @@
 # (runs/research/ev.sh in section 27; chain_round.sh without ONLY_TRAIN chooses the rule on val_seen first).
 # Needs the data: python -m g2p.data scale=cpu datasets=[embedded_r2r] workers=2 runs=runs/fixed
 # Each step is skipped when its output exists, so a rerun resumes. 1 h 55 min on 2 cores (section 27).
+# SEED (default 0) is train.seed for every model of the chain (its initialisation and data order) and NAME (default F)
+# the models' prefix: SEED=1 NAME=S is section 29's second chain (S0 -> S3).
 set -e
 cd "$(dirname "$0")/../.."
+SEED=${SEED:-0} N=${NAME:-F}
 export OMP_NUM_THREADS=1 RUNS=${RUNS:-runs/fixed} ONLY_TRAIN=1
+[ "$SEED" = 0 ] || export TRAIN_EXTRA="${TRAIN_EXTRA:-} train.seed=$SEED"
 R=${R:-runs/research}
 mkdir -p $R
 export R
-scripts/research/chain_round.sh - $RUNS/data/embedded_r2r/cpu/corpus/train F0 - 3000 -
-scripts/research/chain_round.sh F0 $RUNS/data/embedded_r2r/cpu/corpus/train F1 r1 3000 0.05
-scripts/research/chain_round.sh F1 $R/corpus-F1 F2 r2 3000 0.05
-scripts/research/chain_round.sh F2 $R/corpus-F2 F3 r3 3000 0.05
+scripts/research/chain_round.sh - $RUNS/data/embedded_r2r/cpu/corpus/train ${N}0 - 3000 -
+scripts/research/chain_round.sh ${N}0 $RUNS/data/embedded_r2r/cpu/corpus/train ${N}1 r1 3000 0.05
+scripts/research/chain_round.sh ${N}1 $R/corpus-${N}1 ${N}2 r2 3000 0.05
+scripts/research/chain_round.sh ${N}2 $R/corpus-${N}2 ${N}3 r3 3000 0.05
 echo "$(date +%T) done"
