@@ -15,6 +15,7 @@ evaluation's do (frames rendered along a walk through one scene, so they compres
 """
 from __future__ import annotations
 
+import importlib.util
 import itertools
 import socket
 import time
@@ -182,8 +183,6 @@ def run() -> dict[str, tuple[float, str]]:
         for proc in (server, floor_server):
             proc.kill()
             proc.join(10)
-    import importlib.util
-
     stack = [m if importlib.util.find_spec(m) else f"no {m}" for m in ("uvloop", "httptools")]
     print(f"# uvicorn (loop and http 'auto'): {', '.join(stack)}")  # without them: asyncio and h11, ~1 ms slower
     print("# server-side mean ms per request: " + ", ".join(f"{k} {v:.1f}" for k, v in phases.items()) +
