@@ -6,7 +6,11 @@ pip unpacking torch), itself installed into the environment with pip, and falls 
 when uv cannot be installed or fails. uv does not read pip's configuration, so the package
 sources pip would use here (``pip config list``: index URL, extra index URLs, find-links
 folders, a constraints file, a CA bundle) are handed to it as options; like pip, uv then takes
-the best version from every index (``--index-strategy unsafe-best-match``).
+the best version from every index (``--index-strategy unsafe-best-match``). uv writes the
+environment's bytecode as it installs (``--compile-bytecode``; pip does so by default, uv does
+not): without it, wherever ``PYTHONDONTWRITEBYTECODE`` is set, every process compiles torch's and
+transformers' sources again (here ``import g2p.train`` took 25.8 s, against 8.9 s compiled; a fresh
+clone's ``make ablations`` 604 s against 543 s, the install's 35 s of compiling included).
 
     python scripts/install.py [--pip]      # --pip: skip uv
 """
@@ -51,7 +55,7 @@ def parse_pip_config(listing: str) -> dict[str, list[str]]:
 def uv_command(config: dict[str, list[str]]) -> tuple[list[str], dict[str, str]]:
     """``uv pip install`` with pip's package sources, and the environment it runs in."""
     cmd = [sys.executable, "-m", "uv", "pip", "install", "--quiet", "--python", sys.executable,
-           "--index-strategy", "unsafe-best-match"]
+           "--index-strategy", "unsafe-best-match", "--compile-bytecode"]
     for name, flag in UV_OPTIONS.items():
         for value in config.get(name, []):
             cmd += [flag, value]

@@ -97,4 +97,5 @@ def test_the_installer_hands_uv_the_package_sources_pip_would_use():
     assert [v for f, v in pairs if f == "--extra-index-url"] == ["file:///opt/a/simple", "file:///opt/b/simple"]
     assert [v for f, v in pairs if f == "--find-links"] == ["/opt/env-wheels", "/opt/more"]
     assert ("--index-strategy", "unsafe-best-match") in pairs and cmd[-2:] == ["-e", ".[dev]"]
+    assert "--compile-bytecode" in cmd  # imports read compiled torch even where PYTHONDONTWRITEBYTECODE is set
     assert "180" not in cmd and env["SSL_CERT_FILE"] in (os.environ.get("SSL_CERT_FILE"), "/etc/ssl/certs/ca.crt")
