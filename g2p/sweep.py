@@ -27,6 +27,7 @@ from its newest checkpoint, evaluation from its recorded episodes).
 """
 from __future__ import annotations
 
+import copy
 import fcntl
 import json
 import logging
@@ -102,7 +103,8 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, common: li
           datasets: tuple[str, ...], seeds: tuple[int, ...]) -> Plan:
     stages: dict[str, Stage] = {}
     manifests: dict[str, dict] = {}
-    scale_cfg = compose_config("train", route(base, TrainConfig)).scale
+    compose = _composed_once()
+    scale_cfg = compose("train", route(base, TrainConfig)).scale
     models = scale_cfg.models
     data_stages = {dataset: _data_stage(dataset, base) for dataset in datasets}  # every experiment shares them
     for exp in experiments:
@@ -114,12 +116,12 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, common: li
                 continue
             for model, seed, (row, spec) in product(models if exp.per_model else models[:1], seeds, exp.rows.items()):
                 shared = [f"dataset={dataset}", f"model={model}", f"train.seed={seed}", *spec.overrides]
-                tcfg = _checked_steps(compose_config("train", route(base + shared, TrainConfig)))
+                tcfg = _checked_steps(compose("train", route(base + shared, TrainConfig)))
                 subset = [f"languages=[{','.join(exp.languages)}]"] if exp.languages and tcfg.dataset.multilingual else []
-                ecfg = compose_config("evaluate", route(base + shared + list(exp.eval), EvalConfig) + subset)
+                ecfg = compose("evaluate", route(base + shared + list(exp.eval), EvalConfig) + subset)
                 trained = "checkpoint" in ecfg.policy.params  # a trained policy reads this row's model
                 if trained:  # the row trains its model (once, however many rows evaluate it)
-                    last = _trained(stages, tcfg, base, shared, data)
+                    last = _trained(stages, tcfg, base, shared, data, compose)
                     tkey, tout = last.key, last.out
                     ecfg.policy.params["checkpoint"] = f"{tout}/model"
                 ev = _evaluation(stages, ecfg, (data.key, tkey) if trained else (data.key,))
@@ -130,6 +132,21 @@ def _plan(experiments: list[Experiment], base: list[str], scale: str, common: li
                              "eval": ekey, "eval_out": ecfg.out})
         manifests[exp.name] = manifest(exp, scale, common, list(datasets), list(seeds), rows, scale_cfg.pipeline_check)
     return Plan(_in_dependency_order(stages), manifests)
+
+
+def _composed_once():
+    """``compose_config`` for one plan, each distinct (config, overrides) composed once: the rows of
+    several experiments share most of their configs (the smoke sweep asks 109 compositions, 76 of
+    them distinct, at ~0.36 s each in Hydra), and every caller gets a copy of its own to change."""
+    composed: dict[tuple[str, tuple[str, ...]], Any] = {}
+
+    def compose(name: str, overrides: list[str]):
+        key = (name, tuple(overrides))
+        if key not in composed:
+            composed[key] = compose_config(name, overrides)
+        return copy.deepcopy(composed[key])
+
+    return compose
 
 
 def _checked_steps(tcfg: TrainConfig) -> TrainConfig:
@@ -175,7 +192,8 @@ def _in_dependency_order(stages: dict[str, Stage]) -> dict[str, Stage]:
     return dict(sorted(stages.items(), key=lambda kv: of(kv[0])))
 
 
-def _trained(stages: dict[str, Stage], tcfg: TrainConfig, base: list[str], shared: list[str], data: Stage) -> Stage:
+def _trained(stages: dict[str, Stage], tcfg: TrainConfig, base: list[str], shared: list[str], data: Stage,
+             compose) -> Stage:
     """Add the stages that train a row's model to ``stages``; return the last. Without DAgger one
     training; with ``dagger.rounds`` (:class:`~g2p.config.DaggerConfig`) a chain: the same training
     (shared with a row without DAgger), then per round a rollout of the last model on train
@@ -194,7 +212,7 @@ def _trained(stages: dict[str, Stage], tcfg: TrainConfig, base: list[str], share
     if not dagger.rounds:
         return last
     own = route(route(shared, TrainConfig), EvalConfig)  # the row's model, not its evaluation's overrides
-    rollout = compose_config("evaluate", route(base + own, EvalConfig) + [
+    rollout = compose("evaluate", route(base + own, EvalConfig) + [
         "policy=dagger", f"policy.params.beta={dagger.beta}", "split=train", *dagger.rollout])
     if rollout.paradigm.name != "pixel":
         raise ValueError(f"dagger={dagger.name} rolls out policy=dagger, a pixel-paradigm policy; the row's "

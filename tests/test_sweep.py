@@ -63,6 +63,28 @@ def test_plan_builds_shared_stages_once(tmp_path):
         "train"] == p.manifests["table1_main"]["rows"][0]["train"]
 
 
+def test_a_plan_composes_each_distinct_config_once_and_hands_out_copies(tmp_path, monkeypatch):
+    real, asked = sweep.compose_config, []
+    monkeypatch.setattr(sweep, "compose_config", lambda name, overrides: asked.append((name, tuple(overrides)))
+                        or real(name, overrides))
+    exps = [e for e in CATALOGUE if e.name in ("table1_main", "horizon")]  # both evaluate the full model at t5
+    p = sweep.plan(exps, "smoke", str(tmp_path), datasets=("embedded_r2r",))
+    memoised = list(asked)
+    assert len(memoised) == len(set(memoised))  # nothing composed twice
+    asked.clear()
+    monkeypatch.setattr(sweep, "_composed_once", lambda: sweep.compose_config)  # every row composes its own
+    plain = sweep.plan(exps, "smoke", str(tmp_path), datasets=("embedded_r2r",))
+    assert set(asked) == set(memoised) and len(asked) > len(memoised)
+    assert {k: (s.kind, s.out, s.needs) for k, s in p.stages.items()} == {
+        k: (s.kind, s.out, s.needs) for k, s in plain.stages.items()}
+    assert p.manifests == plain.manifests
+    monkeypatch.undo()
+    compose = sweep._composed_once()
+    first = compose("evaluate", ["scale=smoke"])
+    first.policy.params["checkpoint"] = "runs/one/model"  # as the plan sets a trained row's
+    assert "checkpoint" not in compose("evaluate", ["scale=smoke"]).policy.params
+
+
 def test_zero_shot_rows_train_nothing_and_say_which_endpoint_model(tmp_path):
     zero = next(e for e in CATALOGUE if e.name == "table1_zero_shot")
     assert not zero.default  # experiments=[all] leaves out rows that need an endpoint
