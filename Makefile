@@ -1,9 +1,10 @@
 # g2p: the two commands a user types are `make ablations` and `make test`; every target
-# creates or refreshes the virtual environment in .venv first when pyproject.toml changed.
+# creates or refreshes the virtual environment in .venv first when pyproject.toml or the
+# installer (scripts/install.py) changed.
 PY ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+STAMP := $(VENV)/.installed-$(shell cat pyproject.toml scripts/install.py | cksum | cut -d' ' -f1)
 SCALE ?= smoke
 ARGS ?=
 # test processes (pytest-xdist; a test file stays in one, so its module fixtures are built once)
@@ -13,7 +14,7 @@ ONE_THREAD := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 NUMBA_N
 
 .PHONY: venv test ablations bench report status resume clean slurm-up slurm-down
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml scripts/install.py
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python scripts/install.py
 	@rm -f $(VENV)/.installed-*
