@@ -28,8 +28,7 @@ RO=${ROLL_OUT:-roll-$PREV}  # the rollout's folder (another name for a second ro
 COMMON="$DATA model.prompt=$PROMPT"
 TRAIN="$COMMON loss.num_weight=3.0 loss.progress_weight=5 loss.heading_weight=5 train.heldout_points=8 train.progress=false
        ${TRAIN_EXTRA:-}"
-RULE="paradigm=pixel policy.params.decode=region policy.params.digits=mean policy.params.turns=pooled
-      policy.params.turn_threshold=0.4 videos=none progress=false"
+source scripts/research/rule.sh  # RULE: the chains' decoding rule
 ROLL_RULE=${ROLL_RULE:-$RULE}  # section 22's first rollout took A2's rule: turns each (one_sitting_chain.sh)
 step() { echo "$(date +%T) $*"; }
 FROM="model.path=$R/$PREV/model" ON=$R/corpus-$NEXT  # NEXT's start and its training corpus
@@ -50,8 +49,7 @@ VS=vs VS_DATA=  # where the rule is chosen: the cpu val_seen, or VS_ROOT's large
 evaluate() {  # split stop out [more overrides] [log suffix]; skipped once every episode is recorded
   grep -q '"complete": true' $R/$3/summary.json 2>/dev/null && return
   step "$3 $4"
-  $PY -m g2p.evaluate policy=vlm policy.params.checkpoint=$R/$NEXT/model $COMMON $RULE \
-      policy.params.stop_threshold=$2 split=$1 batch=8 out=$R/$3 $4 > $R/$3$5.log 2>&1
+  R=$R RUNS=${RUNS:-runs} PY=$PY PROMPT=$PROMPT LOG=$5 scripts/research/ev.sh $NEXT $1 $2 $3 $4
 }
 evaluate val_seen 0.08 eval-$NEXT-$VS-s0.08 "$VS_DATA shards=2 shard=0" .s0 &
 evaluate val_seen 0.05 eval-$NEXT-$VS-s0.05 "$VS_DATA"; wait

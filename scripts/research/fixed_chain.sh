@@ -1,8 +1,8 @@
 #!/bin/bash
 # docs/cpu_instrument.md section 27: section 23's chain (C0 -> C3) on the fixed data (FORMAT_VERSION 3). F0 is C0's
 # recipe (chain_round.sh's loss), 3,000 steps on the GT corpus; then three DAgger rounds of 3,000 steps (chain_round.sh with ONLY_TRAIN=1),
-# each rollout at beta 0.5 with the region rule, pooled turns at 0.4 and STOP 0.05. Evaluations run separately
-# (runs/research/ev.sh in section 27; chain_round.sh without ONLY_TRAIN chooses the rule on val_seen first).
+# each rollout at beta 0.5 with the region rule, pooled turns at 0.4 and STOP 0.05. Evaluations run separately:
+# fixed_evals.sh (F's rule, sections 27 and 29), or chain_round.sh without ONLY_TRAIN (the rule chosen on val_seen).
 # Needs the data: python -m g2p.data scale=cpu datasets=[embedded_r2r] workers=2 runs=runs/fixed
 # Each step is skipped when its output exists, so a rerun resumes. 1 h 55 min on 2 cores (section 27).
 # SEED (default 0) is train.seed for every model of the chain (its initialisation and data order) and NAME (default F)
