@@ -102,6 +102,7 @@ class Table:
     blocks: list[tuple[str, list[Line]]]  # (block title, lines)
     provenance: list[dict] = field(default_factory=list)
     reference: str = "the full model"  # the label of the row significance is tested against
+    seeds: frozenset[int] = frozenset()  # how many training seeds our trained rows pool (the note says what that covers)
 
 
 class IncomparableRows(ValueError):
@@ -180,7 +181,10 @@ def build(exp: Experiment, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
         _rank(spec.columns, lines)
     prov = rows.to_dict("records") if len(rows) else []
     ref = exp.rows.get(spec.reference)
-    return Table(spec, blocks, prov, ref.label if ref else "the full model")
+    trained = rows[rows.train_out.astype(bool)] if len(rows) else rows
+    seeds = frozenset(1 if best_of_seeds else n for n in trained.groupby(["row", "model"]).seed.nunique()) \
+        if len(trained) else frozenset()
+    return Table(spec, blocks, prov, ref.label if ref else "the full model", seeds)
 
 
 def _select(frame: pd.DataFrame, row: str, model: str, dataset: str, seeds: list | None = None) -> pd.DataFrame:
@@ -278,13 +282,25 @@ def _header(spec: TableSpec) -> list[str]:
     return [f"{NAME[c.dataset]} {c.label}{arrow[c.better]}" for c in spec.columns]
 
 
+def _seed_note(seeds: frozenset[int]) -> tuple[str, str]:
+    """The note's words on training seeds (``seeds``: how many each trained row pools): a row of several
+    resamples them; a row of one has an interval over its episodes alone, which leaves out how much
+    another seed would move it, so the note says so."""
+    pooled = " (a row of several seeds: over its seeds, then their episodes)" if any(n > 1 for n in seeds) else ""
+    single = (" A trained row of one seed: its interval leaves out the training seed's own variance (two seeds of "
+              "one cpu recipe differed by 7 points of SR, docs/cpu_instrument.md section 29); seeds=[0,1,2] trains "
+              "several.") if 1 in seeds else ""
+    return pooled, single
+
+
 def _note(t: Table) -> str:
-    return (f"Ours: mean ± half-width of the 95% bootstrap interval over episodes; † differs from "
+    pooled, single = _seed_note(t.seeds)
+    return (f"Ours: mean ± half-width of the 95% bootstrap interval over episodes{pooled}; † differs from "
             f"{t.reference} (paired sign-flip test, p < {SIGNIFICANT}). "
             f"SR/OS/SPL/nDTW in %, NE in m, Inf. T in s per VLM call (policy time), Train T in device-hours. "
             f"Best bold, second underlined, within each block. NE excludes unreachable goals (counted in the "
             f"last column); every parse failure got a counted fallback; ‡ marks a row evaluated differently "
-            f"(tabulated with --mixed).")
+            f"(tabulated with --mixed).{single}")
 
 
 def markdown(t: Table) -> str:

@@ -194,8 +194,13 @@ def test_seeds_pool_into_mean_and_ci_and_a_best_of_n_row_says_so(tmp_path):
     assert mean.label == "Full Model [tiny, 3 seeds]" and mean.cells[0].value == pytest.approx(50.0)
     lo, hi = mean.cells[0].ci
     assert lo < 50.0 < hi and hi - lo > 20  # seeds disagree: the interval says so
-    best = _table(tmp_path, best_of_seeds=True).blocks[1][1][0]
+    note = tables.markdown(_table(tmp_path)).strip().splitlines()[-1]
+    assert "over its seeds, then their episodes" in note and "row of one seed" not in note
+    best_table = _table(tmp_path, best_of_seeds=True)
+    best = best_table.blocks[1][1][0]
     assert best.label == "Full Model [tiny, best of 3 seeds]" and best.cells[0].value == pytest.approx(75.0)
+    note = tables.markdown(best_table).strip().splitlines()[-1]  # one seed's episodes: its interval says nothing of seeds
+    assert "over its seeds" not in note and "A trained row of one seed: its interval leaves out" in note
 
 
 # --- the Claims section ------------------------------------------------------------------------
