@@ -246,12 +246,22 @@ def claims_section(found: list[dict], ctx: Context) -> str:
             f"<tr><td>{html.escape(r.claim)}</td><td>{html.escape(r.dataset)} {html.escape(r.model)}</td>"
             f"<td>{html.escape(r.a)} vs {html.escape(r.b)}</td><td>{html.escape(r.metric)}</td>"
             f"<td>{_num(r.a_mean)} / {_num(r.b_mean)}</td><td>{_num(r.diff)}</td><td>{_num(r.p, 3)}</td>"
-            f"<td><b>{html.escape(r.verdict)}</b> (n={int(r.n)})</td></tr>" for r in lines.itertuples())
+            f"<td><b>{html.escape(r.verdict)}</b> (n={int(r.n)}{_seeds(r.seeds)})</td></tr>" for r in lines.itertuples())
         parts.append(f"<h3>scale {html.escape(scale)}</h3><table class='t'><tr><th>claim of the paper</th><th>rows of</th>"
                      f"<th>a vs b</th><th>metric</th><th>a / b</th><th>a - b</th><th>paired p</th><th>verdict</th></tr>"
                      f"{body}</table><p><a href='claims_{scale}.csv'>csv</a>. Verdicts are computed from the records "
-                     f"(paired sign-flip test on the shared val_unseen episodes, p &lt; 0.05); nothing is tuned to them.</p>")
+                     f"(paired sign-flip test on the shared val_unseen episodes, p &lt; 0.05); nothing is tuned to them."
+                     f"{ONE_SEED if (lines.seeds == 1).any() else ''}</p>")
     return "".join(parts) or "<p>No stored runs yet.</p>"
+
+
+ONE_SEED = (" A verdict on rows of one training seed compares two trained models, not two recipes: the test "
+            "covers the episodes, not training (two seeds of one cpu recipe differed by 7 points of SR at p 0.0005, "
+            "docs/cpu_instrument.md section 29); seeds=[0,1,2] trains several.")
+
+
+def _seeds(n: int) -> str:
+    return f", {int(n)} seed{'s' if n != 1 else ''}" if n else ""
 
 
 def _num(x: float, digits: int = 3) -> str:

@@ -12,6 +12,11 @@ takes the mean difference ``a - b`` and the paired sign-flip test
 * **inconclusive at this power**: otherwise;
 * **not run**: a row is missing or incomplete.
 
+Each line also says how many training seeds the two rows share (``seeds``). With one, the test
+covers the episodes only: it says these two trained models differ, not that their recipes do (two
+seeds of one cpu recipe differed by 7 points of SR at p 0.0005, ``docs/cpu_instrument.md`` section
+29), and the report says so under the section.
+
 ``train.images_per_sample`` is one number per training run: compared, not tested. The
 verdicts are results: nothing is tuned to them, and a smoke run (``scale.pipeline_check``)
 gets no verdicts at all.
@@ -94,13 +99,14 @@ def _compare(c: Claim, episodes: pd.DataFrame, rows: pd.DataFrame, dataset: str,
     have = {r: mine[mine.row == r] for r in (c.a, c.b)}
     if any(len(f) == 0 or not f.complete.all() for f in have.values()):
         return _line(c, dataset, model, verdict="not run", n=0)
+    seeds = len(set(have[c.a].seed) & set(have[c.b].seed))
     if c.metric.startswith("train."):
         field = c.metric.split(".", 1)[1]
         va, vb = (float(have[r][field].mean()) if field in have[r] else np.nan for r in (c.a, c.b))
         if np.isnan(va) or np.isnan(vb):
             return _line(c, dataset, model, verdict="not run", n=0)
         return _line(c, dataset, model, a_mean=va, b_mean=vb, diff=va - vb, p=None,
-                     verdict=verdict(va - vb, None, c.relation), n=1)
+                     verdict=verdict(va - vb, None, c.relation), n=1, seeds=seeds)
     ep = episodes[(episodes.dataset == dataset) & (episodes.model == model)]
     per = {r: ep[ep.row == r].groupby("episode_id")[c.metric].mean() for r in (c.a, c.b)}
     shared = per[c.a].index.intersection(per[c.b].index)
@@ -109,10 +115,10 @@ def _compare(c: Claim, episodes: pd.DataFrame, rows: pd.DataFrame, dataset: str,
         return _line(c, dataset, model, verdict="not run", n=0)
     p = paired_p_value(a, b)
     return _line(c, dataset, model, a_mean=float(a.mean()), b_mean=float(b.mean()), diff=float((a - b).mean()), p=p,
-                 verdict=verdict(float((a - b).mean()), p, c.relation), n=len(shared))
+                 verdict=verdict(float((a - b).mean()), p, c.relation), n=len(shared), seeds=seeds)
 
 
 def _line(c: Claim, dataset: str, model: str, **kw) -> dict:
     return {"claim": c.paper, "experiment": c.experiment, "a": c.a, "b": c.b, "metric": c.metric,
             "relation": c.relation, "dataset": dataset, "model": model, "a_mean": np.nan, "b_mean": np.nan,
-            "diff": np.nan, "p": np.nan, **kw}
+            "diff": np.nan, "p": np.nan, "seeds": 0, **kw}

@@ -222,6 +222,7 @@ def test_claim_verdicts_from_records(tmp_path):
     got = {(r.claim, r.dataset): r for r in v.itertuples()}
     assert got["angular loss helps", "r2r"].verdict == "reproduced" and got["angular loss helps", "r2r"].diff == 1.0
     assert got["angular loss helps", "r2r"].p < 0.001 and got["angular loss helps", "r2r"].n == 30
+    assert got["angular loss helps", "r2r"].seeds == 1 and got["numeric loss helps", "r2r"].seeds == 0  # one seed each
     assert got["angular loss helps", "rxr"].verdict == "inconclusive at this power"  # identical rows
     assert got["the reverse", "r2r"].verdict == "contradicted"
     assert got["numeric loss helps", "r2r"].verdict == "not run" and got["t=5 beats t=1", "-"].verdict == "not run"
@@ -229,6 +230,17 @@ def test_claim_verdicts_from_records(tmp_path):
     assert verdict(-0.3, None, "less") == "as claimed (one number per run: no test)"
     with pytest.raises(ValueError, match="relation 'bigger'"):
         Claim("x", "a", "b", "success", "bigger", "typo")
+
+
+def test_the_claims_section_says_a_one_seed_verdict_compares_models_not_recipes(tmp_path):
+    from analysis.__main__ import ONE_SEED, Context, claims_section
+
+    write_runs(tmp_path)  # one training seed per row
+    m = read_manifest(tmp_path / "experiments" / "table3b_components-smoke.json")
+    html = claims_section([m], Context(tmp_path, tmp_path / "reports", tables.paper_numbers()))
+    assert "1 seed)" in html and ONE_SEED in html
+    lines = pd.read_csv(tmp_path / "reports" / "claims_smoke.csv")
+    assert set(lines[lines.verdict != "not run"].seeds) == {1}
 
 
 def test_every_claim_names_rows_its_experiment_has():
