@@ -181,7 +181,7 @@ def build(exp: Experiment, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
         _rank(spec.columns, lines)
     prov = rows.to_dict("records") if len(rows) else []
     ref = exp.rows.get(spec.reference)
-    trained = rows[rows.train_out.astype(bool)] if len(rows) else rows
+    trained = rows[rows.train_out.fillna("").astype(bool)] if len(rows) else rows  # pandas 3: a missing str is NaN
     seeds = frozenset(1 if best_of_seeds else n for n in trained.groupby(["row", "model"]).seed.nunique()) \
         if len(trained) else frozenset()
     return Table(spec, blocks, prov, ref.label if ref else "the full model", seeds)

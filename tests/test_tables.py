@@ -189,6 +189,10 @@ def test_seeds_pool_into_mean_and_ci_and_a_best_of_n_row_says_so(tmp_path):
         write_eval(ev, [(s, 0.5 * s, 1.0, s, 0.5) for s in successes])
         manifest.append({"dataset": "embedded_r2r", "row": "full", "model": "tiny", "seed": seed,
                          "train_out": str(tmp_path / "train"), "eval_out": str(ev)})
+    ev = tmp_path / "eval" / "untrained"  # a row without a training of its own (as a baseline's): no seeds to pool
+    write_eval(ev, [(0, 0.0, 5.0, 0, 0.1)] * 4)
+    manifest.append({"dataset": "embedded_r2r", "row": "no_angular", "model": "tiny", "seed": 0, "train_out": None,
+                     "eval_out": str(ev)})
     write_manifest(tmp_path, "table3b_components", manifest)
     mean = _table(tmp_path).blocks[1][1][0]
     assert mean.label == "Full Model [tiny, 3 seeds]" and mean.cells[0].value == pytest.approx(50.0)
