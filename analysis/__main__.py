@@ -256,8 +256,7 @@ def claims_section(found: list[dict], ctx: Context) -> str:
 
 
 ONE_SEED = (" A verdict on rows of one training seed compares two trained models, not two recipes: the test "
-            "covers the episodes, not training (two seeds of one cpu recipe differed by 7 points of SR at p 0.0005, "
-            "docs/cpu_instrument.md section 29); seeds=[0,1,2] trains several.")
+            f"covers the episodes, not training {tables.SEED_VARIANCE}.")
 
 
 def _seeds(n: int) -> str:

@@ -282,19 +282,15 @@ def _header(spec: TableSpec) -> list[str]:
     return [f"{NAME[c.dataset]} {c.label}{arrow[c.better]}" for c in spec.columns]
 
 
-def _seed_note(seeds: frozenset[int]) -> tuple[str, str]:
-    """The note's words on training seeds (``seeds``: how many each trained row pools): a row of several
-    resamples them; a row of one has an interval over its episodes alone, which leaves out how much
-    another seed would move it, so the note says so."""
-    pooled = " (a row of several seeds: over its seeds, then their episodes)" if any(n > 1 for n in seeds) else ""
-    single = (" A trained row of one seed: its interval leaves out the training seed's own variance (two seeds of "
-              "one cpu recipe differed by 7 points of SR, docs/cpu_instrument.md section 29); seeds=[0,1,2] trains "
-              "several.") if 1 in seeds else ""
-    return pooled, single
+# what a row of one training seed leaves out of its interval, and the evidence (the tables' note, the Claims section)
+SEED_VARIANCE = ("(two seeds of one cpu recipe differed by 7 points of SR, docs/cpu_instrument.md section 29); "
+                 "seeds=[0,1,2] trains several")
 
 
 def _note(t: Table) -> str:
-    pooled, single = _seed_note(t.seeds)
+    pooled = " (a row of several seeds: over its seeds, then their episodes)" if any(n > 1 for n in t.seeds) else ""
+    single = f" A trained row of one seed: its interval leaves out the training seed's own variance {SEED_VARIANCE}." \
+        if 1 in t.seeds else ""
     return (f"Ours: mean ± half-width of the 95% bootstrap interval over episodes{pooled}; † differs from "
             f"{t.reference} (paired sign-flip test, p < {SIGNIFICANT}). "
             f"SR/OS/SPL/nDTW in %, NE in m, Inf. T in s per VLM call (policy time), Train T in device-hours. "
