@@ -326,7 +326,8 @@ def main(argv: list[str] | None = None) -> int:
                                                            "refusing the table")
     ap.add_argument("--jobs", type=int, default=min(os.cpu_count() or 1, 4),
                     help="experiments rendered at once, in forked processes (default: the cores, at most 4)")
-    ap.add_argument("--best-of-seeds", action="store_true", help="each row's best seed instead of the mean over "
+    ap.add_argument("--best-of-seeds", action="store_true", help="each row's best seed on val_seen (its tuned "
+                                                                   "evaluation's score there) instead of the mean over "
                                                                    "seeds (the rows say so)")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()

@@ -55,6 +55,7 @@ def load(manifest: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
         prov = json.loads((out / "provenance.json").read_text()) if (out / "provenance.json").exists() else {}
         facts["comparable"] = json.dumps(comparability(prov), sort_keys=True) if prov else None
         facts["decoding"] = _decoding(out)
+        facts["chosen_by"] = _chosen_by(prov.get("tuning"))
         if facts["complete"]:
             stored = set(pq.read_schema(out / "records.parquet").names)
             columns = ["episode_id", *(m for m in METRICS if m in stored), *({"calls_repeated"} & stored)]
@@ -125,6 +126,15 @@ def _decoding(out: Path) -> str:
             f"{params.get('digits', 'argmax')} digits{chosen}")
 
 
+def _chosen_by(tuning: dict | None) -> float | None:
+    """What a best-of-seeds table may choose a seed by: the score this evaluation's own setting had
+    on its tuning split (:func:`g2p.tune.choose`'s record; val_seen, never the reported split), or
+    None for an evaluation that ran on no other split."""
+    if not tuning:
+        return None
+    return next(c["score"] for c in tuning["candidates"] if c["value"] == tuning["chosen"])
+
+
 def _mismatched(spec: TableSpec, rows: pd.DataFrame, allow_mixed: bool) -> dict[tuple[str, str], str]:
     """(row, model) -> what differs, for rows whose provenance does not match the reference
     row's on the same benchmark; raises unless ``allow_mixed``."""
@@ -152,7 +162,8 @@ def build(exp: Experiment, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
     fields (dataset version, episode ids, split, simulator settings; :mod:`g2p.provenance`):
     otherwise :class:`IncomparableRows`, or with ``allow_mixed`` the odd rows marked ``‡``.
     Several seeds: mean ± 95% CI across seeds and episodes; ``best_of_seeds`` shows each row's
-    best seed instead and says so in its label."""
+    best seed on val_seen instead (:func:`best_seed`) and says so in its label, and a row whose seeds
+    have no val_seen score keeps the mean over them, its label saying why."""
     spec = exp.table
     pub = paper[paper.table == spec.name]
     published = []
@@ -172,7 +183,9 @@ def build(exp: Experiment, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
             decoding = "".join(f" ({d})" for d in sorted(set(mine.decoding) - {""}))
             mark = decoding + (f" ‡ ({odd[(row, model)]})" if (row, model) in odd else "")
             n = mine.seed.nunique()
-            seeds = "" if n < 2 else f", best of {n} seeds" if best_of_seeds else f", {n} seeds"
+            chosen = best_of_seeds and _chooses(rows, row, model)
+            seeds = "" if n < 2 else f", best of {n} seeds on val_seen" if chosen else f", {n} seeds" + \
+                (" (none chosen: no val_seen score, tune.*)" if best_of_seeds else "")
             ours.append(Line(f"{label} [{model}{seeds}]{mark}", cells, _checks(rows, row, model)))
     blocks = [("published in the paper", published)] if published else []
     if ours:
@@ -182,8 +195,8 @@ def build(exp: Experiment, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
     prov = rows.to_dict("records") if len(rows) else []
     ref = exp.rows.get(spec.reference)
     trained = rows[rows.train_out.fillna("").astype(bool)] if len(rows) else rows  # pandas 3: a missing str is NaN
-    seeds = frozenset(1 if best_of_seeds else n for n in trained.groupby(["row", "model"]).seed.nunique()) \
-        if len(trained) else frozenset()
+    seeds = frozenset(1 if best_of_seeds and _chooses(rows, row, model) else n
+                      for (row, model), n in trained.groupby(["row", "model"]).seed.nunique().items())
     return Table(spec, blocks, prov, ref.label if ref else "the full model", seeds)
 
 
@@ -192,10 +205,22 @@ def _select(frame: pd.DataFrame, row: str, model: str, dataset: str, seeds: list
     return sel[sel.seed.isin(seeds)] if seeds is not None and len(sel) else sel
 
 
-def best_seed(episodes: pd.DataFrame, row: str, model: str, dataset: str):
-    """The seed whose run has the highest SR (for a best-of-n row, which is then flagged)."""
-    mine = _select(episodes, row, model, dataset)
-    return mine.groupby("seed").success.mean().idxmax() if len(mine) else None
+def best_seed(rows: pd.DataFrame, row: str, model: str, dataset: str) -> list | None:
+    """``[seed]`` of the seed whose evaluation scored best on its tuning split (``chosen_by``: val_seen,
+    :func:`_chosen_by`; ties: the lowest seed), for a best-of-n row, which is then flagged; None
+    (every seed) when a seed has no such score: choosing by the reported split's SR would be tuning on
+    it. A row gets the score from a tuned evaluation (``tune.*``; one value, ``tune.values=[v]``, is
+    only a val_seen run of the setting)."""
+    mine = _select(rows, row, model, dataset)
+    if not len(mine) or mine.chosen_by.isna().any():
+        return None
+    return [int(mine[mine.chosen_by == mine.chosen_by.max()].seed.min())]
+
+
+def _chooses(rows: pd.DataFrame, row: str, model: str) -> bool:
+    """Whether :func:`best_seed` chooses a seed of the row on every benchmark it ran on."""
+    mine = rows[(rows.row == row) & (rows.model == model)]
+    return len(mine) > 0 and all(best_seed(rows, row, model, d) is not None for d in set(mine.dataset))
 
 
 def _cell(spec: TableSpec, c: Column, row: str, model: str, episodes: pd.DataFrame, rows: pd.DataFrame,
@@ -211,7 +236,7 @@ def _cell(spec: TableSpec, c: Column, row: str, model: str, episodes: pd.DataFra
     if not facts.complete.all():
         expected = facts.expected.sum() if facts.expected.notna().all() else "?"
         return Cell(note=f"incomplete {int(facts.episodes.sum())}/{expected}")
-    seeds = [best_seed(episodes, row, model, c.dataset)] if best_of_seeds else None
+    seeds = best_seed(rows, row, model, c.dataset) if best_of_seeds else None
     if c.metric == "policy_s":
         return Cell(float(_select(facts, row, model, c.dataset, seeds).policy_s.mean()))
     mine = _select(episodes, row, model, c.dataset, seeds)
@@ -227,8 +252,9 @@ def _cell(spec: TableSpec, c: Column, row: str, model: str, episodes: pd.DataFra
     cell = Cell(scale * float(pooled.mean()), (scale * lo, scale * hi))
     if spec.reference and row != spec.reference and c.metric in ("success", "spl"):
         ref = _select(episodes, spec.reference, model, c.dataset,
-                      [best_seed(episodes, spec.reference, model, c.dataset)] if best_of_seeds else None)
-        on = ["episode_id"] if best_of_seeds else ["seed", "episode_id"]
+                      best_seed(rows, spec.reference, model, c.dataset) if best_of_seeds else None)
+        # one seed on each side (a chosen one, or the only one): pairs by episode; else by seed and episode
+        on = ["episode_id"] if mine.seed.nunique() == ref.seed.nunique() == 1 else ["seed", "episode_id"]
         both = mine[[*on, c.metric]].merge(ref[[*on, c.metric]], on=on)
         if len(both):
             cell.significant = paired_p_value(both[f"{c.metric}_x"], both[f"{c.metric}_y"]) < SIGNIFICANT

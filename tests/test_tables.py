@@ -163,7 +163,7 @@ def test_a_row_decoded_by_the_region_rule_says_so_in_its_label(tmp_path):
     for dataset in ("embedded_r2r", "embedded_rxr"):  # a threshold chosen on val_seen (g2p.tune) names the split
         (tmp_path / "eval" / f"{dataset}-no_angular" / "provenance.json").write_text(json.dumps({"tuning": {
             "key": "policy.params.stop_threshold", "split": "val_seen", "chosen": 0.15,
-            "candidates": [{"value": 0.2}, {"value": 0.15}]}}))
+            "candidates": [{"value": 0.2, "score": 0.1}, {"value": 0.15, "score": 0.2}]}}))
     assert [line.label for line in _table(tmp_path).blocks[1][1]][1].endswith(
         "mean digits; stop_threshold chosen on val_seen among 0.2, 0.15)")
 
@@ -181,12 +181,20 @@ def test_unreachable_goal_gives_finite_values_and_a_visible_count(tmp_path):
     assert "unreachable 1" in tables.markdown(t)
 
 
+def _tuned(score: float) -> dict:
+    """An evaluation's provenance after g2p.tune chose its STOP threshold on val_seen, where the
+    chosen value scored ``score``."""
+    return {"tuning": {"key": "policy.params.stop_threshold", "split": "val_seen", "metric": "success", "chosen": 0.05,
+                       "candidates": [{"value": 0.08, "score": 0.9}, {"value": 0.05, "score": score}]}}
+
+
 def test_seeds_pool_into_mean_and_ci_and_a_best_of_n_row_says_so(tmp_path):
     sr = {0: [1, 0, 0, 0], 1: [1, 1, 0, 0], 2: [1, 1, 1, 0]}  # SR 25, 50, 75 %: pooled 50 %
+    val_seen = {0: 0.3, 1: 0.6, 2: 0.6}  # the chosen threshold's val_seen SR: seed 1 best (tied, the lowest seed)
     manifest = []
     for seed, successes in sr.items():
         ev = tmp_path / "eval" / f"s{seed}"
-        write_eval(ev, [(s, 0.5 * s, 1.0, s, 0.5) for s in successes])
+        write_eval(ev, [(s, 0.5 * s, 1.0, s, 0.5) for s in successes], provenance=_tuned(val_seen[seed]))
         manifest.append({"dataset": "embedded_r2r", "row": "full", "model": "tiny", "seed": seed,
                          "train_out": str(tmp_path / "train"), "eval_out": str(ev)})
     ev = tmp_path / "eval" / "untrained"  # a row without a training of its own (as a baseline's): no seeds to pool
@@ -195,16 +203,23 @@ def test_seeds_pool_into_mean_and_ci_and_a_best_of_n_row_says_so(tmp_path):
                      "eval_out": str(ev)})
     write_manifest(tmp_path, "table3b_components", manifest)
     mean = _table(tmp_path).blocks[1][1][0]
-    assert mean.label == "Full Model [tiny, 3 seeds]" and mean.cells[0].value == pytest.approx(50.0)
+    tuned = " (stop_threshold chosen on val_seen among 0.08, 0.05)"  # what the label says of the tuning
+    assert mean.label == "Full Model [tiny, 3 seeds]" + tuned and mean.cells[0].value == pytest.approx(50.0)
     lo, hi = mean.cells[0].ci
     assert lo < 50.0 < hi and hi - lo > 20  # seeds disagree: the interval says so
     note = tables.markdown(_table(tmp_path)).strip().splitlines()[-1]
     assert "over its seeds, then their episodes" in note and "row of one seed" not in note
     best_table = _table(tmp_path, best_of_seeds=True)
-    best = best_table.blocks[1][1][0]
-    assert best.label == "Full Model [tiny, best of 3 seeds]" and best.cells[0].value == pytest.approx(75.0)
+    best = best_table.blocks[1][1][0]  # seed 1, chosen on val_seen: not seed 2, the best on the reported split
+    assert best.label == "Full Model [tiny, best of 3 seeds on val_seen]" + tuned and best.cells[0].value == pytest.approx(50.0)
     note = tables.markdown(best_table).strip().splitlines()[-1]  # one seed's episodes: its interval says nothing of seeds
     assert "over its seeds" not in note and "A trained row of one seed: its interval leaves out" in note
+
+    (tmp_path / "eval" / "s2" / "provenance.json").unlink()  # a seed that ran on no other split: nothing to choose by
+    unchosen = _table(tmp_path, best_of_seeds=True)
+    line = unchosen.blocks[1][1][0]
+    assert line.label == "Full Model [tiny, 3 seeds (none chosen: no val_seen score, tune.*)]" + tuned
+    assert line.cells[0].value == pytest.approx(50.0) and unchosen.seeds == {3}  # the mean over the three
 
 
 # --- the Claims section ------------------------------------------------------------------------
