@@ -10,14 +10,19 @@
                           151k x 128 table is half of every step: its dense gradient and AdamW)
   fused_adamw_speedup     steps/s with training's fused AdamW (one pass over each tensor) over torch's
                           default single-tensor loop, same run
+  malloc_reuse_speedup    steps/s with freed memory kept for reuse (g2p.train.keep_freed_memory: no fresh
+                          pages for the 151k-row table's gradient at every step) over glibc's default, same run
 
-The model is the ``tiny`` preset as ``conf/model/tiny.yaml`` sets it.
+The model is the ``tiny`` preset as ``conf/model/tiny.yaml`` sets it, configured as a CPU training
+configures it (the lookup's gradient sparse, fused AdamW, freed memory kept); each step rate is
+measured in a process of its own, since keeping freed memory is a setting of the whole process.
 """
 from __future__ import annotations
 
 import tempfile
 import time
 from dataclasses import replace
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +38,7 @@ from g2p.model.inputs import collate
 from g2p.model.losses import LossConfig, goal2pixel_loss
 from g2p.model.tokenizer import digit_token_ids, load_tokenizer
 from g2p.model.vlm import ModelConfig, load_model
+from g2p.train import keep_freed_memory
 
 BATCH = 4
 CONF = Path(__file__).resolve().parent.parent / "conf" / "model"
@@ -55,10 +61,11 @@ def run() -> dict[str, tuple[float, str]]:
         loader = len(samples) / (time.perf_counter() - t0)
     assert all(s.n_images == 9 for s in samples)
     digits, batches = digit_token_ids(tok), [collate(samples[i:i + BATCH], tok.pad_token_id) for i in range(0, 48, BATCH)]
-    steps = steps_per_s(mc, batches, digits)
-    other = steps_per_s(replace(mc, freeze_embeddings=not mc.freeze_embeddings), batches, digits)
+    with get_context("spawn").Pool(1, maxtasksperchild=1) as pool:  # each rate in a fresh process
+        steps, other, unfused, fresh_pages = (pool.apply(steps_per_s, a) for a in (
+            (mc, batches, digits), (replace(mc, freeze_embeddings=not mc.freeze_embeddings), batches, digits),
+            (mc, batches, digits, False), (mc, batches, digits, True, False)))
     frozen, trained = (steps, other) if mc.freeze_embeddings else (other, steps)
-    unfused = steps_per_s(mc, batches, digits, fused=False)
     return {
         "loader_samples_per_s": (loader, "samples/s"),
         "train_steps_per_s": (steps, "steps/s"),
@@ -66,6 +73,7 @@ def run() -> dict[str, tuple[float, str]]:
         "loader_to_step_ratio": (loader / (steps * BATCH), "x"),
         "frozen_embeddings_speedup": (frozen / trained, "x"),
         "fused_adamw_speedup": (steps / unfused, "x"),
+        "malloc_reuse_speedup": (steps / fresh_pages, "x"),
     }
 
 
@@ -73,11 +81,16 @@ def preset(name: str = "tiny") -> ModelConfig:
     return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(ModelConfig), OmegaConf.load(CONF / f"{name}.yaml")))
 
 
-def steps_per_s(mc: ModelConfig, batches: list, digits: list[int], fused: bool = True) -> float:
-    """Optimisation steps per second of ``mc`` as training configures it (after one warm-up
-    step); ``fused``: training's optimizer (g2p/train.py ``optim="adamw_torch_fused"``)."""
+def steps_per_s(mc: ModelConfig, batches: list, digits: list[int], fused: bool = True, keep_freed: bool = True) -> float:
+    """Optimisation steps per second of ``mc`` as a CPU training configures it (after one warm-up
+    step), one thread; ``fused``: training's optimizer (g2p/train.py ``optim="adamw_torch_fused"``);
+    ``keep_freed``: :func:`g2p.train.keep_freed_memory` first (process-wide: call in a fresh process)."""
+    torch.set_num_threads(1)
+    if keep_freed:
+        keep_freed_memory()
     model = load_model(mc)
-    model.configure(mc.freeze_vision, directive=True, trajectory=True, freeze_embeddings=mc.freeze_embeddings)
+    model.configure(mc.freeze_vision, directive=True, trajectory=True, freeze_embeddings=mc.freeze_embeddings,
+                    sparse_lookup_grad=True)
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=mc.lr, fused=fused)
 
     def step(b):

@@ -5,9 +5,9 @@
     python -m g2p.train loss=no_angular embedding=no_directive history=uniform paradigm=one_action
 
 Built on transformers' ``Trainer``: AdamW (torch's fused kernel: one pass per tensor, 1.2x the steps/s of
-the default loop for ``tiny`` on a CPU), cosine schedule with 3% linear warm-up, gradient
-accumulation, bf16 and DeepSpeed ZeRO-3 when the preset asks and a GPU is there, checkpoints
-every ``train.save_steps`` with optimizer, scheduler and RNG state. One optimisation step is
+the default loop for ``tiny`` on a CPU, where freed memory is also kept for reuse: :func:`keep_freed_memory`),
+cosine schedule with 3% linear warm-up, gradient accumulation, bf16 and DeepSpeed ZeRO-3 when the preset
+asks and a GPU is there, checkpoints every ``train.save_steps`` with optimizer, scheduler and RNG state. One optimisation step is
 :meth:`Goal2PixelTrainer.compute_loss`: answer-position logits -> :func:`goal2pixel_loss`.
 
 Resuming: rerunning the same command continues from the newest *complete* checkpoint in the
@@ -19,6 +19,7 @@ Logs go to wandb, offline by default (``wandb sync`` later), and the console pro
 """
 from __future__ import annotations
 
+import ctypes
 import json
 import logging
 import os
@@ -198,6 +199,25 @@ def last_checkpoint(out: Path) -> Path | None:
     return None
 
 
+def keep_freed_memory() -> bool:
+    """Make glibc's malloc keep freed memory for the next allocation instead of handing it back to
+    the kernel; False where the C library is not glibc (nothing changes).
+
+    Every CPU step allocates and frees tensors of the tied 151k-row table's size (its 77 MB weight
+    gradient, the 21 MB logits and their gradient): above glibc's mmap threshold (at most 32 MB), each
+    is a fresh mapping, and the kernel zero-fills its pages at first touch, ~44k page faults a step
+    (174 MB) for ``tiny`` at batch 4. Served from the heap and not trimmed, the same memory is reused:
+    ~0 faults, the same bits, 1.1x the steps/s (``make bench``: ``malloc_reuse_speedup``). Process-wide,
+    for a process whose peak stays its working set (a training): freed memory is not returned."""
+    try:
+        libc = ctypes.CDLL(None)
+        libc.gnu_get_libc_version  # glibc only: mallopt's parameters below are its numbers
+    except (OSError, AttributeError):
+        return False
+    m_trim_threshold, m_mmap_max = -1, -4  # <malloc.h>
+    return bool(libc.mallopt(m_mmap_max, 0)) and bool(libc.mallopt(m_trim_threshold, 2**31 - 1))
+
+
 def train(cfg: TrainConfig) -> dict:
     """Train one configuration to ``cfg.out``; return its record (also ``cfg.out/train_record.json``)."""
     if cfg.dagger.rounds:
@@ -222,6 +242,8 @@ def train(cfg: TrainConfig) -> dict:
     data = CorpusDataset(cfg.corpus, tok, icfg, strategy, words_from=cfg.loss.words_from)
     model = load_model(cfg.model, s.seed)
     gpu = torch.cuda.is_available()
+    if not gpu:
+        keep_freed_memory()
     model.configure(cfg.model.freeze_vision, cfg.embedding.directive, cfg.embedding.trajectory,
                     cfg.model.freeze_embeddings, sparse_lookup_grad=not gpu)
     out.mkdir(parents=True, exist_ok=True)

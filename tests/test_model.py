@@ -202,6 +202,37 @@ def test_frozen_embeddings_take_no_gradient_and_start_at_unit_norm(tok):
     assert m.get_input_embeddings().weight.grad is None and m.semantic.directive.grad is not None
 
 
+_FAULTS = """
+import resource, sys, torch
+from g2p.train import keep_freed_memory
+
+def faults_per_step():  # a CPU step's allocation: a tensor of the tied table's gradient's size, written, freed
+    for _ in range(3):  # the heap grows to hold it (and Python's small objects settle) in the first ones
+        torch.empty(151674, 128).fill_(1.0)
+    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(5):
+        torch.empty(151674, 128).fill_(1.0)
+    return (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0) / 5
+
+before = faults_per_step()
+kept = keep_freed_memory()
+print(kept, before, faults_per_step())
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc")
+def test_training_keeps_freed_memory_so_the_tables_gradient_reuses_its_pages():
+    """Each 77 MB tensor freshly mapped faults in its ~19k pages (what a CPU step paid ~44k times);
+    after keep_freed_memory() the freed block is reused: almost no faults (in a process of its own:
+    the setting is process-wide)."""
+    out = subprocess.run([sys.executable, "-c", _FAULTS], capture_output=True, text=True, check=True,
+                         env={**os.environ, "OMP_NUM_THREADS": "1"}).stdout.split()
+    kept, before, after = out[0] == "True", float(out[1]), float(out[2])
+    assert kept
+    assert before > 15_000  # 151674 * 128 * 4 bytes / 4096 = 18,958 pages each time
+    assert after < 500
+
+
 def test_sparse_lookup_gradient_sums_to_the_dense_one(tok):
     """The tied table's gradient is the output head's (dense) plus the input lookup's: taken
     sparse, the sum is the same dense tensor, every other parameter's gradient is unchanged, and
