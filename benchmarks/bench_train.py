@@ -10,8 +10,10 @@
                           151k x 128 table is half of every step: its dense gradient and AdamW)
   fused_adamw_speedup     steps/s with training's fused AdamW (one pass over each tensor) over torch's
                           default single-tensor loop, same run
-  malloc_reuse_speedup    steps/s with freed memory kept for reuse (g2p.train.keep_freed_memory: no fresh
-                          pages for the 151k-row table's gradient at every step) over glibc's default, same run
+  malloc_reuse_speedup    steps/s of two trainings side by side (a sweep's two stages on two cores) with freed
+                          memory kept for reuse (g2p.train.keep_freed_memory: no fresh pages for the 151k-row
+                          table's gradient at every step) over glibc's default, same run (one training
+                          alone gains ~1 %: the faults cost where the other core also works)
 
 The model is the ``tiny`` preset as ``conf/model/tiny.yaml`` sets it, configured as a CPU training
 configures it (the lookup's gradient sparse, fused AdamW, freed memory kept); each step rate is
@@ -62,9 +64,12 @@ def run() -> dict[str, tuple[float, str]]:
     assert all(s.n_images == 9 for s in samples)
     digits, batches = digit_token_ids(tok), [collate(samples[i:i + BATCH], tok.pad_token_id) for i in range(0, 48, BATCH)]
     with get_context("spawn").Pool(1, maxtasksperchild=1) as pool:  # each rate in a fresh process
-        steps, other, unfused, fresh_pages = (pool.apply(steps_per_s, a) for a in (
+        steps, other, unfused = (pool.apply(steps_per_s, a) for a in (
             (mc, batches, digits), (replace(mc, freeze_embeddings=not mc.freeze_embeddings), batches, digits),
-            (mc, batches, digits, False), (mc, batches, digits, True, False)))
+            (mc, batches, digits, False)))
+    with get_context("spawn").Pool(2, maxtasksperchild=1) as pool:  # two at once, fresh processes each time
+        kept, fresh_pages = (np.mean(pool.starmap(steps_per_s, [(mc, batches, digits, True, keep)] * 2))
+                             for keep in (True, False))
     frozen, trained = (steps, other) if mc.freeze_embeddings else (other, steps)
     return {
         "loader_samples_per_s": (loader, "samples/s"),
@@ -73,7 +78,7 @@ def run() -> dict[str, tuple[float, str]]:
         "loader_to_step_ratio": (loader / (steps * BATCH), "x"),
         "frozen_embeddings_speedup": (frozen / trained, "x"),
         "fused_adamw_speedup": (steps / unfused, "x"),
-        "malloc_reuse_speedup": (steps / fresh_pages, "x"),
+        "malloc_reuse_speedup": (kept / fresh_pages, "x"),
     }
 
 

@@ -207,8 +207,9 @@ def keep_freed_memory() -> bool:
     gradient, the 21 MB logits and their gradient): above glibc's mmap threshold (at most 32 MB), each
     is a fresh mapping, and the kernel zero-fills its pages at first touch, ~44k page faults a step
     (174 MB) for ``tiny`` at batch 4. Served from the heap and not trimmed, the same memory is reused:
-    ~0 faults, the same bits, 1.1x the steps/s (``make bench``: ``malloc_reuse_speedup``). Process-wide,
-    for a process whose peak stays its working set (a training): freed memory is not returned."""
+    ~0 faults and the same bits; 1.03x the steps/s of two trainings side by side, ~1.01x alone
+    (``make bench``: ``malloc_reuse_speedup``). Process-wide, for a process whose peak stays its working
+    set (a training): freed memory is not returned."""
     try:
         libc = ctypes.CDLL(None)
         libc.gnu_get_libc_version  # glibc only: mallopt's parameters below are its numbers
