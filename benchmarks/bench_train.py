@@ -13,7 +13,7 @@
   malloc_reuse_speedup    steps/s of two trainings side by side (a sweep's two stages on two cores) with freed
                           memory kept for reuse (g2p.train.keep_freed_memory: no fresh pages for the 151k-row
                           table's gradient at every step) over glibc's default, same run (one training
-                          alone gains ~1 %: the faults cost where the other core also works)
+                          alone: ~1.01x)
 
 The model is the ``tiny`` preset as ``conf/model/tiny.yaml`` sets it, configured as a CPU training
 configures it (the lookup's gradient sparse, fused AdamW, freed memory kept); each step rate is

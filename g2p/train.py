@@ -7,8 +7,9 @@
 Built on transformers' ``Trainer``: AdamW (torch's fused kernel: one pass per tensor, 1.2x the steps/s of
 the default loop for ``tiny`` on a CPU, where freed memory is also kept for reuse: :func:`keep_freed_memory`),
 cosine schedule with 3% linear warm-up, gradient accumulation, bf16 and DeepSpeed ZeRO-3 when the preset
-asks and a GPU is there, checkpoints every ``train.save_steps`` with optimizer, scheduler and RNG state. One optimisation step is
-:meth:`Goal2PixelTrainer.compute_loss`: answer-position logits -> :func:`goal2pixel_loss`.
+asks and a GPU is there, checkpoints every ``train.save_steps`` with optimizer, scheduler and RNG state.
+One optimisation step is :meth:`Goal2PixelTrainer.compute_loss`: answer-position logits ->
+:func:`goal2pixel_loss`.
 
 Resuming: rerunning the same command continues from the newest *complete* checkpoint in the
 run folder (one whose ``trainer_state.json``, written last, exists), to the same weights an
