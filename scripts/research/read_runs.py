@@ -17,12 +17,17 @@ from g2p.metrics import paired_p_value
 R = Path(os.environ.get("R", "runs/research"))
 
 
+def _found(names: list[str], file: str):
+    """(name, its R/name/file) for each name whose file exists; the others are said missing."""
+    for name in names:
+        if (R / name / file).exists():
+            yield name, R / name / file
+        else:
+            print(f"{name}: no {file} yet")
+
+
 def summary(folders: list[str]) -> None:
-    for d in folders:
-        path = R / d / "summary.json"
-        if not path.exists():
-            print(f"{d}: no summary yet")
-            continue
+    for d, path in _found(folders, "summary.json"):
         s = json.loads(path.read_text())
         lo, hi = s["success"]["ci95"]
         parts = [f"{d}: SR {s['success']['mean']:.3f} [{lo:.3f}, {hi:.3f}]"]
@@ -41,11 +46,7 @@ def paired(a: str, b: str) -> None:
 
 
 def heldout(models: list[str]) -> None:
-    for m in models:
-        path = R / m / "heldout.jsonl"
-        if not path.exists():
-            print(f"{m}: no held-out curve")
-            continue
+    for m, path in _found(models, "heldout.jsonl"):
         r = json.loads(path.read_text().splitlines()[-1])
         print(f"{m} step {r['step']}: STOP {r['stop_auc']:.3f} turn {r['turn_auc']:.3f} side {r['side_auc']:.3f} "
               f"coord {r['mean_coord_err']:.1f}")
