@@ -176,6 +176,7 @@ def build(exp: Experiment, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
     ours = []
     models = list(dict.fromkeys(rows.model)) if len(rows) else []
     odd = _mismatched(spec, rows, allow_mixed)
+    chosen: dict[tuple[str, str], bool] = {}  # (row, model) -> best_seed picks one seed on every benchmark
     for model in models:
         for row, label in ((name, r.label) for name, r in exp.rows.items()):
             cells = [_cell(spec, c, row, model, episodes, rows, resamples, best_of_seeds) for c in spec.columns]
@@ -183,8 +184,8 @@ def build(exp: Experiment, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
             decoding = "".join(f" ({d})" for d in sorted(set(mine.decoding) - {""}))
             mark = decoding + (f" ‡ ({odd[(row, model)]})" if (row, model) in odd else "")
             n = mine.seed.nunique()
-            chosen = best_of_seeds and _chooses(rows, row, model)
-            seeds = "" if n < 2 else f", best of {n} seeds on val_seen" if chosen else f", {n} seeds" + \
+            chosen[(row, model)] = best_of_seeds and _chooses(rows, row, model)
+            seeds = "" if n < 2 else f", best of {n} seeds on val_seen" if chosen[(row, model)] else f", {n} seeds" + \
                 (" (none chosen: no val_seen score, tune.*)" if best_of_seeds else "")
             ours.append(Line(f"{label} [{model}{seeds}]{mark}", cells, _checks(rows, row, model)))
     blocks = [("published in the paper", published)] if published else []
@@ -195,7 +196,7 @@ def build(exp: Experiment, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
     prov = rows.to_dict("records") if len(rows) else []
     ref = exp.rows.get(spec.reference)
     trained = rows[rows.train_out.fillna("").astype(bool)] if len(rows) else rows  # pandas 3: a missing str is NaN
-    seeds = frozenset(1 if best_of_seeds and _chooses(rows, row, model) else n
+    seeds = frozenset(1 if chosen.get((row, model)) else n
                       for (row, model), n in trained.groupby(["row", "model"]).seed.nunique().items())
     return Table(spec, blocks, prov, ref.label if ref else "the full model", seeds)
 
