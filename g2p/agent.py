@@ -17,6 +17,9 @@ Fallbacks, each counted in the result and never raised:
 * ``oscillation`` (App. C): when the last ``oscillation_window`` (20) low-level actions are all
   turns that switch direction at least ``oscillation_switches`` (5) times, the decision's answer
   is overridden by the forward pixel (500, 970). A policy turning one way never triggers it.
+  An evaluation sets both (``oscillation.window``, ``oscillation.switches``; keyed only when not
+  App. C's): ``2`` and ``1`` go forward at the decision after the first reversal (a research
+  setting, docs/cpu_instrument.md section 31).
 * ``parse``: an answer that does not parse executes the forward fallback as well (the
   pixel (500, 970), or one MOVE_FORWARD for the action paradigms); its failure kind is counted.
 * ``depth``: no valid depth around the pixel -> the first valid depth along the image segment
@@ -88,8 +91,12 @@ class AgentConfig:
             raise ValueError(f"unknown paradigm {self.paradigm!r}; choose one of {', '.join(PARADIGMS)}")
         if self.horizon is not None and (int(self.horizon) != self.horizon or self.horizon < 1):
             raise ValueError(f"horizon must be a positive integer or None (unlimited), got {self.horizon!r}")
-        if self.max_steps < 1 or self.turn_actions < 1 or self.oscillation_window < 2:
-            raise ValueError("max_steps and turn_actions must be >= 1 and oscillation_window >= 2")
+        if self.max_steps < 1 or self.turn_actions < 1:
+            raise ValueError(f"max_steps ({self.max_steps}) and turn_actions ({self.turn_actions}) must be >= 1")
+        if not 1 <= self.oscillation_switches < self.oscillation_window:
+            raise ValueError(f"oscillation.switches={self.oscillation_switches} must be >= 1 and below "
+                             f"oscillation.window={self.oscillation_window} (a window of w actions switches at most "
+                             f"w - 1 times; App. C's: window 20, switches 5)")
         if self.blocked not in BLOCKED:
             raise ValueError(f"blocked={self.blocked!r}: choose one of {', '.join(BLOCKED)}")
 

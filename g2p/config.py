@@ -230,6 +230,18 @@ class TuneConfig:
 
 
 @dataclass
+class OscillationConfig:
+    """App. C's oscillation fallback (:func:`g2p.agent.oscillating`): when the last ``window``
+    low-level actions are all turns that switch direction at least ``switches`` times, the
+    decision's answer is overridden by the forward pixel (500, 970). The paper's constants are
+    the defaults; ``window=2 switches=1`` (a research setting, docs/cpu_instrument.md section 31)
+    goes forward at the first reversal."""
+
+    window: int = 20
+    switches: int = 5
+
+
+@dataclass
 class EvalConfig(Groups):
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     horizon: HorizonConfig = field(default_factory=HorizonConfig)
@@ -244,6 +256,7 @@ class EvalConfig(Groups):
     tune: TuneConfig = field(default_factory=TuneConfig, metadata={"keyed_unless_default": True})
     # none (the paper's) | turn: a forward pixel that moves nothing turns towards open space (g2p.agent)
     blocked: str = field(default="none", metadata={"keyed_unless_default": True})
+    oscillation: OscillationConfig = field(default_factory=OscillationConfig, metadata={"keyed_unless_default": True})
     shard: int = volatile(0)
     shards: int = volatile(1)
     workers: int = volatile(1)

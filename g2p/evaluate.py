@@ -56,7 +56,8 @@ def _worker_init(cfg: EvalConfig, episodes: EpisodeSet) -> None:
 
 def _agent(cfg: EvalConfig) -> AgentConfig:
     return AgentConfig(paradigm=cfg.paradigm.name, horizon=cfg.horizon.steps, max_steps=cfg.max_steps,
-                       blocked=cfg.blocked)
+                       blocked=cfg.blocked, oscillation_window=cfg.oscillation.window,
+                       oscillation_switches=cfg.oscillation.switches)
 
 
 def _run_one(episode_id: str) -> dict:
@@ -104,6 +105,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         cfg = _tuned(cfg)
     policy = policy_class(cfg.policy)
     policy.check(**cfg.policy.params)  # fail before anything is written
+    _agent(cfg)  # so does a bad agent setting (blocked, oscillation)
     split_file, episodes = open_split(cfg.dataset.root, cfg.split, cfg.dataset.role, cfg.languages)
     episodes = control_instructions(episodes, cfg.instructions)
     episodes, published = first_episodes(episodes, cfg.episodes_subset, cfg.dataset.episodes)

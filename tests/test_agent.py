@@ -159,6 +159,33 @@ def test_oscillation_fallback_in_episodes(unseen, episodes):
     assert one_way.steps == 80 and not one_way.called_stop  # never stops: ends at max_steps, unsuccessful
 
 
+def test_oscillation_window_and_switches_are_settings_with_app_cs_defaults(unseen, episodes, tmp_path):
+    """oscillation.window=2 oscillation.switches=1 (a research setting): the decision after the first
+    reversal goes forward; App. C's 20 and 5 wait for 20 turns; a window that cannot switch that often fails
+    at the start of an evaluation, before anything is written."""
+    from g2p.config import OscillationConfig, identity
+
+    L, R, MOVE = Action.TURN_LEFT, Action.TURN_RIGHT, Action.MOVE_FORWARD
+    e = episodes.episodes[2]
+    early = run_episode(_sim(unseen, e), e, Scripted(["000, 500", "999, 500"]),
+                        AgentConfig(max_steps=80, oscillation_window=2, oscillation_switches=1))
+    # (steps before each decision): one turn each, until the override's forward pixel is followed for t = 5 actions
+    assert [s for s, _ in early.answers[:4]] == [0, 1, 2, 7] and MOVE in early.actions[2:7]
+    paper = run_episode(_sim(unseen, e), e, Scripted(["000, 500", "999, 500"]), AgentConfig(max_steps=80))
+    assert [s for s, _ in paper.answers[:22]] == list(range(21)) + [25] and paper.actions[:20] == [L, R] * 10
+    assert early.fallbacks["oscillation"] > paper.fallbacks["oscillation"] >= 1
+    for window, switches in ((2, 2), (20, 0)):
+        with pytest.raises(ValueError, match=f"oscillation.switches={switches} must be >= 1 and below "
+                                             f"oscillation.window={window}"):
+            AgentConfig(oscillation_window=window, oscillation_switches=switches)
+    bad = _eval(unseen, tmp_path / "bad", oscillation=OscillationConfig(window=3, switches=3))
+    with pytest.raises(ValueError, match="oscillation.switches=3"):
+        evaluate(bad)
+    assert not (tmp_path / "bad").exists()
+    assert "oscillation" not in identity(EvalConfig())
+    assert identity(EvalConfig(oscillation=OscillationConfig(2, 1)))["oscillation"] == {"window": 2, "switches": 1}
+
+
 def test_garbage_answers_complete_every_episode_with_failures_counted(unseen, episodes):
     garbage = ["", "   ", "(12, 34", "Forward,", "turn left please", "1234, 5", "Select_Pixel", "Stop,Stop",
                "\x00\xff", "NaN, inf", "-5, 10"]

@@ -6,17 +6,19 @@
 # Needs the data: python -m g2p.data scale=cpu datasets=[embedded_r2r] workers=2 runs=runs/fixed
 # Each step is skipped when its output exists, so a rerun resumes. 1 h 55 min on 2 cores (section 27).
 # SEED (default 0) is train.seed for every model of the chain (its initialisation and data order) and NAME (default F)
-# the models' prefix: SEED=1 NAME=S is section 29's second chain (S0 -> S3).
+# the models' prefix: SEED=1 NAME=S is section 29's second chain (S0 -> S3). BASE (default the fixed data's GT train
+# corpus) is the corpus F0 trains on and every round's on-policy rows are added to, labelled by its label config:
+# SEED=2 NAME=K BASE=runs/research/relabel-2m/train is section 31's chain on STOP labels within 2 m.
 set -e
 cd "$(dirname "$0")/../.."
 SEED=${SEED:-0} N=${NAME:-F}
 export OMP_NUM_THREADS=1 RUNS=${RUNS:-runs/fixed} ONLY_TRAIN=1
 [ "$SEED" = 0 ] || export TRAIN_EXTRA="${TRAIN_EXTRA:-} train.seed=$SEED"
-R=${R:-runs/research}
+R=${R:-runs/research} BASE=${BASE:-$RUNS/data/embedded_r2r/cpu/corpus/train}
 mkdir -p $R
 export R
-scripts/research/chain_round.sh - $RUNS/data/embedded_r2r/cpu/corpus/train ${N}0 - 3000 -
-scripts/research/chain_round.sh ${N}0 $RUNS/data/embedded_r2r/cpu/corpus/train ${N}1 r1 3000 0.05
+scripts/research/chain_round.sh - $BASE ${N}0 - 3000 -
+scripts/research/chain_round.sh ${N}0 $BASE ${N}1 r1 3000 0.05
 scripts/research/chain_round.sh ${N}1 $R/corpus-${N}1 ${N}2 r2 3000 0.05
 scripts/research/chain_round.sh ${N}2 $R/corpus-${N}2 ${N}3 r3 3000 0.05
 echo "$(date +%T) done"
