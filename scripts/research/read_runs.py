@@ -1,15 +1,24 @@
-"""The numbers the research log (docs/cpu_instrument.md sections 27-30) quotes, read from the research
+"""The numbers the research log (docs/cpu_instrument.md sections 27-31) quotes, read from the research
 folders ($R, default runs/research):
 
     python scripts/research/read_runs.py summary EVAL...   # per evaluation: SR [95 %], SPL, NE, OS, nDTW, ...
     python scripts/research/read_runs.py paired A B        # paired p of success, episodes aligned by id
     python scripts/research/read_runs.py heldout MODEL...  # each model's last held-out point (AUCs, coord err)
+    python scripts/research/read_runs.py turns EVAL...     # the region rule's turn answers and their reversals
+    python scripts/research/read_runs.py start SPLIT EVAL...  # the turns before the first forward pixel, by the
+                                                           # instruction's first sentence (RUNS: the data, runs/fixed)
+
+``turns`` and ``start`` read the answers of evaluations decided by the region rule, whose directives are
+the exact codes (TURN_LEFT 000, 500; TURN_RIGHT 999, 500; STOP 500, 999); any other answer is a forward pixel.
 """
+import gzip
 import json
 import os
+import re
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from g2p.metrics import paired_p_value
@@ -52,11 +61,53 @@ def heldout(models: list[str]) -> None:
               f"coord {r['mean_coord_err']:.1f}")
 
 
+CODES = {"000, 500": "L", "999, 500": "R", "500, 999": "S"}
+
+
+def _letters(run: str) -> pd.DataFrame:
+    """An evaluation's records with ``seq``: its answers as letters (L, R, S, f: a forward pixel)."""
+    r = pd.read_parquet(R / run / "records.parquet")
+    r["seq"] = ["".join(CODES.get(t, "f") for _, t in json.loads(a)) for a in r.answers]
+    return r
+
+
+def turns(runs: list[str]) -> None:
+    for run in runs:
+        r = _letters(run)
+        rev = r.seq.apply(lambda s: len(re.findall("(?=LR|RL)", s)))
+        many = rev >= 5
+        osc = r.fallbacks.apply(lambda f: json.loads(f).get("oscillation", 0))
+        print(f"{run}: calls {r.calls.mean():.1f}, turn answers {r.seq.str.count('[LR]').mean():.1f}, forward "
+              f"{r.seq.str.count('f').mean():.1f}, reversals {rev.mean():.1f} per episode; >= 5 reversals in "
+              f"{many.mean():.3f} of the episodes (SR {r.success[many].mean():.3f}, the rest {r.success[~many].mean():.3f}); "
+              f"oscillation fallbacks {osc.mean():.2f} per episode")
+
+
+def start(split: str, runs: list[str]) -> None:
+    data = Path(os.environ.get("RUNS", "runs/fixed")) / "data/embedded_r2r/cpu" / split / f"{split}.json.gz"
+    first = {str(e["episode_id"]): e["instruction"]["instruction_text"].split(".")[0]
+             for e in json.loads(gzip.open(data).read())["episodes"]}
+    for run in runs:
+        r = _letters(run)
+        r["start"] = [first[i] if first[i].startswith("Turn") else "none" for i in r.episode_id]
+        before = r.seq.apply(lambda s: s[:s.find("f")] if "f" in s else s)
+        r["calls_before"], r["net_left"] = before.str.len(), before.str.count("L") - before.str.count("R")
+        print(run)
+        print(r.groupby("start").agg(episodes=("success", "size"), SR=("success", "mean"),
+                                     calls_before=("calls_before", "median"), net_left=("net_left", "median")).round(3))
+        lr = r[r.start.isin(["Turn left", "Turn right"])]
+        worded = np.sign(lr.net_left) == np.where(lr.start == "Turn left", 1, -1)
+        print(f"  'Turn left' / 'Turn right' episodes ({len(lr)}): the net turn before the first forward pixel goes "
+              f"the worded way in {worded.mean():.3f}")
+
+
 if __name__ == "__main__":
     what, args = sys.argv[1], sys.argv[2:]
     if what == "paired" and len(args) == 2:
         paired(*args)
-    elif what in ("summary", "heldout") and args:
-        {"summary": summary, "heldout": heldout}[what](args)
+    elif what in ("summary", "heldout", "turns") and args:
+        {"summary": summary, "heldout": heldout, "turns": turns}[what](args)
+    elif what == "start" and len(args) >= 2:
+        start(args[0], args[1:])
     else:
         sys.exit(__doc__)

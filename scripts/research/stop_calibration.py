@@ -12,6 +12,8 @@ of the non-STOP samples as the first model does at ``REF`` (0.05 by default): a 
 val_seen's states only, before any episode at it.
 
     OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/research/stop_calibration.py N REFERENCE_RUN RUN [RUN ...] [--ref 0.05]
+
+``--threshold-only`` prints the last run's carried threshold alone (what ``carried_chain.sh`` reads).
 """
 import argparse
 from pathlib import Path
@@ -41,6 +43,7 @@ def main() -> None:
     ap.add_argument("n", type=int)
     ap.add_argument("runs", type=Path, nargs="+", help="training folders; the first is the reference")
     ap.add_argument("--ref", type=float, default=0.05, help="the reference model's threshold")
+    ap.add_argument("--threshold-only", action="store_true", help="print the last run's carried threshold alone")
     args = ap.parse_args()
     torch.set_num_threads(1)
     tok = load_tokenizer()
@@ -51,11 +54,15 @@ def main() -> None:
             share = float(np.mean(p[~stop] > args.ref))
             print(f"reference {run.name} at {args.ref}: STOP at {share:.4f} of the non-STOP samples")
         t = float(np.quantile(p[~stop], 1 - share))
+        if args.threshold_only:
+            continue
         print(f"{run.name}: n {len(p)} ({stop.sum()} STOP) AUC {roc_auc(p, stop):.3f}; median P(STOP) at STOP "
               f"{np.median(p[stop]):.4f}, elsewhere {np.median(p[~stop]):.4f}\n  over t, STOP / other samples: "
               + "  ".join(f"{g}: {np.mean(p[stop] > g):.2f}/{np.mean(p[~stop] > g):.3f}" for g in GRID)
               + f"\n  the threshold at the reference's share: {t:.4f} (STOP samples over it {np.mean(p[stop] > t):.2f})",
               flush=True)
+    if args.threshold_only:
+        print(f"{t:.4f}")
 
 
 if __name__ == "__main__":
