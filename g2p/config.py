@@ -235,7 +235,7 @@ class OscillationConfig:
     low-level actions are all turns that switch direction at least ``switches`` times, the
     decision's answer is overridden by the forward pixel (500, 970). The paper's constants are
     the defaults; ``window=2 switches=1`` (a research setting, docs/cpu_instrument.md section 31)
-    goes forward at the first reversal."""
+    goes forward at the decision after the first reversal."""
 
     window: int = 20
     switches: int = 5
