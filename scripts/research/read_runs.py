@@ -77,10 +77,12 @@ def turns(runs: list[str]) -> None:
         rev = r.seq.apply(lambda s: len(re.findall("(?=LR|RL)", s)))
         many = rev >= 5
         osc = r.fallbacks.apply(lambda f: json.loads(f).get("oscillation", 0))
+        circle = r.seq.str.contains("L{24,}|R{24,}")  # 24 turns of 15 degrees one way in a row: a full circle
         print(f"{run}: calls {r.calls.mean():.1f}, turn answers {r.seq.str.count('[LR]').mean():.1f}, forward "
               f"{r.seq.str.count('f').mean():.1f}, reversals {rev.mean():.1f} per episode; >= 5 reversals in "
               f"{many.mean():.3f} of the episodes (SR {r.success[many].mean():.3f}, the rest {r.success[~many].mean():.3f}); "
-              f"oscillation fallbacks {osc.mean():.2f} per episode")
+              f"oscillation fallbacks {osc.mean():.2f} per episode; a full circle without a forward pixel in "
+              f"{circle.mean():.3f} (SR {r.success[circle].mean():.3f})")
 
 
 def start(split: str, runs: list[str]) -> None:
