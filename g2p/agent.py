@@ -17,9 +17,7 @@ Fallbacks, each counted in the result and never raised:
 * ``oscillation`` (App. C): when the last ``oscillation_window`` (20) low-level actions are all
   turns that switch direction at least ``oscillation_switches`` (5) times, the decision's answer
   is overridden by the forward pixel (500, 970). A policy turning one way never triggers it.
-  An evaluation sets both (``oscillation.window``, ``oscillation.switches``; keyed only when not
-  App. C's): ``2`` and ``1`` go forward at the decision after the first reversal (a research
-  setting, docs/cpu_instrument.md section 31).
+  An evaluation sets both (:class:`OscillationConfig`; keyed only when not App. C's).
 * ``parse``: an answer that does not parse executes the forward fallback as well (the
   pixel (500, 970), or one MOVE_FORWARD for the action paradigms); its failure kind is counted.
 * ``depth``: no valid depth around the pixel -> the first valid depth along the image segment
@@ -73,6 +71,19 @@ from g2p.track import Track
 BLOCKED = ("none", "turn")  # AgentConfig.blocked
 
 
+@dataclass
+class OscillationConfig:
+    """App. C's oscillation fallback (:func:`oscillating`), as an evaluation sets it
+    (``oscillation.window``, ``oscillation.switches``): when the last ``window`` low-level actions
+    are all turns that switch direction at least ``switches`` times, the decision's answer is
+    overridden by the forward pixel (500, 970). The paper's constants are the defaults;
+    ``window=2 switches=1`` (a research setting, docs/cpu_instrument.md section 31) goes forward at
+    the decision after the first reversal."""
+
+    window: int = 20
+    switches: int = 5
+
+
 @dataclass(frozen=True)
 class AgentConfig:
     paradigm: str = "pixel"
@@ -81,8 +92,8 @@ class AgentConfig:
     turn_actions: int = 1
     waypoint_radius: float = 0.25
     depth_window: int = 2  # median over a (2w+1)^2 window
-    oscillation_window: int = 20
-    oscillation_switches: int = 5
+    oscillation_window: int = OscillationConfig.window  # App. C's constants, kept in one place
+    oscillation_switches: int = OscillationConfig.switches
     canvas: Canvas = field(default_factory=Canvas)
     blocked: str = "none"  # none (the paper's) | turn: a forward pixel that moves nothing turns towards open space
 

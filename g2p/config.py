@@ -17,6 +17,7 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
 
+from g2p.agent import OscillationConfig
 from g2p.data.generate import Sizes
 from g2p.geometry import Camera
 from g2p.history import HistoryConfig
@@ -227,18 +228,6 @@ class TuneConfig:
     # policy params the candidates run with over the evaluation's, e.g. {beta: 0.0}: a DAgger rollout's
     # rule chosen on the learner's own episodes, without the oracle's answers mixed in
     params: dict[str, Any] = field(default_factory=dict)
-
-
-@dataclass
-class OscillationConfig:
-    """App. C's oscillation fallback (:func:`g2p.agent.oscillating`): when the last ``window``
-    low-level actions are all turns that switch direction at least ``switches`` times, the
-    decision's answer is overridden by the forward pixel (500, 970). The paper's constants are
-    the defaults; ``window=2 switches=1`` (a research setting, docs/cpu_instrument.md section 31)
-    goes forward at the decision after the first reversal."""
-
-    window: int = 20
-    switches: int = 5
 
 
 @dataclass

@@ -8,7 +8,12 @@
 # SEED (default 0) is train.seed for every model of the chain (its initialisation and data order) and NAME (default F)
 # the models' prefix: SEED=1 NAME=S is section 29's second chain (S0 -> S3). BASE (default the fixed data's GT train
 # corpus) is the corpus F0 trains on and every round's on-policy rows are added to, labelled by its label config:
-# SEED=2 NAME=K BASE=runs/research/relabel-2m/train is section 31's chain on STOP labels within 2 m.
+# REF (section 31; unset: every rollout at 0.05) names a reference chain: each rollout then stops at the threshold
+# carried from REF's model of the same round at 0.05, by the share of val_seen's non-STOP GT states stopped at
+# (stop_calibration.py, 512 held-out samples): a model trained on other STOP labels scores STOP on another scale (K0
+# passes 0.05 on 0.727 of those states, T0 on 0.279). Each model's threshold is written to $R/NAMEi.stop before its
+# rollout, the last model's for its evaluations (fixed_evals.sh's STOP):
+#   SEED=2 NAME=K REF=T BASE=runs/research/relabel-2m/train scripts/research/fixed_chain.sh   # on STOP labels within 2 m
 set -e
 cd "$(dirname "$0")/../.."
 SEED=${SEED:-0} N=${NAME:-F}
@@ -17,8 +22,15 @@ export OMP_NUM_THREADS=1 RUNS=${RUNS:-runs/fixed} ONLY_TRAIN=1
 R=${R:-runs/research} BASE=${BASE:-$RUNS/data/embedded_r2r/cpu/corpus/train}
 mkdir -p $R
 export R
+stop() {  # the rollout threshold of model $1 of round $2: 0.05, or carried from $REF$2's 0.05
+  [ -z "${REF:-}" ] && { echo 0.05; return; }
+  [ -s $R/$1.stop ] || PYTHONPATH=. .venv/bin/python scripts/research/stop_calibration.py 512 $R/$REF$2 $R/$1 \
+      --threshold-only 2>/dev/null | tail -1 > $R/$1.stop
+  cat $R/$1.stop
+}
 scripts/research/chain_round.sh - $BASE ${N}0 - 3000 -
-scripts/research/chain_round.sh ${N}0 $BASE ${N}1 r1 3000 0.05
-scripts/research/chain_round.sh ${N}1 $R/corpus-${N}1 ${N}2 r2 3000 0.05
-scripts/research/chain_round.sh ${N}2 $R/corpus-${N}2 ${N}3 r3 3000 0.05
+scripts/research/chain_round.sh ${N}0 $BASE ${N}1 r1 3000 $(stop ${N}0 0)
+scripts/research/chain_round.sh ${N}1 $R/corpus-${N}1 ${N}2 r2 3000 $(stop ${N}1 1)
+scripts/research/chain_round.sh ${N}2 $R/corpus-${N}2 ${N}3 r3 3000 $(stop ${N}2 2)
+stop ${N}3 3 > /dev/null
 echo "$(date +%T) done"

@@ -5,7 +5,7 @@
 # then merged. A rerun skips a finished evaluation and resumes an unfinished one.
 #   NAME=S scripts/research/fixed_evals.sh        # S3's (section 29)
 # STOP (default 0.05, F's) is the threshold, e.g. STOP=$(cat runs/research/K3.stop) for a model whose threshold was
-# carried from T3's 0.05 (carried_chain.sh, section 31); the folders are named by it.
+# carried from T3's 0.05 (fixed_chain.sh with REF, section 31); the folders are named by it.
 set -e
 cd "$(dirname "$0")/../.."
 M=${NAME:-F}3 R=${R:-runs/research} S=${STOP:-0.05}

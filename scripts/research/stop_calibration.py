@@ -13,7 +13,7 @@ val_seen's states only, before any episode at it.
 
     OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/research/stop_calibration.py N REFERENCE_RUN RUN [RUN ...] [--ref 0.05]
 
-``--threshold-only`` prints the last run's carried threshold alone (what ``carried_chain.sh`` reads).
+``--threshold-only`` prints the last run's carried threshold alone (what ``fixed_chain.sh`` reads with ``REF``).
 """
 import argparse
 from pathlib import Path
@@ -52,7 +52,8 @@ def main() -> None:
         p, stop = p_stop(run, args.n, tok)
         if share is None:
             share = float(np.mean(p[~stop] > args.ref))
-            print(f"reference {run.name} at {args.ref}: STOP at {share:.4f} of the non-STOP samples")
+            if not args.threshold_only:
+                print(f"reference {run.name} at {args.ref}: STOP at {share:.4f} of the non-STOP samples")
         t = float(np.quantile(p[~stop], 1 - share))
         if args.threshold_only:
             continue
