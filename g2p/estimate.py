@@ -23,7 +23,13 @@ import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-STEPS_PER_EPISODE = 78.6  # oracle actions per embedded R2R-like train episode (cpu corpus stats)
+# oracle actions per embedded train episode (the cpu corpora: 37,746 samples of 480 episodes; 77,819 of 480)
+STEPS_PER_EPISODE = {"embedded_r2r": 78.6, "embedded_rxr": 162.1}
+
+
+def steps_per_episode(dataset: str) -> float:
+    """Oracle actions per episode of ``dataset`` (a published dataset: the R2R-like figure)."""
+    return STEPS_PER_EPISODE.get(dataset, STEPS_PER_EPISODE["embedded_r2r"])
 
 
 @dataclass(frozen=True)
@@ -32,8 +38,11 @@ class Rates:
     # the same in a warm worker (g2p/warm.py: no interpreter start, no imports, the tokenizer and scenes read once per
     # worker; fresh-clone smoke sweep 2026-12-17: 75 stages, 1,015 s of task time, 595 s of it the work below)
     warm_stage_start_s: float = 5.6
-    generate_episode_s: float = 0.16  # one embedded episode generated (cpu: 700 in 110 s)
-    corpus_episode_s: float = 0.38  # one episode rolled out into a corpus (cpu: 480 in 184 s)
+    # one oracle action of an embedded episode generated, and one corpus sample rolled out, one worker beside a training
+    # (2026-12-23, `python -m g2p.data scale=cpu workers=1`: R2R-like 1,280 episodes in 16 s and 880 into the corpora,
+    # 69,168 samples, in 81 s; RxR-like 48 s and 176 s for 142,645 samples)
+    generate_step_s: float = 0.0002
+    corpus_sample_s: float = 0.0012
     onpolicy_episode_s: float = 0.18  # one rollout's poses labelled into a corpus (cpu: 480 in 44 s on 2 cores)
     # tiny: the preset as conf/model/tiny.yaml sets it on the cpu corpus, 150 steps of batch 4 with another training on
     # the other core (2026-12-22: 600 samples in 82.5 s; the research runs of docs/cpu_instrument.md: 7.0-9.4)
@@ -73,10 +82,10 @@ def stage_seconds(kind: str, cfg, rates: Rates) -> float:
 def _data_s(job, rates: Rates) -> float:
     if not job.embedded:
         return math.nan  # a published dataset's size is in its files, read when the stage runs
-    z = job.sizes
+    z, steps = job.sizes, steps_per_episode(job.dataset)
     train = z.train_scenes * z.episodes_per_scene
     total = train + z.val_seen_episodes + z.unseen_scenes * z.unseen_episodes_per_scene
-    return total * rates.generate_episode_s + (train + z.val_seen_episodes) * rates.corpus_episode_s
+    return steps * (total * rates.generate_step_s + (train + z.val_seen_episodes) * rates.corpus_sample_s)
 
 
 def _train_s(cfg, rates: Rates) -> float:
@@ -100,7 +109,7 @@ def _corpus_samples(cfg) -> float:
 
         return pq.read_metadata(index).num_rows
     z = cfg.scale.data
-    return z.train_scenes * z.episodes_per_scene * STEPS_PER_EPISODE
+    return z.train_scenes * z.episodes_per_scene * steps_per_episode(cfg.dataset.name)
 
 
 def split_episodes(cfg) -> float:
@@ -115,7 +124,7 @@ def split_episodes(cfg) -> float:
 
 def _eval_s(cfg, rates: Rates) -> float:
     episodes = split_episodes(cfg)
-    actions = min(cfg.max_steps, 2 * STEPS_PER_EPISODE)  # a learned agent wanders; oracles take ~1x
+    actions = min(cfg.max_steps, 2 * steps_per_episode(cfg.dataset.name))  # a learned agent wanders; oracles ~1x
     paradigm, horizon = cfg.paradigm.name, cfg.horizon.steps
     per_call = {"one_action": 1, "four_actions": 4}.get(paradigm, horizon or 20)
     calls = actions / per_call * (2 if paradigm == "action_pixel_seq" else 1)

@@ -1,5 +1,6 @@
 """The sweep: experiments -> shared stages -> submitit jobs; resumable, killable, validated."""
 import json
+import math
 import os
 import signal
 import subprocess
@@ -248,6 +249,18 @@ def test_stage_estimates_follow_the_rates(tmp_path):
 
     job = OnpolicyJob("roll", "base", "out", "r1", "k", episodes=train_episodes)
     assert stage_seconds("onpolicy", job, replace(rates, onpolicy_episode_s=0.5)) == pytest.approx(0.5 * train_episodes)
+    from g2p.data.generate import Sizes
+
+    z = Sizes(train_scenes=2, episodes_per_scene=5, val_seen_episodes=4, unseen_scenes=1, unseen_episodes_per_scene=6)
+    data = replace(rates, generate_step_s=0.01, corpus_sample_s=0.1)
+    for name, steps in (("embedded_r2r", 78.6), ("embedded_rxr", 162.1)):  # the RxR-like paths are twice as long
+        job = SimpleNamespace(dataset=name, embedded=True, sizes=z)
+        # 20 episodes generated, the 14 of train and val_seen rolled into the corpora, each of `steps` actions
+        assert stage_seconds("data", job, data) == pytest.approx(steps * (20 * 0.01 + 14 * 0.1))
+    t.dataset.name = "embedded_rxr"
+    t.train.max_steps = -1  # one epoch of the corpus the scale's episodes give, before the corpus exists
+    epoch = t.scale.data.train_scenes * t.scale.data.episodes_per_scene * 162.1
+    assert stage_seconds("train", t, rates) == pytest.approx(math.ceil(epoch / 4) * 4 / 4.0 + 3 * 10 * 0.5)
     stages = {"d": SimpleNamespace(needs=(), tasks=1), "t": SimpleNamespace(needs=("d",), tasks=1),
               "e": SimpleNamespace(needs=("t",), tasks=2), "f": SimpleNamespace(needs=("d",), tasks=1)}
     est = {"d": 10.0, "t": 100.0, "e": 40.0, "f": 20.0}
@@ -402,12 +415,12 @@ def test_a_tuned_row_and_its_rollouts_choose_their_rule_on_val_seen_stages(tmp_p
 
 
 def test_a_pipeline_check_caps_every_training_whatever_a_row_asks(tmp_path):
-    exp = _dagger_experiment(tmp_path / "long.yaml", "[dagger=chain, dagger.rounds=1, train.max_steps=3000]")
+    exp = _dagger_experiment(tmp_path / "long.yaml", "[dagger=chain, dagger.rounds=1, train.max_steps=2000]")
     steps = {scale: sorted(s.cfg.train.max_steps for s in sweep.plan([exp], scale, str(tmp_path), datasets=(
         "embedded_r2r",)).stages.values() if s.kind == "train") for scale in ("smoke", "cpu")}
-    # cpu: the scale's epoch (goal2pixel), the row's round 0, its round; smoke: 8 each, so the capped round 0 is
-    # goal2pixel's training (one stage) and the round trains 8 more
-    assert steps == {"smoke": [8, 8], "cpu": [-1, 3000, 3000]}
+    # cpu: the row's round 0, the scale's 3,000 steps (goal2pixel), the row's round; smoke: 8 each, so the capped
+    # round 0 is goal2pixel's training (one stage) and the round trains 8 more
+    assert steps == {"smoke": [8, 8], "cpu": [2000, 3000, 3000]}
 
 
 def test_dagger_per_call_reaches_each_rounds_corpus_and_only_its_keys(tmp_path):

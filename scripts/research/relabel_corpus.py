@@ -19,19 +19,25 @@ from g2p.geometry import Camera
 from g2p.labels import LabelConfig
 from g2p.sim.protocol import SimConfig
 
-p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-p.add_argument("out", type=Path)
-p.add_argument("--stop-radius", type=float, required=True)
-p.add_argument("--root", type=Path, default=Path("runs/data/embedded_r2r/cpu"))
-p.add_argument("--splits", default="train,val_seen")
-p.add_argument("--workers", type=int, default=1)
-a = p.parse_args()
-for split in a.splits.split(","):
-    saved = json.loads((a.root / "corpus" / split / "corpus.json").read_text())
-    c = saved["config"]
-    config = CorpusConfig(backend=c["backend"], sim=SimConfig(**{**c["sim"], "camera": Camera(**c["sim"]["camera"])}),
-                          rollout=RolloutConfig(**c["rollout"]),
-                          label=LabelConfig(**{**c["label"], "stop_radius": a.stop_radius}),
-                          canvas=Canvas(**c["canvas"]), format=c["format"], workers=a.workers)
-    summary = build_corpus(saved["episodes_file"], a.root / "scenes", a.out / split, config, progress=False)
-    print(split, summary.episodes, "episodes", summary.samples, "samples", json.dumps(summary.stats["share"]), flush=True)
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("out", type=Path)
+    p.add_argument("--stop-radius", type=float, required=True)
+    p.add_argument("--root", type=Path, default=Path("runs/data/embedded_r2r/cpu"))
+    p.add_argument("--splits", default="train,val_seen")
+    p.add_argument("--workers", type=int, default=1)
+    a = p.parse_args()
+    for split in a.splits.split(","):
+        saved = json.loads((a.root / "corpus" / split / "corpus.json").read_text())
+        c = saved["config"]
+        config = CorpusConfig(backend=c["backend"], sim=SimConfig(**{**c["sim"], "camera": Camera(**c["sim"]["camera"])}),
+                              rollout=RolloutConfig(**c["rollout"]),
+                              label=LabelConfig(**{**c["label"], "stop_radius": a.stop_radius}),
+                              canvas=Canvas(**c["canvas"]), format=c["format"], workers=a.workers)
+        summary = build_corpus(saved["episodes_file"], a.root / "scenes", a.out / split, config, progress=False)
+        print(split, summary.episodes, "episodes", summary.samples, "samples", json.dumps(summary.stats["share"]), flush=True)
+
+
+if __name__ == "__main__":  # --workers spawns processes that import this file
+    main()
