@@ -21,7 +21,7 @@ import pyarrow.parquet as pq
 from g2p.experiment import Column, Experiment, TableSpec
 from g2p.metrics import METRICS, bootstrap_ci, bootstrap_ci_grouped, paired_p_value
 from g2p.provenance import comparability, describe_difference
-from g2p.records import policy_s_per_call
+from g2p.records import UNASKED, policy_s_per_call
 
 PAPER_NUMBERS = Path(__file__).resolve().parent / "paper_numbers.csv"
 BENCHMARK = {"embedded_r2r": "r2r", "r2r_ce": "r2r", "embedded_rxr": "rxr", "rxr_ce": "rxr"}
@@ -58,7 +58,7 @@ def load(manifest: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
         facts["chosen_by"] = _chosen_by(prov.get("tuning"))
         if facts["complete"]:
             stored = set(pq.read_schema(out / "records.parquet").names)
-            columns = ["episode_id", *(m for m in METRICS if m in stored), *({"calls_repeated"} & stored)]
+            columns = ["episode_id", *(m for m in METRICS if m in stored), *(c for c in UNASKED if c in stored)]
             table = pd.read_parquet(out / "records.parquet", columns=columns)
             episodes.append(table.assign(row=r["row"], dataset=facts["dataset"], model=r["model"], seed=facts["seed"]))
             facts.update(policy_s=policy_s_per_call(table),

@@ -47,7 +47,7 @@ from g2p.agent import View
 from g2p.canvas import COORD_MAX, DIRECTIVE_COORDS, FORWARD_FALLBACK, Canvas, Region, format_coordinate
 from g2p.data.episodes import Episode
 from g2p.labels import Action, LabelConfig
-from g2p.memo import ByContent
+from g2p.memo import ByContent, digest
 from g2p.metrics import SUCCESS_DISTANCE_M
 from g2p.oracle import follower_actions, oracle_pixel_target
 from g2p.paradigms import (ACTION_PARADIGMS, ACTION_WORDS, DIGIT, PIXEL_PARADIGMS, output_forms, parse_output,
@@ -221,7 +221,13 @@ class VLMPolicy:
     the greedy pixel inside the RGB image; a deviation from greedy decoding that every row
     using it must state, its thresholds chosen on val_seen. ``turns="pooled"`` decides the two
     turns together: a turn where their summed probability is at least ``turn_threshold``,
-    towards the more probable side (a model unsure of the side still turns)."""
+    towards the more probable side (a model unsure of the side still turns).
+
+    Both rules are argmax decisions of the input, so an input this episode has been answered
+    before gets that answer again without the model (``calls_remembered`` in its record, next to
+    ``calls``; a model turning in place asks the views of its last circle again: 95 % of a cpu
+    preset's calls). The input is the encoded sample exactly: its tokens, image masks and every
+    image by content."""
 
     model: object
     tok: object
@@ -301,9 +307,16 @@ class VLMPolicy:
         self.volatile = tuple(digit_token_ids(self.tok))  # a lead ends before a digit (a stated step count)
         self.prefix = None  # the prompt prefix's cached states, built at the first decision
         self.features = ByContent(lambda t: t.element_size() * t.nelement(), 128 << 20)  # shared by forks
+        self.reset(None, None)
 
-    def reset(self, episode: Episode, sim: Simulator) -> None:
+    def reset(self, episode: Episode | None, sim: Simulator | None) -> None:
         self.episode = episode
+        self.memory: dict[bytes, str] = {}  # this episode's answers by input (see the class docstring)
+        self.remembered = 0  # calls answered from it
+
+    def episode_stats(self) -> dict:
+        """What the episode's record adds: the calls answered from the episode's earlier answers."""
+        return {"calls_remembered": self.remembered}
 
     def answer(self, view: View) -> str:
         return self.answer_all([self], [view])[0]
@@ -322,8 +335,15 @@ class VLMPolicy:
             samples = [self._encode(self.tok, self.input_cfg, self._chat(
                 self.input_cfg, self.history, views[i].episode.instruction.text, views[i].obs.rgb,
                 views[i].trajectory, views[i].answers), generate=True) for i in idx]
-            for i, text in zip(idx, self.decide(samples, round_)):
-                out[i] = text
+            keys = [_input_key(s, round_) if self.deterministic else None for s in samples]
+            todo = [j for j, (i, k) in enumerate(zip(idx, keys)) if k not in policies[i].memory]
+            for j, text in zip(todo, self.decide([samples[j] for j in todo], round_) if todo else ()):
+                out[idx[j]] = text
+                if keys[j] is not None:
+                    policies[idx[j]].memory[keys[j]] = text
+            for j in sorted(set(range(len(idx))) - set(todo)):
+                out[idx[j]] = policies[idx[j]].memory[keys[j]]
+                policies[idx[j]].remembered += 1
         return out
 
     def weights_changed(self) -> None:
@@ -332,6 +352,7 @@ class VLMPolicy:
         counters cannot tell, as a fused optimizer step updates the weights without bumping them."""
         self.prefix = None
         self.features.clear()
+        self.memory.clear()
 
     def visual_features(self, samples: list, pixel_values) -> object:
         """The batch's visual features in image order: a keyed image (a history frame with its
@@ -416,6 +437,14 @@ class VLMPolicy:
         return region_first(self.model, batch, self.tok, grammar, prefix=self.prefix, **self._region).texts
 
 
+def _input_key(s, round_: int) -> bytes:
+    """An encoded sample's content key: the round, its tokens and image masks, each image by its
+    chat key where it has one (a history frame with its dots) and by its pixels where not."""
+    keys = s.image_keys or (None,) * s.n_images
+    return digest(round_, s.input_ids, s.image_flags, *(k if k is not None else s.pixel_values[n]
+                                                        for n, k in enumerate(keys)))
+
+
 class _LearnedWithOracle(_Base):
     """A policy of the pixel paradigm that combines the trained VLM (every parameter but its own
     is ``vlm``'s) with ``oracle_pixel``. A subclass names its own parameter (``own``), checks it
@@ -457,6 +486,9 @@ class _LearnedWithOracle(_Base):
 
     def fork(self) -> "_LearnedWithOracle":
         return type(self)(self.paradigm, self.learned.fork(), getattr(self, self.own), self.canvas)
+
+    def episode_stats(self) -> dict:
+        return self.learned.episode_stats()
 
     def answer(self, view: View) -> str:
         return self.answer_all([self], [view])[0]

@@ -143,11 +143,15 @@ def merge(out: Path, episodes: EpisodeSet, published: dict[str, int], split: str
     return summary
 
 
+UNASKED = ("calls_repeated", "calls_remembered")  # the record's counts of calls answered without asking the policy
+
+
 def policy_s_per_call(table: pd.DataFrame) -> float:
-    """Policy seconds per call actually made: calls answered by repetition (``calls_repeated``,
-    absent from records written before it) took none."""
-    repeated = table["calls_repeated"].sum() if "calls_repeated" in table else 0
-    return float(table["policy_s"].sum() / max(table["calls"].sum() - repeated, 1))
+    """Policy seconds per call actually made: calls answered by repetition (``calls_repeated``) or
+    from the episode's earlier answers (``calls_remembered``, :class:`g2p.policies.VLMPolicy`;
+    either absent from records written before it) asked no model."""
+    unasked = sum(table[c].fillna(0).sum() for c in UNASKED if c in table)
+    return float(table["policy_s"].sum() / max(table["calls"].sum() - unasked, 1))
 
 
 def summarise(table: pd.DataFrame, resamples: int = 1000, seed: int = 0) -> dict:

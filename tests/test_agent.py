@@ -550,11 +550,54 @@ def test_a_stuck_deterministic_episode_is_completed_unasked_with_the_same_record
     fast, slow = tables[True], tables[False]
     assert (slow.calls_repeated == 0).all() and fast.calls_repeated.sum() > 0
     assert (fast.calls_repeated <= fast.calls).all() and (fast.decisions == 40).any()
-    keep = [c for c in fast.columns if not c.endswith("_s") and c != "calls_repeated"]
+    unasked = ["calls_repeated", "calls_remembered"]
+    keep = [c for c in fast.columns if not c.endswith("_s") and c not in unasked]
     for c in keep:
         assert fast[c].astype(str).tolist() == slow[c].astype(str).tolist(), c
     summary = json.loads((tmp_path / "True" / "summary.json").read_text())
-    made = fast.calls.sum() - fast.calls_repeated.sum()
+    made = fast.calls.sum() - fast[[c for c in unasked if c in fast]].to_numpy().sum()
+    assert summary["policy_s_per_call"] == pytest.approx(fast.policy_s.sum() / made)
+
+
+@pytest.mark.parametrize("history", ["none", "vikeymem"])
+def test_a_vlm_answers_an_input_seen_before_in_the_episode_from_memory(unseen, tmp_path, monkeypatch, history):
+    """The trained VLM's rules are argmax decisions of the encoded input: an input the episode has
+    been answered before gets the same answer without the model (``calls_remembered``), and the
+    record is the one it gets asking every time (everything but timings and that count). A model
+    turning right at every call (15-degree turns) with no history images sees its first view again
+    at the 25th call: of 60 calls, at least 36 are remembered; with ViKeyMem's frames some are."""
+    import g2p.policies as policies
+    from g2p.model.vlm import ModelConfig, load_model
+
+    load_model(ModelConfig()).save_pretrained(tmp_path / "model")
+    asked = []
+
+    def turn_right(self, samples, round_):  # the model's decision, made constant: the right-turn code
+        asked.append(len(samples))
+        return ["999, 500"] * len(samples)
+
+    monkeypatch.setattr(policies.VLMPolicy, "decide", turn_right)
+    tables = {}
+    for deterministic in (False, True):
+        monkeypatch.setattr(policies.VLMPolicy, "deterministic", deterministic)
+        asked.clear()
+        cfg = _eval(unseen, tmp_path / str(deterministic), policy="vlm", max_steps=60, episodes_subset=3)
+        cfg.history.name = cfg.history.strategy = history
+        cfg.policy.params["checkpoint"] = str(tmp_path / "model")
+        assert evaluate(cfg)["complete"]
+        t = pd.read_parquet(tmp_path / str(deterministic) / "records.parquet").sort_values("episode_id")
+        assert sum(asked) == t.calls.sum() - t.calls_remembered.sum()  # the model was asked the rest
+        tables[deterministic], made = t, sum(asked)
+    fast, slow = tables[True], tables[False]
+    assert (fast.calls == 60).all() and all(set(a) == {int(Action.TURN_RIGHT)} for a in fast.actions)
+    assert (slow.calls_remembered == 0).all() and (fast.calls_repeated == 0).all()
+    if history == "none":  # the circle's 36, and more where two headings see the same (e.g. one plain wall)
+        assert (fast.calls_remembered >= 60 - 24).all() and (fast.calls_remembered == 60 - 24).any()
+    else:
+        assert (fast.calls_remembered > 0).all()
+    for c in (c for c in fast.columns if not c.endswith("_s") and c != "calls_remembered"):
+        assert fast[c].astype(str).tolist() == slow[c].astype(str).tolist(), c
+    summary = json.loads((tmp_path / "True" / "summary.json").read_text())
     assert summary["policy_s_per_call"] == pytest.approx(fast.policy_s.sum() / made)
 
 
