@@ -23,6 +23,7 @@ import pandas as pd
 from g2p.config import DatasetConfig, EvalConfig, PolicyConfig
 from g2p.data.generate import DatasetSpec, build_dataset
 from g2p.evaluate import evaluate
+from g2p.records import policy_s_per_call
 
 EPISODES = 1000
 
@@ -58,7 +59,8 @@ def vlm_decisions_per_s(batch: int, decode: str = "greedy", episodes: int = 48, 
     embedded episodes cut at ``max_steps`` actions, ``batch`` of them in lock-step (48 episodes:
     six per slot at batch 8, so the last episodes running alone weigh little, as in a shard of
     hundreds), decided by ``decode`` (``greedy`` or ``region``). Only decisions the model was asked
-    count: a stuck episode's repeats, answered without asking (``calls_repeated``), take no policy time."""
+    count: a stuck episode's repeats and an input seen before in the episode, answered without asking
+    (``calls_repeated``, ``calls_remembered``; :func:`g2p.records.policy_s_per_call`), take no model time."""
     import torch
 
     from g2p.model.vlm import ModelConfig, load_model
@@ -77,4 +79,4 @@ def vlm_decisions_per_s(batch: int, decode: str = "greedy", episodes: int = 48, 
         summary = evaluate(cfg)
         records = pd.read_parquet(Path(tmp) / "eval" / "records.parquet")
     assert summary["complete"]
-    return (records.calls - records.calls_repeated).sum() / records.policy_s.sum()  # the pixel paradigm: a call each
+    return 1.0 / policy_s_per_call(records)  # the pixel paradigm: a call each
