@@ -226,8 +226,8 @@ class VLMPolicy:
     Both rules are argmax decisions of the input, so an input this episode has been answered
     before gets that answer again without the model (``calls_remembered`` in its record, next to
     ``calls``; a model turning in place asks the views of its last circle again: 95 % of a cpu
-    preset's calls). The input is the encoded sample exactly: its tokens, image masks and every
-    image by content."""
+    preset's calls). The input is the chat exactly (:func:`_chat_key`: its text and every image by
+    content); a remembered call is not encoded either."""
 
     model: object
     tok: object
@@ -332,12 +332,12 @@ class VLMPolicy:
         self, out = policies[0], [""] * len(views)
         for round_ in sorted({v.round for v in views}):
             idx = [i for i, v in enumerate(views) if v.round == round_]
-            samples = [self._encode(self.tok, self.input_cfg, self._chat(
-                self.input_cfg, self.history, views[i].episode.instruction.text, views[i].obs.rgb,
-                views[i].trajectory, views[i].answers), generate=True) for i in idx]
-            keys = [_input_key(s, round_) if self.deterministic else None for s in samples]
+            chats = [self._chat(self.input_cfg, self.history, views[i].episode.instruction.text, views[i].obs.rgb,
+                                views[i].trajectory, views[i].answers) for i in idx]
+            keys = [_chat_key(c, round_) if self.deterministic else None for c in chats]
             todo = [j for j, (i, k) in enumerate(zip(idx, keys)) if k not in policies[i].memory]
-            for j, text in zip(todo, self.decide([samples[j] for j in todo], round_) if todo else ()):
+            samples = [self._encode(self.tok, self.input_cfg, chats[j], generate=True) for j in todo]
+            for j, text in zip(todo, self.decide(samples, round_) if todo else ()):
                 out[idx[j]] = text
                 if keys[j] is not None:
                     policies[idx[j]].memory[keys[j]] = text
@@ -437,12 +437,14 @@ class VLMPolicy:
         return region_first(self.model, batch, self.tok, grammar, prefix=self.prefix, **self._region).texts
 
 
-def _input_key(s, round_: int) -> bytes:
-    """An encoded sample's content key: the round, its tokens and image masks, each image by its
-    chat key where it has one (a history frame with its dots) and by its pixels where not."""
-    keys = s.image_keys or (None,) * s.n_images
-    return digest(round_, s.input_ids, s.image_flags, *(k if k is not None else s.pixel_values[n]
-                                                        for n, k in enumerate(keys)))
+def _chat_key(c, round_: int) -> bytes:
+    """A chat's content key, all its encoded sample depends on besides the policy's tokenizer and
+    input settings: the round, the user turns and answers, and each image by its key where it
+    has one (a history frame: the key fixes its dots and mask too), else by its pixels and mask."""
+    images = []
+    for key, image, mask in zip(c.keys or [None] * len(c.images), c.images, c.trajectory):
+        images += [key] if key is not None else [image, mask]
+    return digest(round_, len(c.users), *c.users, len(c.answers), *c.answers, *images)
 
 
 class _LearnedWithOracle(_Base):
