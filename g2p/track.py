@@ -48,6 +48,8 @@ class Track:
         self.visible = v.visible
         self.angle = _angles(v.cam)
         self._memo: dict = {}
+        self._grown: dict = {}
+        self._rooms: dict = {}  # the view matrices' buffers with room to grow (append)
 
     @classmethod
     def from_views(cls, camera: Camera, positions: np.ndarray, headings: np.ndarray, uv: np.ndarray,
@@ -66,8 +68,23 @@ class Track:
         track._depths = None
         track.uv, track.visible = uv, visible
         track.angle = _angles(world_to_camera(p, p, h, camera))
-        track._memo = {}
+        track._memo, track._grown = {}, {}
         return track
+
+    def _grow(self, name: str, new_col: np.ndarray, new_row: np.ndarray) -> np.ndarray:
+        """The ``(n, n, ...)`` view matrix ``name`` with one more column (old frames) and row (the
+        new frame), seen through a buffer with room to grow, as the depth frames are: a step
+        copies the matrix only when the room doubles, not every time (O(n^2) bytes a step)."""
+        m = getattr(self, name)
+        n = m.shape[0]
+        buf = self._rooms.get(name)
+        if buf is None or buf.shape[0] <= n or m.base is not buf:
+            buf = np.empty((max(2 * n, 8),) * 2 + m.shape[2:], dtype=m.dtype)
+            buf[:n, :n] = m
+            self._rooms[name] = buf
+        buf[:n, n] = new_col
+        buf[n, : n + 1] = new_row
+        return buf[: n + 1, : n + 1]
 
     def __len__(self) -> int:
         return self.positions.shape[0]
@@ -83,6 +100,13 @@ class Track:
             self._memo[key] = compute()
         return self._memo[key]
 
+    def grown(self, key, make):
+        """Derived state that outlives ``append`` and extends itself by the frames added since
+        (ViKeyMem's per-frame facts), made once per track."""
+        if key not in self._grown:
+            self._grown[key] = make()
+        return self._grown[key]
+
     @property
     def distance(self) -> np.ndarray:
         p = self.positions
@@ -92,9 +116,7 @@ class Track:
     def below_image(self) -> np.ndarray:
         """``[k, j]``: waypoint ``j`` is ahead of frame ``k`` within its horizontal FOV but
         under the image's bottom edge (the floor nearer than ``camera.blind_distance``)."""
-        u, v = self.uv[..., 0], self.uv[..., 1]
-        with np.errstate(invalid="ignore"):
-            return (u >= 0) & (u < self.camera.width) & (v >= self.camera.height)
+        return below_image(self.uv, self.camera)
 
     def append(self, position: np.ndarray, heading: float, depth: np.ndarray) -> None:
         """Add one step: its frame's view of every waypoint and every frame's view of it."""
@@ -109,9 +131,9 @@ class Track:
         old = self.depths
         row = reproject(self.camera, p, h, d, positions, self.threshold)  # new frame, all waypoints
         col = reproject(self.camera, self.positions, self.headings, old, p, self.threshold)  # old frames
-        self.uv = _grow(self.uv, col.uv[:, 0], row.uv[0])
-        self.visible = _grow(self.visible, col.visible[:, 0], row.visible[0])
-        self.angle = _grow(self.angle, _angles(col.cam)[:, 0], _angles(row.cam)[0])
+        self.uv, self.visible, self.angle = (self._grow(name, col_, row_) for name, col_, row_ in (
+            ("uv", col.uv[:, 0], row.uv[0]), ("visible", col.visible[:, 0], row.visible[0]),
+            ("angle", _angles(col.cam)[:, 0], _angles(row.cam)[0])))
         n = len(self)
         if n == self._depths.shape[0]:  # full: double the room (a frame is 256 KB; T frames copied O(log T) times)
             grown = np.empty((max(2 * n, 8),) + self._depths.shape[1:], dtype=self._depths.dtype)
@@ -122,18 +144,17 @@ class Track:
         self._memo.clear()
 
 
+def below_image(uv: np.ndarray, camera: Camera) -> np.ndarray:
+    """:attr:`Track.below_image` of any block of a track's ``uv`` (one frame's row, say)."""
+    u, v = uv[..., 0], uv[..., 1]
+    with np.errstate(invalid="ignore"):
+        return (u >= 0) & (u < camera.width) & (v >= camera.height)
+
+
 def _angles(cam: np.ndarray) -> np.ndarray:
     """Egocentric floor-plane angle (left positive) from camera-frame points, as
     :func:`g2p.geometry.egocentric_angles` computes it from world points."""
     return np.arctan2(0.0 - cam[..., 0], cam[..., 2])
 
 
-def _grow(m: np.ndarray, new_col: np.ndarray, new_row: np.ndarray) -> np.ndarray:
-    """Extend an ``(n, n, ...)`` matrix by one column (old rows) and one row (all columns)."""
-    n = m.shape[0]
-    out = np.empty((n + 1, n + 1) + m.shape[2:], dtype=m.dtype)
-    out[:n, :n] = m
-    out[:n, n] = new_col
-    out[n] = new_row
-    return out
 

@@ -86,14 +86,50 @@ def test_vikeymem_forward_fov_and_same_position_rules(detour_track):
     f = vm.facts(detour_track)
     # condition 3: frame 31's next distinct waypoints are 30 deg off its heading (> 22.5)
     assert not f.facing[31]
-    assert not f.covered[0, 31] and f.first_visible[31] < len(detour_track)
+    assert not f.covered(0, 31) and f.first_visible[31] < len(detour_track)
     # frame 32 (turned 15 deg right) has them 15 deg off: it becomes the keyframe
     assert vm.keyframes(detour_track, len(detour_track) - 1).tolist() == [0, 32]
     # frame 33 turns in place at frame 32's position: neither visible nor under the image from
     # 32, and it qualifies otherwise; the "same position" rule alone keeps it out
     assert f.facing[33] and f.first_visible[33] < len(detour_track)
     assert not detour_track.visible[32, 33] and not detour_track.below_image[32, 33]
-    assert f.covered[32, 33]
+    assert f.covered(32, 33)
+
+
+def _keyframes_by_definition(track: Track, t: int, lookahead: str, fov_deg: float = 45.0, r: float = 0.1) -> list[int]:
+    """Algorithm 1 read literally, frame by frame over the track's full (n, n) matrices."""
+    n, dist, half = len(track), track.distance, np.radians(fov_deg) / 2
+    covered = track.visible | track.below_image | (dist <= r)
+    first = lambda k, ok: next((j for j in range(k + 1, n) if ok(k, j)), n)
+    limit = t if lookahead == "executed" else n - 1
+    keys = [0] if t > 0 else []
+    for k in range(1, t):
+        visible = first(k, lambda a, j: track.visible[a, j])
+        j1 = first(k, lambda a, j: dist[a, j] > r)
+        j2 = first(j1, lambda a, j: dist[a, j] > r) if j1 < n else n
+        facing = j2 < n and abs(track.angle[k, j1]) <= half and abs(track.angle[k, j2]) <= half
+        if not covered[keys[-1], k] and facing and visible <= limit and j2 <= limit:
+            keys.append(k)
+    return keys
+
+
+@pytest.mark.parametrize("walk", ["l", "detour", "circle"])
+def test_vikeymem_facts_grown_a_step_at_a_time_are_algorithm_1s(l_track, detour_track, camera, walk):
+    """The per-frame facts extend themselves as an agent's track grows (O(n) a step): at every
+    step, for both lookaheads, the keyframes are Algorithm 1's read literally over the full matrices."""
+    full = {"l": l_track, "detour": detour_track, "circle": open_floor_track(camera, [F] * 6 + [R] * 30 + [F] * 4)}[walk]
+    grown = Track(camera, full.positions[:1], full.headings[:1], full.depths[:1])
+    executed, oracle = build_history("vikeymem", lookahead="executed"), build_history("vikeymem")
+    seen = set()
+    for t in range(len(full)):
+        if t:
+            grown.append(full.positions[t], full.headings[t], full.depths[t])
+        got = executed.keyframes(grown, t).tolist()
+        assert got == _keyframes_by_definition(grown, t, "executed"), t
+        seen.add(tuple(got))
+    assert len(seen) > 2 or walk == "circle"  # keyframes were added along the walks (turning in place adds none)
+    for t in range(len(full)):  # the oracle lookahead on the whole track, as a corpus episode reads it
+        assert oracle.keyframes(full, t).tolist() == _keyframes_by_definition(full, t, "oracle"), t
 
 
 def test_vikeymem_cap_keeps_latest(detour_track):

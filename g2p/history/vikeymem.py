@@ -25,19 +25,56 @@ from dataclasses import dataclass
 import numpy as np
 
 from g2p.history.base import check_budget, check_step, register
-from g2p.track import Track
+from g2p.track import Track, below_image
 
 LOOKAHEADS = ("oracle", "executed")
 
 
 @dataclass(frozen=True)
 class KeyframeFacts:
-    """Per-track quantities Algorithm 1 reads, computed once per track length."""
+    """Per-track quantities Algorithm 1 reads, computed once per track length: per frame, O(n)
+    arrays; coverage a row at a time (:meth:`covered`), never as an (n, n) matrix."""
 
-    covered: np.ndarray  # (n, n): [L, k] frame k's position covered by frame L
+    track: Track
+    same_position_radius: float
     first_visible: np.ndarray  # (n,): first later waypoint visible from k (n if none)
     second_distinct: np.ndarray  # (n,): the second distinct later waypoint of k (n if none)
     facing: np.ndarray  # (n,): both next distinct waypoints within the forward FOV
+
+    def covered(self, last: int, k):
+        """Frame(s) ``k`` (an index or a slice) covered by frame ``last``: visible in its image,
+        under its bottom edge, or within ``same_position_radius`` of its position."""
+        t = self.track
+        dist = np.linalg.norm(t.positions[last][None, :] - t.positions[k], axis=-1)  # as Track.distance's [last, k]
+        return t.visible[last, k] | below_image(t.uv[last, k], t.camera) | (dist <= self.same_position_radius)
+
+
+class _Later:
+    """For each frame ``k`` of a growing track, the first later waypoint visible from ``k`` and the
+    first later waypoint more than ``radius`` from it (-1: none yet). An agent's track grows a
+    step at a time: extending these by the new frames is O(n) a step, where recomputing them
+    from the (n, n) matrices at every decision was O(n^2) (most of a 500-step episode's time)."""
+
+    def __init__(self, radius: float) -> None:
+        self.radius, self.n = radius, 0
+        self.visible = self.distinct = np.zeros(0, dtype=np.int64)
+
+    def extend(self, track: Track) -> "_Later":
+        n0, n = self.n, len(track)
+        if n == n0:
+            return self
+        cols, p = np.arange(n0, n), track.positions
+        for name, hit in (("visible", lambda rows: track.visible[rows, n0:n]),
+                          ("distinct", lambda rows: np.linalg.norm(p[rows][:, None, :] - p[None, n0:n, :], axis=-1)
+                           > self.radius)):
+            first = np.concatenate([getattr(self, name), np.full(n - n0, -1, dtype=np.int64)])
+            rows = np.flatnonzero(first < 0)  # the rows without one yet look among the new frames only
+            later = hit(rows) & (cols[None, :] > rows[:, None])
+            found = later.any(axis=1)
+            first[rows[found]] = cols[np.argmax(later[found], axis=1)]
+            setattr(self, name, first)
+        self.n = n
+        return self
 
 
 @register("vikeymem")
@@ -61,19 +98,18 @@ class ViKeyMem:
         return track.memo(("vikeymem", self.fov_deg, self.same_position_radius), lambda: self._facts(track))
 
     def _facts(self, track: Track) -> KeyframeFacts:
-        n = len(track)
-        dist = track.distance
-        covered = track.visible | track.below_image | (dist <= self.same_position_radius)
-        later = np.triu(np.ones((n, n), dtype=bool), k=1)
-        first_visible = _first_true(track.visible & later, n)
-        next_distinct = _first_true((dist > self.same_position_radius) & later, n)
-        j1 = next_distinct
-        j2 = np.where(j1 < n, next_distinct[np.minimum(j1, n - 1)], n)
+        n, r = len(track), self.same_position_radius
+        later = track.grown(("vikeymem", r), lambda: _Later(r))
+        if later.n > n:
+            raise ValueError(f"the track has {n} frames, fewer than the {later.n} it had: a track only grows")
+        later.extend(track)
+        first_visible, j1 = (np.where(a < 0, n, a) for a in (later.visible, later.distinct))
+        j2 = np.where(j1 < n, j1[np.minimum(j1, n - 1)], n)
         half = np.radians(self.fov_deg) / 2
         rows = np.arange(n)
-        in_fov = np.abs(track.angle) <= half
-        facing = (j2 < n) & in_fov[rows, np.minimum(j1, n - 1)] & in_fov[rows, np.minimum(j2, n - 1)]
-        return KeyframeFacts(covered, first_visible, j2, facing)
+        in_fov = lambda j: np.abs(track.angle[rows, np.minimum(j, n - 1)]) <= half
+        facing = (j2 < n) & in_fov(j1) & in_fov(j2)
+        return KeyframeFacts(track, r, first_visible, j2, facing)
 
     def keyframes(self, track: Track, t: int) -> np.ndarray:
         """All keyframes among frames ``0 .. t-1``, chronological (Algorithm 1)."""
@@ -86,7 +122,7 @@ class ViKeyMem:
         keys = [0]
         while True:
             last = keys[-1]
-            cand = np.flatnonzero(~f.covered[last, last + 1 : t] & qualifies[last + 1 : t])
+            cand = np.flatnonzero(~f.covered(last, slice(last + 1, t)) & qualifies[last + 1 : t])
             if cand.size == 0:
                 return np.asarray(keys, dtype=np.int64)
             keys.append(last + 1 + int(cand[0]))
@@ -96,7 +132,3 @@ class ViKeyMem:
             return np.zeros(0, dtype=np.int64)
         return self.keyframes(track, t)[::-1][: self.max_images].copy()
 
-
-def _first_true(mask: np.ndarray, n: int) -> np.ndarray:
-    """Index of the first True per row, ``n`` where a row has none."""
-    return np.where(mask.any(axis=1), np.argmax(mask, axis=1), n)
