@@ -68,7 +68,7 @@ class Track:
         track._depths = None
         track.uv, track.visible = uv, visible
         track.angle = _angles(world_to_camera(p, p, h, camera))
-        track._memo, track._grown = {}, {}
+        track._memo, track._grown, track._rooms = {}, {}, {}
         return track
 
     def _grow(self, name: str, new_col: np.ndarray, new_row: np.ndarray) -> np.ndarray:
