@@ -132,6 +132,25 @@ def test_vikeymem_facts_grown_a_step_at_a_time_are_algorithm_1s(l_track, detour_
         assert oracle.keyframes(full, t).tolist() == _keyframes_by_definition(full, t, "oracle"), t
 
 
+def test_a_tracks_keyframe_facts_do_not_keep_it_alive(l_track, camera):
+    """A finished episode's track (its depth frames) is freed when its trajectory is, by reference
+    counting: facts kept on the track that referred back to it made a cycle, and a warm evaluation
+    worker holding dead tracks until the cyclic collector's rare full pass was killed for memory."""
+    import gc
+    import weakref
+
+    track = Track(camera, l_track.positions[:5], l_track.headings[:5], l_track.depths[:5])
+    track.append(l_track.positions[5], l_track.headings[5], l_track.depths[5])
+    assert build_history("vikeymem", lookahead="executed").keyframes(track, 5).tolist() == [0]
+    gone = weakref.ref(track)
+    gc.disable()
+    try:
+        del track
+        assert gone() is None
+    finally:
+        gc.enable()
+
+
 def test_vikeymem_cap_keeps_latest(detour_track):
     assert build_history("vikeymem", max_images=1).select(detour_track, 45).tolist() == [32]
     assert build_history("vikeymem", max_images=0).select(detour_track, 45).tolist() == []

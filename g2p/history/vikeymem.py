@@ -35,7 +35,7 @@ class KeyframeFacts:
     """Per-track quantities Algorithm 1 reads, computed once per track length: per frame, O(n)
     arrays; coverage a row at a time (:meth:`covered`), never as an (n, n) matrix."""
 
-    track: Track
+    views: tuple  # the track's (positions, visible, uv, camera), not the track: it keeps these facts
     same_position_radius: float
     first_visible: np.ndarray  # (n,): first later waypoint visible from k (n if none)
     second_distinct: np.ndarray  # (n,): the second distinct later waypoint of k (n if none)
@@ -44,9 +44,9 @@ class KeyframeFacts:
     def covered(self, last: int, k):
         """Frame(s) ``k`` (an index or a slice) covered by frame ``last``: visible in its image,
         under its bottom edge, or within ``same_position_radius`` of its position."""
-        t = self.track
-        dist = np.linalg.norm(t.positions[last][None, :] - t.positions[k], axis=-1)  # as Track.distance's [last, k]
-        return t.visible[last, k] | below_image(t.uv[last, k], t.camera) | (dist <= self.same_position_radius)
+        positions, visible, uv, camera = self.views
+        dist = np.linalg.norm(positions[last][None, :] - positions[k], axis=-1)  # as Track.distance's [last, k]
+        return visible[last, k] | below_image(uv[last, k], camera) | (dist <= self.same_position_radius)
 
 
 class _Later:
@@ -109,7 +109,9 @@ class ViKeyMem:
         rows = np.arange(n)
         in_fov = lambda j: np.abs(track.angle[rows, np.minimum(j, n - 1)]) <= half
         facing = (j2 < n) & in_fov(j1) & in_fov(j2)
-        return KeyframeFacts(track, r, first_visible, j2, facing)
+        # no reference back to the track: a cycle would keep a finished episode's track (its depth frames) alive
+        # until the cyclic collector's rare full pass (a warm evaluation worker reached 12.8 GB)
+        return KeyframeFacts((track.positions, track.visible, track.uv, track.camera), r, first_visible, j2, facing)
 
     def keyframes(self, track: Track, t: int) -> np.ndarray:
         """All keyframes among frames ``0 .. t-1``, chronological (Algorithm 1)."""
