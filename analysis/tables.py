@@ -21,7 +21,7 @@ import pyarrow.parquet as pq
 from g2p.experiment import Column, Experiment, TableSpec
 from g2p.metrics import METRICS, bootstrap_ci, bootstrap_ci_grouped, paired_p_value
 from g2p.provenance import comparability, describe_difference
-from g2p.records import UNASKED, policy_s_per_call
+from g2p.records import UNASKED, policy_s_per_call, record_files
 
 PAPER_NUMBERS = Path(__file__).resolve().parent / "paper_numbers.csv"
 BENCHMARK = {"embedded_r2r": "r2r", "r2r_ce": "r2r", "embedded_rxr": "rxr", "rxr_ce": "rxr"}
@@ -49,7 +49,7 @@ def load(manifest: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
                                            "model": r["model"], "seed": r.get("seed", 0), "eval_out": r["eval_out"],
                                            "train_out": r["train_out"]}
         summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else None
-        recorded = summary["episodes"] if summary else len(list((out / "records").glob("*.parquet")))
+        recorded = summary["episodes"] if summary else len(record_files(out))
         facts.update(complete=bool(summary and summary["complete"]), episodes=recorded,
                      expected=summary["expected"] if summary else None, commits=_commits(out, *([Path(r["train_out"])] if r["train_out"] else [])))
         prov = json.loads((out / "provenance.json").read_text()) if (out / "provenance.json").exists() else {}

@@ -39,7 +39,7 @@ from g2p.metrics import SUCCESS_DISTANCE_M
 from g2p.policies import build_policy, policy_class
 from g2p.records import episode_record, first_episodes, merge, open_split, shard_ids, write_record
 from g2p.sim import SceneSimulators, make_simulator
-from g2p.store import claim_folder, stale_temps
+from g2p.store import claim_folder
 
 log = logging.getLogger(__name__)
 
@@ -111,9 +111,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     episodes, published = first_episodes(episodes, cfg.episodes_subset, cfg.dataset.episodes)
     out = Path(cfg.out)
     records = out / "records"
-    records.mkdir(parents=True, exist_ok=True)
-    for stale in stale_temps(records):
-        stale.unlink()
+    records.mkdir(parents=True, exist_ok=True)  # a killed writer's temp file stays until the split is complete (merge)
     claim_folder(out, "eval.json", key, cfg)
     mine = shard_ids([e.episode_id for e in episodes.episodes], cfg.shards, cfg.shard)
     todo = [i for i in mine if not (records / f"{i}.parquet").exists()]

@@ -23,7 +23,7 @@ import pyarrow.parquet as pq
 from g2p.agent import EpisodeResult
 from g2p.data.episodes import Episode, EpisodeSet, find_split, gt_path_of, load_split
 from g2p.metrics import METRICS, SUCCESS_DISTANCE_M, bootstrap_ci, episode_metrics
-from g2p.store import atomic_write
+from g2p.store import atomic_write, stale_temps
 
 log = logging.getLogger(__name__)
 CALL_KINDS = ("forward", "directive", "action", "select", "failed")
@@ -105,6 +105,12 @@ def _row(rec: dict) -> pa.Table:
     return pa.Table.from_pylist([rec])
 
 
+def record_files(out: Path) -> list[Path]:
+    """An evaluation's episode records (``records/{episode_id}.parquet``), sorted; not a record
+    another shard is writing at this moment (:func:`g2p.store.atomic_write`'s hidden temp file)."""
+    return sorted(f for f in (Path(out) / "records").glob("*.parquet") if not f.name.startswith("."))
+
+
 def merge(out: Path, episodes: EpisodeSet, published: dict[str, int], split: str,
           fresh: dict[str, dict] | None = None) -> dict:
     """Merge the per-episode records; write ``records.parquet`` and ``summary.json`` when complete:
@@ -114,7 +120,7 @@ def merge(out: Path, episodes: EpisodeSet, published: dict[str, int], split: str
     just written (by episode id), taken as they are instead of read back (3.7 s of 1,000 files)."""
     expected = episodes.ids
     required, short = required_episodes(published, split, episodes)
-    files = sorted((out / "records").glob("*.parquet"))
+    files = record_files(out)
     have = {f.stem for f in files}
     missing, extra = sorted(set(expected) - have), sorted(have - set(expected))
     if extra:
@@ -127,6 +133,9 @@ def merge(out: Path, episodes: EpisodeSet, published: dict[str, int], split: str
         short = f"the split file holds {len(expected)} episodes, the benchmark {total}"
     if short:
         summary["reason"] = short
+    if summary["complete"]:  # no shard writes here any more: a killed writer's temp file can go
+        for stale in stale_temps(out / "records"):
+            stale.unlink(missing_ok=True)
     if not summary["complete"]:
         log.info("%d of %d episodes recorded%s", len(have), total, f" ({short})" if short
                  else "; rerun (any shard layout) to finish")

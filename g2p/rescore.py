@@ -17,7 +17,7 @@ import pandas as pd
 
 from g2p.config import DatasetConfig, SimSettings
 from g2p.metrics import EpisodeMetrics, episode_metrics
-from g2p.records import first_episodes, merge, open_split
+from g2p.records import first_episodes, merge, open_split, record_files
 from g2p.sim import make_simulator
 from g2p.store import atomic_write, git_commit
 
@@ -36,7 +36,7 @@ def rescore(out: str | Path) -> dict:
     settings = SimSettings(**sim_cfg).sim_config(DatasetConfig(**ds))
     sims: dict[str, object] = {}
     changed = dict.fromkeys(METRIC_FIELDS, 0)
-    for f in sorted((out / "records").glob("*.parquet")):
+    for f in record_files(out):
         row = pd.read_parquet(f)
         rec = row.iloc[0]
         e = split[rec.episode_id]

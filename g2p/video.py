@@ -209,13 +209,13 @@ def episode_videos(eval_out: str | Path, episode_ids: list[str], out: str | Path
     evaluation itself passes, so nothing is read back (the stored config alone takes ~0.5 s)."""
     from g2p.config import stored_eval_config
     from g2p.controls import control_instructions
-    from g2p.records import open_split
+    from g2p.records import open_split, record_files
     from g2p.sim import SceneSimulators
 
     eval_out = Path(eval_out)
     for episode_id in episode_ids:
         if not (eval_out / "records" / f"{episode_id}.parquet").exists():
-            have = sorted(p.stem for p in (eval_out / "records").glob("*.parquet"))[:5]
+            have = [p.stem for p in record_files(eval_out)][:5]
             raise FileNotFoundError(f"{eval_out}/records/{episode_id}.parquet does not exist: episode {episode_id!r} "
                                     f"is not recorded in {eval_out} (recorded: {', '.join(have) or 'none'}"
                                     f"{', ...' if len(have) == 5 else ''})")

@@ -274,6 +274,23 @@ def test_shards_merge_and_reruns_skip(unseen, episodes, tmp_path):
         evaluate(_eval(unseen, tmp_path, max_steps=100))
 
 
+def test_a_shard_neither_merges_nor_removes_a_record_another_shard_is_writing(unseen, tmp_path):
+    """Two shards write one records folder. A record being written is a hidden temp file
+    (atomic_write) until its rename: a shard that starts, or finishes and merges, meanwhile must
+    leave it alone; once every episode is recorded, a killed writer's temp file is removed."""
+    cfg = _eval(unseen, tmp_path, shards=2, shard=0)
+    records = tmp_path / "records"
+    records.mkdir(parents=True)
+    writing = records / ".1234.parquet.99999-1.tmp.parquet"  # another shard's record in flight
+    writing.write_bytes(b"half a parquet file")
+    first = evaluate(cfg)
+    assert not first["complete"] and writing.exists()  # not removed by a shard that starts beside it
+    cfg.shard = 1
+    assert evaluate(cfg)["complete"]  # the merge lists records only, not the temp file
+    assert not writing.exists()  # complete: no shard writes there any more
+    assert len(pd.read_parquet(tmp_path / "records.parquet")) == 20
+
+
 @pytest.mark.parametrize("batch", [1, 4])
 def test_killed_evaluation_resumes_without_duplicates(unseen, tmp_path, batch):
     cmd = [sys.executable, "-m", "g2p.evaluate", f"dataset.root={unseen}", f"out={tmp_path}", "progress=false",
