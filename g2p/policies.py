@@ -337,13 +337,15 @@ class VLMPolicy:
             keys = [_chat_key(c, round_) if self.deterministic else None for c in chats]
             todo = [j for j, (i, k) in enumerate(zip(idx, keys)) if k not in policies[i].memory]
             samples = [self._encode(self.tok, self.input_cfg, chats[j], generate=True) for j in todo]
-            for j, text in zip(todo, self.decide(samples, round_) if todo else ()):
-                out[idx[j]] = text
-                if keys[j] is not None:
-                    policies[idx[j]].memory[keys[j]] = text
-            for j in sorted(set(range(len(idx))) - set(todo)):
-                out[idx[j]] = policies[idx[j]].memory[keys[j]]
-                policies[idx[j]].remembered += 1
+            asked = dict(zip(todo, self.decide(samples, round_) if todo else ()))
+            for j, (i, key) in enumerate(zip(idx, keys)):
+                p = policies[i]
+                if j in asked:
+                    out[i] = asked[j]
+                    if key is not None:
+                        p.memory[key] = out[i]
+                else:
+                    out[i], p.remembered = p.memory[key], p.remembered + 1
         return out
 
     def weights_changed(self) -> None:

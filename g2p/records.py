@@ -133,14 +133,13 @@ def merge(out: Path, episodes: EpisodeSet, published: dict[str, int], split: str
         short = f"the split file holds {len(expected)} episodes, the benchmark {total}"
     if short:
         summary["reason"] = short
-    if summary["complete"]:  # no shard writes here any more: a killed writer's temp file can go
-        for stale in stale_temps(out / "records"):
-            stale.unlink(missing_ok=True)
     if not summary["complete"]:
         log.info("%d of %d episodes recorded%s", len(have), total, f" ({short})" if short
                  else "; rerun (any shard layout) to finish")
         atomic_write(out / "summary.json", lambda p: p.write_text(json.dumps(summary, indent=1)))
         return summary
+    for stale in stale_temps(out / "records"):  # complete: no shard writes here any more
+        stale.unlink(missing_ok=True)
     # pyarrow's reader, then one conversion: ~3x faster than a pandas frame per file (1,000 files: ~9 s -> ~3 s)
     fresh = fresh or {}
     rows = [_row(fresh[f.stem]) if f.stem in fresh else pq.ParquetFile(f).read() for f in files]

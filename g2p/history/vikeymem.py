@@ -99,10 +99,7 @@ class ViKeyMem:
 
     def _facts(self, track: Track) -> KeyframeFacts:
         n, r = len(track), self.same_position_radius
-        later = track.grown(("vikeymem", r), lambda: _Later(r))
-        if later.n > n:
-            raise ValueError(f"the track has {n} frames, fewer than the {later.n} it had: a track only grows")
-        later.extend(track)
+        later = track.grown(("vikeymem", r), lambda: _Later(r)).extend(track)
         first_visible, j1 = (np.where(a < 0, n, a) for a in (later.visible, later.distinct))
         j2 = np.where(j1 < n, j1[np.minimum(j1, n - 1)], n)
         half = np.radians(self.fov_deg) / 2
