@@ -13,7 +13,8 @@ A stage's cost is its work times a rate:
 :class:`Rates` holds defaults measured on the reference laptop (2 cores, one task per core,
 ``OMP_NUM_THREADS=1``; the numbers and commands are in ``docs/cpu_instrument.md``);
 :meth:`Rates.measured` replaces them with what the finished stages in a runs folder took on
-this machine, so a second sweep estimates from the first. The estimates are for planning (the
+this machine (trainings, and the evaluations' actions and calls), so a second sweep estimates
+from the first. The estimates are for planning (the
 sweep prints them before it starts and an ETA while it runs); nothing depends on them.
 """
 from __future__ import annotations
@@ -22,6 +23,9 @@ import json
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
 
 # oracle actions per embedded train episode (the cpu corpora: 37,746 samples of 480 episodes; 77,819 of 480)
 STEPS_PER_EPISODE = {"embedded_r2r": 78.6, "embedded_rxr": 162.1}
@@ -59,17 +63,43 @@ class Rates:
 
     @classmethod
     def measured(cls, runs: str | Path, base: "Rates | None" = None) -> "Rates":
-        """``base`` with each model's training rate taken from the finished training runs under ``runs``."""
+        """``base`` with the rates of the finished stages under ``runs`` on this machine: each model's training
+        samples per second (its training records), and from the complete evaluations' records the seconds per
+        low-level action and, per policy, per call (a batched run's calls scaled back to one at a time by
+        ``batched_call_share``). A record that cannot be read keeps the default."""
         base = base or cls()
-        seen: dict[str, list[float]] = {}
+        trained: dict[str, list[float]] = {}
         for record in Path(runs).glob("train/*/*/train_record.json"):
             try:
                 r = json.loads(record.read_text())
-                seen.setdefault(r["config"]["model"]["name"], []).append(r["samples_seen"] / max(r["wall_s"], 1e-9))
+                trained.setdefault(r["config"]["model"]["name"], []).append(r["samples_seen"] / max(r["wall_s"], 1e-9))
             except (OSError, ValueError, KeyError):
-                continue  # an unreadable record: keep the default
-        rates = {**base.train_samples_per_s, **{m: sorted(v)[len(v) // 2] for m, v in seen.items()}}
-        return replace(base, train_samples_per_s=rates)
+                continue
+        actions: list[float] = []
+        calls: dict[str, list[float]] = {}
+        for out in (s.parent for s in Path(runs).glob("eval/*/*/records.parquet")):
+            try:
+                cfg = json.loads((out / "eval.json").read_text())["config"]
+                t = pq.read_table(out / "records.parquet", columns=["steps", "calls", "policy_s", "sim_s",
+                                                                     "harness_s"]).to_pandas().sum()
+            except (OSError, ValueError, KeyError, pa.ArrowException):
+                continue
+            if t["steps"] > 0:
+                actions.append((t["sim_s"] + t["harness_s"]) / t["steps"])
+            if t["calls"] > 0:
+                share = base.batched_call_share if cfg.get("batch", 1) > 1 else 1.0
+                calls.setdefault(cfg["policy"]["name"], []).append(t["policy_s"] / t["calls"] / share)
+        return replace(base, train_samples_per_s={**base.train_samples_per_s, **_medians(trained)},
+                       sim_action_s=_median(actions) if actions else base.sim_action_s,
+                       call_s={**base.call_s, **_medians(calls)})
+
+
+def _median(values: list[float]) -> float:
+    return sorted(values)[len(values) // 2]
+
+
+def _medians(seen: dict[str, list[float]]) -> dict[str, float]:
+    return {k: _median(v) for k, v in seen.items()}
 
 
 def stage_seconds(kind: str, cfg, rates: Rates) -> float:
@@ -105,8 +135,6 @@ def _onpolicy_s(job, rates: Rates) -> float:
 def _corpus_samples(cfg) -> float:
     index = Path(cfg.corpus) / "index.parquet"
     if index.exists():
-        import pyarrow.parquet as pq
-
         return pq.read_metadata(index).num_rows
     z = cfg.scale.data
     return z.train_scenes * z.episodes_per_scene * steps_per_episode(cfg.dataset.name)
