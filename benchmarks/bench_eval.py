@@ -6,8 +6,10 @@
   harness_overhead_ms           per decision, excluding simulator and policy time (goal <= 1 ms)
   eval_batched_speedup          decisions per second of policy time of the tiny VLM (random weights) with
                                 batch=8 episodes in lock-step over batch=1: same episodes and answers, each
-                                in a fresh process (no memo carried over), one thread (goal >= 3)
-  vlm_decisions_per_s           decisions per second of policy time at batch=1 (inputs built, forward, decode)
+                                in a fresh process (no memo carried over), one thread; the median of
+                                PAIRS interleaved pairs' ratios (goal >= 3)
+  vlm_decisions_per_s           decisions per second of policy time at batch=1 (inputs built, forward,
+                                decode; the pairs' median)
   vlm_region_decisions_per_s    the same with policy.params.decode=region (the research evaluations' rule:
                                 the three directive answers scored whole, then the pixel decoded)
 """
@@ -17,6 +19,7 @@ import tempfile
 import time
 from multiprocessing import get_context
 from pathlib import Path
+from statistics import median
 
 import pandas as pd
 
@@ -26,6 +29,7 @@ from g2p.evaluate import evaluate
 from g2p.records import policy_s_per_call
 
 EPISODES = 1000
+PAIRS = 3  # batch-1 and batch-8 runs for eval_batched_speedup (one pair's ratio ranged 1.7-3.2 on a busy machine)
 
 
 def run() -> dict[str, tuple[float, str]]:
@@ -42,12 +46,15 @@ def run() -> dict[str, tuple[float, str]]:
     assert summary["complete"] and summary["episodes"] == EPISODES
     with get_context("spawn").Pool(1, maxtasksperchild=1) as pool:  # each in a fresh process: the second
         # would otherwise find the first's frames drawn and preprocessed (the same episodes, the same answers)
-        one, eight, region = (pool.apply(vlm_decisions_per_s, a) for a in ((1,), (8,), (1, "region")))
+        pairs = [(pool.apply(vlm_decisions_per_s, (1,)), pool.apply(vlm_decisions_per_s, (8,)))
+                 for _ in range(PAIRS)]  # interleaved, so a slow spell of the machine falls on both halves of a pair
+        region = pool.apply(vlm_decisions_per_s, (1, "region"))
+    one = median(a for a, _ in pairs)
     return {
         "oracle_eval_1000_episodes_s": (wall, "s"),
         "oracle_pixel_sr": (summary["success"]["mean"], "SR"),
         "harness_overhead_ms": (summary["harness_ms_per_decision"], "ms/decision"),
-        "eval_batched_speedup": (eight / one, "x"),
+        "eval_batched_speedup": (median(b / a for a, b in pairs), "x"),
         "vlm_decisions_per_s": (one, "decisions/s"),
         "vlm_region_decisions_per_s": (region, "decisions/s"),
     }
