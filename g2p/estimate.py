@@ -27,8 +27,11 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from g2p.records import UNASKED, policy_s_per_call
+
 # oracle actions per embedded train episode (the cpu corpora: 37,746 samples of 480 episodes; 77,819 of 480)
 STEPS_PER_EPISODE = {"embedded_r2r": 78.6, "embedded_rxr": 162.1}
+_TIMED = ("steps", "calls", "policy_s", "sim_s", "harness_s")  # the record columns the evaluation rates come from
 
 
 def steps_per_episode(dataset: str) -> float:
@@ -65,8 +68,10 @@ class Rates:
     def measured(cls, runs: str | Path, base: "Rates | None" = None) -> "Rates":
         """``base`` with the rates of the finished stages under ``runs`` on this machine: each model's training
         samples per second (its training records), and from the complete evaluations' records the seconds per
-        low-level action and, per policy, per call (a batched run's calls scaled back to one at a time by
-        ``batched_call_share``). A record that cannot be read keeps the default."""
+        low-level action and, per policy, per call the model was asked (:func:`g2p.records.policy_s_per_call`;
+        a batched run's calls scaled back to one at a time by ``batched_call_share``). These are the machine's
+        rates; how many calls an episode makes stays the estimate's guess. A record that cannot be read keeps
+        the default."""
         base = base or cls()
         trained: dict[str, list[float]] = {}
         for record in Path(runs).glob("train/*/*/train_record.json"):
@@ -80,15 +85,16 @@ class Rates:
         for out in (s.parent for s in Path(runs).glob("eval/*/*/records.parquet")):
             try:
                 cfg = json.loads((out / "eval.json").read_text())["config"]
-                t = pq.read_table(out / "records.parquet", columns=["steps", "calls", "policy_s", "sim_s",
-                                                                     "harness_s"]).to_pandas().sum()
+                names = set(pq.read_schema(out / "records.parquet").names) & {*_TIMED, *UNASKED}
+                t = pq.read_table(out / "records.parquet", columns=sorted(names)).to_pandas()
+                policy, steps = cfg["policy"]["name"], float(t["steps"].sum())
             except (OSError, ValueError, KeyError, pa.ArrowException):
                 continue
-            if t["steps"] > 0:
-                actions.append((t["sim_s"] + t["harness_s"]) / t["steps"])
-            if t["calls"] > 0:
+            if steps > 0:
+                actions.append(float(t["sim_s"].sum() + t["harness_s"].sum()) / steps)
+            if t["calls"].sum() > 0:  # the model's seconds per call it was asked (not a remembered one's)
                 share = base.batched_call_share if cfg.get("batch", 1) > 1 else 1.0
-                calls.setdefault(cfg["policy"]["name"], []).append(t["policy_s"] / t["calls"] / share)
+                calls.setdefault(policy, []).append(policy_s_per_call(t) / share)
         return replace(base, train_samples_per_s={**base.train_samples_per_s, **_medians(trained)},
                        sim_action_s=_median(actions) if actions else base.sim_action_s,
                        call_s={**base.call_s, **_medians(calls)})

@@ -278,12 +278,13 @@ def test_stage_estimates_follow_the_rates(tmp_path):
         out = tmp_path / "runs" / "eval" / "embedded_r2r-cpu-val_unseen" / name
         out.mkdir(parents=True)
         (out / "eval.json").write_text(_json.dumps({"config": {"policy": {"name": policy}, "batch": batch}}))
-        pd.DataFrame(rows, columns=["steps", "calls", "policy_s", "sim_s", "harness_s"]).to_parquet(
+        pd.DataFrame(rows, columns=["steps", "calls", "calls_remembered", "policy_s", "sim_s", "harness_s"]).to_parquet(
             out / "records.parquet")
 
-    finished_eval("a", "vlm", 1, [(100, 20, 4.0, 0.1, 0.1), (300, 60, 12.0, 0.5, 0.1)])  # 0.2 s a call, 2 ms an action
-    finished_eval("b", "vlm", 8, [(100, 40, 3.2, 0.3, 0.1)])  # 0.08 s a call in a batch of 8 = 0.2 alone at share 0.4
-    finished_eval("c", "random", 1, [(200, 0, 0.0, 0.7, 0.1)])  # no calls (4 ms an action)
+    # 0.2 s a call the model was asked (half the calls were answered from the episode's memory), 2 ms an action
+    finished_eval("a", "vlm", 1, [(100, 20, 10, 2.0, 0.1, 0.1), (300, 60, 30, 6.0, 0.5, 0.1)])
+    finished_eval("b", "vlm", 8, [(100, 40, 20, 1.6, 0.3, 0.1)])  # 0.08 s in a batch of 8 = 0.2 alone at share 0.4
+    finished_eval("c", "random", 1, [(200, 0, 0, 0.0, 0.7, 0.1)])  # no calls (4 ms an action)
     (tmp_path / "runs" / "eval" / "embedded_r2r-cpu-val_unseen" / "d").mkdir()  # unfinished: no records
     m = Rates.measured(tmp_path / "runs", replace(rates, batched_call_share=0.4))
     assert m.call_s == pytest.approx({"vlm": 0.2}) and m.sim_action_s == pytest.approx(0.004)  # median of 2, 4, 4 ms
