@@ -23,6 +23,7 @@ import json
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from statistics import median
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -73,39 +74,47 @@ class Rates:
         rates; how many calls an episode makes stays the estimate's guess. A record that cannot be read keeps
         the default."""
         base = base or cls()
-        trained: dict[str, list[float]] = {}
-        for record in Path(runs).glob("train/*/*/train_record.json"):
-            try:
-                r = json.loads(record.read_text())
-                trained.setdefault(r["config"]["model"]["name"], []).append(r["samples_seen"] / max(r["wall_s"], 1e-9))
-            except (OSError, ValueError, KeyError):
-                continue
-        actions: list[float] = []
-        calls: dict[str, list[float]] = {}
-        for out in (s.parent for s in Path(runs).glob("eval/*/*/records.parquet")):
-            try:
-                cfg = json.loads((out / "eval.json").read_text())["config"]
-                names = set(pq.read_schema(out / "records.parquet").names) & {*_TIMED, *UNASKED}
-                t = pq.read_table(out / "records.parquet", columns=sorted(names)).to_pandas()
-                policy, steps = cfg["policy"]["name"], float(t["steps"].sum())
-            except (OSError, ValueError, KeyError, pa.ArrowException):
-                continue
-            if steps > 0:
-                actions.append(float(t["sim_s"].sum() + t["harness_s"].sum()) / steps)
-            if t["calls"].sum() > 0:  # the model's seconds per call it was asked (not a remembered one's)
-                share = base.batched_call_share if cfg.get("batch", 1) > 1 else 1.0
-                calls.setdefault(policy, []).append(policy_s_per_call(t) / share)
+        trained, (actions, calls) = _training_rates(runs), _evaluation_rates(runs, base.batched_call_share)
         return replace(base, train_samples_per_s={**base.train_samples_per_s, **_medians(trained)},
-                       sim_action_s=_median(actions) if actions else base.sim_action_s,
+                       sim_action_s=median(actions) if actions else base.sim_action_s,
                        call_s={**base.call_s, **_medians(calls)})
 
 
-def _median(values: list[float]) -> float:
-    return sorted(values)[len(values) // 2]
+def _training_rates(runs: str | Path) -> dict[str, list[float]]:
+    """Training samples per second of each finished training run under ``runs``, by model preset."""
+    seen: dict[str, list[float]] = {}
+    for record in Path(runs).glob("train/*/*/train_record.json"):
+        try:
+            r = json.loads(record.read_text())
+            seen.setdefault(r["config"]["model"]["name"], []).append(r["samples_seen"] / max(r["wall_s"], 1e-9))
+        except (OSError, ValueError, KeyError):
+            continue
+    return seen
+
+
+def _evaluation_rates(runs: str | Path, batched_call_share: float) -> tuple[list[float], dict[str, list[float]]]:
+    """Seconds per low-level action (simulator and harness) of each complete evaluation under ``runs``, and
+    its policy's seconds per call the model was asked, by policy, at one call at a time."""
+    actions: list[float] = []
+    calls: dict[str, list[float]] = {}
+    for out in (s.parent for s in Path(runs).glob("eval/*/*/records.parquet")):
+        try:
+            cfg = json.loads((out / "eval.json").read_text())["config"]
+            names = set(pq.read_schema(out / "records.parquet").names) & {*_TIMED, *UNASKED}
+            t = pq.read_table(out / "records.parquet", columns=sorted(names)).to_pandas()
+            policy, steps = cfg["policy"]["name"], float(t["steps"].sum())
+        except (OSError, ValueError, KeyError, pa.ArrowException):
+            continue
+        if steps > 0:
+            actions.append(float(t["sim_s"].sum() + t["harness_s"].sum()) / steps)
+        if t["calls"].sum() > 0:  # a remembered call asked no model (policy_s_per_call leaves it out)
+            share = batched_call_share if cfg.get("batch", 1) > 1 else 1.0
+            calls.setdefault(policy, []).append(policy_s_per_call(t) / share)
+    return actions, calls
 
 
 def _medians(seen: dict[str, list[float]]) -> dict[str, float]:
-    return {k: _median(v) for k, v in seen.items()}
+    return {k: median(v) for k, v in seen.items()}
 
 
 def stage_seconds(kind: str, cfg, rates: Rates) -> float:
