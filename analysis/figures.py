@@ -13,6 +13,7 @@ Each writes ``{stem}.png`` / ``.pdf`` and returns the provenance the report prin
 """
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -98,9 +99,10 @@ def learning_curves(runs: dict[str, dict], stem: Path) -> dict:
 
     fig = _against_step(runs, ("training loss", "val_seen coordinate error (000-999 units; lower is better)",
                                "val_seen region accuracy (higher is better)"), (12, 3.6), draw)
-    fig.suptitle("dashed: the constant answer (the training corpus' most frequent decision); dotted (x): the error of the "
-                 "pixel decoded as each number's leading-digit mean, inside the image, and the region accuracy balanced "
-                 "over the four regions (dash-dot: the constant's)", fontsize=8)
+    fig.suptitle(textwrap.fill("dashed: the constant answer (the training corpus' most frequent decision); dotted (x): "
+                               "the error of the pixel decoded as each number's leading-digit mean, inside the image, "
+                               "and the region accuracy balanced over the four regions (dash-dot: the constant's)",
+                               150), fontsize=8)  # wrapped: one line is wider than the figure
     fig.tight_layout()
     _save(fig, stem)
     return {label: {"steps": [p["step"] for p in rec.get("heldout") or []]} for label, rec in runs.items()}

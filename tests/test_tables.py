@@ -270,6 +270,21 @@ def test_every_claim_names_rows_its_experiment_has():
         assert {c.a, c.b} <= rows[c.experiment], c
 
 
+def test_the_learning_curves_caption_fits_inside_its_figure(tmp_path, monkeypatch):
+    import analysis.figures as figures
+
+    kept = []
+    monkeypatch.setattr(figures, "_save", lambda fig, stem: kept.append(fig))  # the figure, not closed
+    record = {"loss_curve": [{"step": 0, "loss": 2.0}, {"step": 10, "loss": 1.0}],
+              "heldout": [{"step": 0, "coord_err": 300.0, "region_acc": 0.2}],
+              "heldout_baseline": {"coord_err": 180.0, "region_acc": 0.7}}
+    figures.learning_curves({"a row": record}, tmp_path / "curves")
+    fig = kept[0]
+    fig.canvas.draw()
+    box, page = fig._suptitle.get_window_extent(), fig.bbox  # the caption above the panels, in pixels
+    assert page.x0 <= box.x0 and box.x1 <= page.x1 and box.y1 <= page.y1  # no word cut off at an edge
+
+
 def test_learning_curves_name_the_rows_that_end_no_better_than_the_constant(tmp_path):
     from analysis.__main__ import Context, learning_section
 
