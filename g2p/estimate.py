@@ -100,8 +100,8 @@ def _evaluation_rates(runs: str | Path, batched_call_share: float) -> tuple[list
     for out in (s.parent for s in Path(runs).glob("eval/*/*/records.parquet")):
         try:
             cfg = json.loads((out / "eval.json").read_text())["config"]
-            names = set(pq.read_schema(out / "records.parquet").names) & {*_TIMED, *UNASKED}
-            t = pq.read_table(out / "records.parquet", columns=sorted(names)).to_pandas()
+            f = pq.ParquetFile(out / "records.parquet")  # opened once: its schema, then the columns it has
+            t = f.read(columns=sorted(set(f.schema_arrow.names) & {*_TIMED, *UNASKED})).to_pandas()
             policy, steps = cfg["policy"]["name"], float(t["steps"].sum())
         except (OSError, ValueError, KeyError, pa.ArrowException):
             continue
