@@ -39,17 +39,7 @@ class Track:
     ) -> None:
         p, h = validate_poses(positions, headings)
         v = visibility(camera, p, h, depths, p, threshold)  # validates the depth maps
-        self.camera = camera
-        self.threshold = threshold
-        self.positions = p
-        self.headings = h
-        self._depths = np.asarray(depths)  # a buffer with room to grow (its first len(self) frames): append copies no frame
-        self.uv = v.uv
-        self.visible = v.visible
-        self.angle = _angles(v.cam)
-        self._memo: dict = {}
-        self._grown: dict = {}
-        self._rooms: dict = {}  # the view matrices' buffers with room to grow (append)
+        self._fill(camera, threshold, p, h, np.asarray(depths), v.uv, v.visible, _angles(v.cam))
 
     @classmethod
     def from_views(cls, camera: Camera, positions: np.ndarray, headings: np.ndarray, uv: np.ndarray,
@@ -64,12 +54,18 @@ class Track:
             raise ValueError(f"a track of {n} poses needs uv ({n}, {n}, 2) and visible ({n}, {n}); got {uv.shape} "
                              f"and {visible.shape}")
         track = cls.__new__(cls)
-        track.camera, track.threshold, track.positions, track.headings = camera, threshold, p, h
-        track._depths = None
-        track.uv, track.visible = uv, visible
-        track.angle = _angles(world_to_camera(p, p, h, camera))
-        track._memo, track._grown, track._rooms = {}, {}, {}
+        track._fill(camera, threshold, p, h, None, uv, visible, _angles(world_to_camera(p, p, h, camera)))
         return track
+
+    def _fill(self, camera: Camera, threshold: float, positions: np.ndarray, headings: np.ndarray,
+              depths: np.ndarray | None, uv: np.ndarray, visible: np.ndarray, angle: np.ndarray) -> None:
+        """Every field of a track, for both constructors (a rebuilt track once lacked a new one)."""
+        self.camera, self.threshold, self.positions, self.headings = camera, threshold, positions, headings
+        self._depths = depths  # a buffer with room to grow (its first len(self) frames): append copies no frame
+        self.uv, self.visible, self.angle = uv, visible, angle
+        self._memo: dict = {}
+        self._grown: dict = {}
+        self._rooms: dict = {}  # the view matrices' buffers with room to grow (append)
 
     def _grow(self, name: str, new_col: np.ndarray, new_row: np.ndarray) -> np.ndarray:
         """The ``(n, n, ...)`` view matrix ``name`` with one more column (old frames) and row (the
