@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import benchmarks.run as bench_run
+from benchmarks import bench_memory
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -67,18 +68,15 @@ def test_bench_prints_name_value_unit_and_writes_json(tmp_path, monkeypatch, cap
     assert bench_run.main(["bench_nope"]) == 2
 
 
-
 def test_the_memory_bench_measures_the_childs_own_peak_not_its_parents():
     """getrusage's ru_maxrss in a child started by a large process reports the parent's RSS on Linux (the
     bench runner's ~1 GB made every memory figure 1011.46 MB); the bench reads the child's own VmHWM."""
-    from benchmarks import bench_memory
-
     parent = bytearray(600 * 2**20)
     parent[::4096] = b"x" * len(parent[::4096])  # 600 MB resident here, in the parent
     allocate = "import sys\nx = bytearray(int(sys.argv[1]) * 2**20)\nx[::4096] = b'x' * len(x[::4096])"
     child = bench_memory._peak(allocate, "100")  # an interpreter (~10 MB) and 100 MB of its own
     assert 100 <= child < 300, child
-    assert len(parent) == 600 * 2**20
+
 
 def _install_script():
     import importlib.util
