@@ -16,7 +16,8 @@ Fallbacks, each counted in the result and never raised:
 
 * ``oscillation`` (App. C): when the last ``oscillation_window`` (20) low-level actions are all
   turns that switch direction at least ``oscillation_switches`` (5) times, the decision's answer
-  is overridden by the forward pixel (500, 970). A policy turning one way never triggers it.
+  is overridden by the forward pixel (500, 970). A policy turning one way never triggers it
+  unless ``oscillation_switches`` is 0 (any ``oscillation_window`` turns in a row).
   An evaluation sets both (:class:`OscillationConfig`; keyed only when not App. C's).
 * ``parse``: an answer that does not parse executes the forward fallback as well (the
   pixel (500, 970), or one MOVE_FORWARD for the action paradigms); its failure kind is counted.
@@ -78,7 +79,8 @@ class OscillationConfig:
     are all turns that switch direction at least ``switches`` times, the decision's answer is
     overridden by the forward pixel (500, 970). The paper's constants are the defaults;
     ``window=2 switches=1`` (a research setting, docs/cpu_instrument.md section 31) goes forward at
-    the decision after the first reversal."""
+    the decision after the first reversal; ``window=24 switches=0`` (section 34) after a full circle
+    of 15-degree turns in place, whichever way."""
 
     window: int = 20
     switches: int = 5
@@ -104,10 +106,10 @@ class AgentConfig:
             raise ValueError(f"horizon must be a positive integer or None (unlimited), got {self.horizon!r}")
         if self.max_steps < 1 or self.turn_actions < 1:
             raise ValueError(f"max_steps ({self.max_steps}) and turn_actions ({self.turn_actions}) must be >= 1")
-        if not 1 <= self.oscillation_switches < self.oscillation_window:
-            raise ValueError(f"oscillation.switches={self.oscillation_switches} must be >= 1 and below "
+        if not 0 <= self.oscillation_switches < self.oscillation_window:
+            raise ValueError(f"oscillation.switches={self.oscillation_switches} must be >= 0 and below "
                              f"oscillation.window={self.oscillation_window} (a window of w actions switches at most "
-                             f"w - 1 times; App. C's: window 20, switches 5)")
+                             f"w - 1 times; App. C's: window 20, switches 5; switches 0: any w turns in a row)")
         if self.blocked not in BLOCKED:
             raise ValueError(f"blocked={self.blocked!r}: choose one of {', '.join(BLOCKED)}")
 

@@ -146,6 +146,8 @@ def test_oscillation_rule():
     assert not oscillating([L] * 20, 20, 5)  # turning one way
     assert not oscillating([L, R] * 9 + [F, L], 20, 5)
     assert not oscillating([L, R] * 9, 20, 5)  # fewer than 20 actions
+    assert oscillating([F] + [L] * 24, 24, 0) and oscillating([L, R] * 12, 24, 0)  # switches 0: 24 turns in a row
+    assert not oscillating([F] + [L] * 23, 24, 0) and not oscillating([L] * 12 + [F] + [L] * 11, 24, 0)
 
 
 def test_oscillation_fallback_in_episodes(unseen, episodes):
@@ -157,6 +159,12 @@ def test_oscillation_fallback_in_episodes(unseen, episodes):
     one_way = run_episode(_sim(unseen, e), e, Scripted(["000, 500"]), cfg)
     assert one_way.fallbacks["oscillation"] == 0 and set(one_way.actions) == {Action.TURN_LEFT}
     assert one_way.steps == 80 and not one_way.called_stop  # never stops: ends at max_steps, unsuccessful
+    circle = run_episode(_sim(unseen, e), e, Scripted(["000, 500"]),
+                         AgentConfig(max_steps=80, oscillation_window=24, oscillation_switches=0))
+    # 24 turns one way, then the decision at step 24 is overridden: the forward pixel's t = 5 actions walk
+    assert circle.actions[:24] == [Action.TURN_LEFT] * 24 and Action.MOVE_FORWARD in circle.actions[24:29]
+    assert [s for s, _ in circle.answers[:26]] == list(range(25)) + [29]
+    assert circle.fallbacks["oscillation"] >= 1
 
 
 def test_oscillation_window_and_switches_are_settings_with_app_cs_defaults(unseen, episodes, tmp_path):
@@ -174,8 +182,8 @@ def test_oscillation_window_and_switches_are_settings_with_app_cs_defaults(unsee
     paper = run_episode(_sim(unseen, e), e, Scripted(["000, 500", "999, 500"]), AgentConfig(max_steps=80))
     assert [s for s, _ in paper.answers[:22]] == list(range(21)) + [25] and paper.actions[:20] == [L, R] * 10
     assert early.fallbacks["oscillation"] > paper.fallbacks["oscillation"] >= 1
-    for window, switches in ((2, 2), (20, 0)):
-        with pytest.raises(ValueError, match=f"oscillation.switches={switches} must be >= 1 and below "
+    for window, switches in ((2, 2), (20, -1)):
+        with pytest.raises(ValueError, match=f"oscillation.switches={switches} must be >= 0 and below "
                                              f"oscillation.window={window}"):
             AgentConfig(oscillation_window=window, oscillation_switches=switches)
     bad = _eval(unseen, tmp_path / "bad", oscillation=OscillationConfig(window=3, switches=3))
