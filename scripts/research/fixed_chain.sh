@@ -14,9 +14,11 @@
 # passes 0.05 on 0.727 of those states, T0 on 0.279). Each model's threshold is written to $R/NAMEi.stop before its
 # rollout, the last model's for its evaluations (fixed_evals.sh's STOP):
 #   SEED=2 NAME=K REF=T BASE=runs/research/relabel-2m/train scripts/research/fixed_chain.sh   # on STOP labels within 2 m
+# ROUND_STEPS (default 3000) is each DAgger round's training steps (the first model always trains 3,000):
+#   SEED=2 NAME=Q ROUND_STEPS=1000 scripts/research/fixed_chain.sh   # section 34: T's chain, rounds of 1,000 (58 min)
 set -e
 cd "$(dirname "$0")/../.."
-SEED=${SEED:-0} N=${NAME:-F}
+SEED=${SEED:-0} N=${NAME:-F} K=${ROUND_STEPS:-3000}
 export OMP_NUM_THREADS=1 RUNS=${RUNS:-runs/fixed} ONLY_TRAIN=1
 [ "$SEED" = 0 ] || export TRAIN_EXTRA="${TRAIN_EXTRA:-} train.seed=$SEED"
 R=${R:-runs/research} BASE=${BASE:-$RUNS/data/embedded_r2r/cpu/corpus/train}
@@ -29,8 +31,8 @@ stop() {  # the rollout threshold of model $1 of round $2: 0.05, or carried from
   cat $R/$1.stop
 }
 scripts/research/chain_round.sh - $BASE ${N}0 - 3000 -
-scripts/research/chain_round.sh ${N}0 $BASE ${N}1 r1 3000 $(stop ${N}0 0)
-scripts/research/chain_round.sh ${N}1 $R/corpus-${N}1 ${N}2 r2 3000 $(stop ${N}1 1)
-scripts/research/chain_round.sh ${N}2 $R/corpus-${N}2 ${N}3 r3 3000 $(stop ${N}2 2)
+scripts/research/chain_round.sh ${N}0 $BASE ${N}1 r1 $K $(stop ${N}0 0)
+scripts/research/chain_round.sh ${N}1 $R/corpus-${N}1 ${N}2 r2 $K $(stop ${N}1 1)
+scripts/research/chain_round.sh ${N}2 $R/corpus-${N}2 ${N}3 r3 $K $(stop ${N}2 2)
 stop ${N}3 3 > /dev/null
 echo "$(date +%T) done"
