@@ -10,6 +10,9 @@
                           151k x 128 table is half of every step: its dense gradient and AdamW)
   fused_adamw_speedup     steps/s with training's fused AdamW (one pass over each tensor) over torch's
                           default single-tensor loop, same run
+  answer_vocab_speedup    steps/s with loss.vocab=answer (L_CE's softmax over the pixel paradigm's 13 answer
+                          tokens: the tied head multiplies 13 rows, not 151k) over the paper's full
+                          vocabulary, same run (docs/cpu_instrument.md section 35)
   malloc_reuse_speedup    steps/s of two trainings side by side (a sweep's two stages on two cores) with freed
                           memory kept for reuse (g2p.train.keep_freed_memory: no fresh pages for the 151k-row
                           table's gradient at every step) over glibc's default, same run (one training
@@ -36,6 +39,7 @@ from g2p.data.episodes import split_path
 from g2p.data.generate import DatasetSpec, build_dataset, scenes_dir
 from g2p.history import build_history
 from g2p.model.dataset import CorpusDataset
+from g2p.model.decode import answer_vocabulary
 from g2p.model.inputs import collate
 from g2p.model.losses import LossConfig, goal2pixel_loss
 from g2p.model.tokenizer import digit_token_ids, load_tokenizer
@@ -64,9 +68,9 @@ def run() -> dict[str, tuple[float, str]]:
     assert all(s.n_images == 9 for s in samples)
     digits, batches = digit_token_ids(tok), [collate(samples[i:i + BATCH], tok.pad_token_id) for i in range(0, 48, BATCH)]
     with get_context("spawn").Pool(1, maxtasksperchild=1) as pool:  # each rate in a fresh process
-        steps, other, unfused = (pool.apply(steps_per_s, a) for a in (
+        steps, other, unfused, answer = (pool.apply(steps_per_s, a) for a in (
             (mc, batches, digits), (replace(mc, freeze_embeddings=not mc.freeze_embeddings), batches, digits),
-            (mc, batches, digits, False)))
+            (mc, batches, digits, False), (mc, batches, digits, True, True, answer_vocabulary(tok, "pixel"))))
     with get_context("spawn").Pool(2, maxtasksperchild=1) as pool:  # two at once, fresh processes each time
         kept, fresh_pages = (np.mean(pool.starmap(steps_per_s, [(mc, batches, digits, True, keep)] * 2))
                              for keep in (True, False))
@@ -78,6 +82,7 @@ def run() -> dict[str, tuple[float, str]]:
         "loader_to_step_ratio": (loader / (steps * BATCH), "x"),
         "frozen_embeddings_speedup": (frozen / trained, "x"),
         "fused_adamw_speedup": (steps / unfused, "x"),
+        "answer_vocab_speedup": (answer / steps, "x"),
         "malloc_reuse_speedup": (kept / fresh_pages, "x"),
     }
 
@@ -86,10 +91,12 @@ def preset(name: str = "tiny") -> ModelConfig:
     return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(ModelConfig), OmegaConf.load(CONF / f"{name}.yaml")))
 
 
-def steps_per_s(mc: ModelConfig, batches: list, digits: list[int], fused: bool = True, keep_freed: bool = True) -> float:
+def steps_per_s(mc: ModelConfig, batches: list, digits: list[int], fused: bool = True, keep_freed: bool = True,
+                vocab: list[int] | None = None) -> float:
     """Optimisation steps per second of ``mc`` as a CPU training configures it (after one warm-up
     step), one thread; ``fused``: training's optimizer (g2p/train.py ``optim="adamw_torch_fused"``);
-    ``keep_freed``: :func:`g2p.train.keep_freed_memory` first (process-wide: call in a fresh process)."""
+    ``keep_freed``: :func:`g2p.train.keep_freed_memory` first (process-wide: call in a fresh process);
+    ``vocab``: ``loss.vocab=answer``'s tokens (None: the full vocabulary)."""
     torch.set_num_threads(1)
     if keep_freed:
         keep_freed_memory()
@@ -98,9 +105,12 @@ def steps_per_s(mc: ModelConfig, batches: list, digits: list[int], fused: bool =
                     sparse_lookup_grad=True)
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=mc.lr, fused=fused)
 
+    columns = digits if vocab is None else [vocab.index(t) for t in digits]
+    index = None if vocab is None else torch.tensor(vocab)
+
     def step(b):
-        logits, targets, rows_ = model.answer_logits(b)
-        loss = goal2pixel_loss(logits, targets, rows_, digits, LossConfig())["loss"]
+        logits, targets, rows_ = model.answer_logits(b, vocab=index)
+        loss = goal2pixel_loss(logits, targets, rows_, columns, LossConfig())["loss"]
         opt.zero_grad()
         loss.backward()
         opt.step()

@@ -5,7 +5,8 @@ A stage's cost is its work times a rate:
 * data: episodes generated (embedded datasets) and episodes rolled out into the train and
   val_seen corpora;
 * train: optimisation steps x samples per step / the model preset's training samples per
-  second, plus the held-out curve's greedy answers (:mod:`g2p.heldout`);
+  second (:func:`train_rate_key`: a preset trained with ``loss.vocab=answer`` has a rate of its
+  own), plus the held-out curve's greedy answers (:mod:`g2p.heldout`);
 * eval: episodes x (low-level actions x simulator seconds per action + VLM calls x seconds
   per call), with actions and calls per episode from the policy's kind and the horizon;
 * onpolicy: a DAgger rollout's episodes labelled into a corpus.
@@ -54,7 +55,9 @@ class Rates:
     onpolicy_episode_s: float = 0.18  # one rollout's poses labelled into a corpus (cpu: 480 in 44 s on 2 cores)
     # tiny: the preset as conf/model/tiny.yaml sets it on the cpu corpus, 150 steps of batch 4 with another training on
     # the other core (2026-12-22: 600 samples in 82.5 s; the research runs of docs/cpu_instrument.md: 7.0-9.4)
-    train_samples_per_s: dict[str, float] = field(default_factory=lambda: {"tiny": 7.3})
+    # tiny/answer: the same with loss.vocab=answer (2026-12-24, docs/cpu_instrument.md section 35: 150 steps, two side
+    # by side on an otherwise quiet machine: 10.46 and 11.21 samples/s; the full vocabulary 7.54 and 7.40)
+    train_samples_per_s: dict[str, float] = field(default_factory=lambda: {"tiny": 7.3, "tiny/answer": 10.8})
     heldout_sample_s: float = 0.05  # one greedy held-out answer (128 in 6.3 s)
     # one low-level action: its RGB-D render, the history track, the harness (the records' sim_s + harness_s: 0.84 ms
     # over the 86,790 actions of a 400-episode cpu val_unseen run of policy=vlm at batch 8, 2026-12-22)
@@ -80,13 +83,20 @@ class Rates:
                        call_s={**base.call_s, **_medians(calls)})
 
 
+def train_rate_key(model: str, vocab: str = "full") -> str:
+    """The key of a training rate: the model preset, and ``/answer`` with ``loss.vocab=answer`` (its tied
+    head multiplies a dozen rows instead of 151k: another rate)."""
+    return model if vocab == "full" else f"{model}/{vocab}"
+
+
 def _training_rates(runs: str | Path) -> dict[str, list[float]]:
-    """Training samples per second of each finished training run under ``runs``, by model preset."""
+    """Training samples per second of each finished training run under ``runs``, by :func:`train_rate_key`."""
     seen: dict[str, list[float]] = {}
     for record in Path(runs).glob("train/*/*/train_record.json"):
         try:
             r = json.loads(record.read_text())
-            seen.setdefault(r["config"]["model"]["name"], []).append(r["samples_seen"] / max(r["wall_s"], 1e-9))
+            key = train_rate_key(r["config"]["model"]["name"], r["config"].get("loss", {}).get("vocab", "full"))
+            seen.setdefault(key, []).append(r["samples_seen"] / max(r["wall_s"], 1e-9))
         except (OSError, ValueError, KeyError):
             continue
     return seen
@@ -138,7 +148,7 @@ def _train_s(cfg, rates: Rates) -> float:
     samples = _corpus_samples(cfg)
     per_step = s.batch_size * s.grad_accum
     steps = s.max_steps if s.max_steps > 0 else math.ceil(s.epochs * samples / per_step)
-    rate = rates.train_samples_per_s.get(cfg.model.name, rates.fallback_samples_per_s)
+    rate = rates.train_samples_per_s.get(train_rate_key(cfg.model.name, cfg.loss.vocab), rates.fallback_samples_per_s)
     points = 0 if s.heldout_samples <= 0 else s.heldout_points + 1
     return steps * per_step / rate + points * s.heldout_samples * rates.heldout_sample_s
 

@@ -8,8 +8,8 @@ Built on transformers' ``Trainer``: AdamW (torch's fused kernel: one pass per te
 the default loop for ``tiny`` on a CPU, where freed memory is also kept for reuse: :func:`keep_freed_memory`),
 cosine schedule with 3% linear warm-up, gradient accumulation, bf16 and DeepSpeed ZeRO-3 when the preset
 asks and a GPU is there, checkpoints every ``train.save_steps`` with optimizer, scheduler and RNG state.
-One optimisation step is :meth:`Goal2PixelTrainer.compute_loss`: answer-position logits ->
-:func:`goal2pixel_loss`.
+One optimisation step is :meth:`Goal2PixelTrainer.compute_loss`: answer-position logits (over the
+whole vocabulary, or with ``loss.vocab=answer`` over the paradigm's answer tokens) -> :func:`goal2pixel_loss`.
 
 Resuming: rerunning the same command continues from the newest *complete* checkpoint in the
 run folder (one whose ``trainer_state.json``, written last, exists), to the same weights an
@@ -41,6 +41,7 @@ from transformers.trainer_callback import ExportableState
 from g2p.config import TrainConfig, model_inputs, register_configs, stage_key
 from g2p.heldout import HeldOut
 from g2p.model.dataset import CorpusDataset
+from g2p.model.decode import answer_vocabulary
 from g2p.model.inputs import collate
 from g2p.model.losses import goal2pixel_loss, heading_targets, progress_targets
 from g2p.model.tokenizer import digit_token_ids, load_tokenizer
@@ -86,9 +87,13 @@ class NoFinalCheckpoint(TrainerCallback):
 
 
 class Goal2PixelTrainer(Trainer):
-    def __init__(self, *args, loss_cfg, digit_ids: list[int], tokens_per_image: int, **kwargs) -> None:
+    def __init__(self, *args, loss_cfg, digit_ids: list[int], tokens_per_image: int, vocab: list[int] | None = None,
+                 **kwargs) -> None:
+        """``vocab``: the answer tokens the cross-entropy runs over (``loss.vocab=answer``), None: all."""
         super().__init__(*args, **kwargs)
-        self.loss_cfg, self.digit_ids, self.tokens_per_image = loss_cfg, digit_ids, tokens_per_image
+        self.loss_cfg, self.tokens_per_image = loss_cfg, tokens_per_image
+        self.vocab = None if vocab is None else torch.tensor(vocab)
+        self.digit_ids = digit_ids if vocab is None else [vocab.index(t) for t in digit_ids]  # the logits' columns
         self._window = self._new_window()
 
     @property
@@ -100,7 +105,7 @@ class Goal2PixelTrainer(Trainer):
         c = self.loss_cfg
         if c.progress_weight > 0 or c.heading_weight > 0 or c.words_weight > 0:  # readouts of the answer state
             # (research options)
-            logits, targets, rows, states = model.answer_logits(inputs, with_states=True)
+            logits, targets, rows, states = model.answer_logits(inputs, with_states=True, vocab=self._vocab())
             p = inputs["progress"]
             if c.progress_weight > 0:
                 progress = model.progress(states), progress_targets(p[:, 0], p[:, 1])
@@ -109,7 +114,7 @@ class Goal2PixelTrainer(Trainer):
             if c.words_weight > 0:
                 words = model.words(states), inputs["words"]
         else:
-            logits, targets, rows = model.answer_logits(inputs)
+            logits, targets, rows = model.answer_logits(inputs, vocab=self._vocab())
         parts = goal2pixel_loss(logits, targets, rows, self.digit_ids, c.at(self.state.global_step), progress, heading,
                                 words)
         n, images = len(inputs["input_ids"]), len(inputs["pixel_values"])
@@ -119,6 +124,9 @@ class Goal2PixelTrainer(Trainer):
             w[k] += float(parts[k])
         w["batches"], w["samples"], w["images"] = w["batches"] + 1, w["samples"] + n, w["images"] + images
         return (parts["loss"], parts) if return_outputs else parts["loss"]
+
+    def _vocab(self) -> torch.Tensor | None:
+        return None if self.vocab is None else self.vocab.to(self.args.device)
 
     def log(self, logs: dict[str, float], start_time: float | None = None) -> None:
         w = self._window
@@ -238,6 +246,10 @@ def train(cfg: TrainConfig) -> dict:
     s = cfg.train
     if not 0 <= s.warmup_ratio < 1:  # transformers reads warmup_steps < 1 as a ratio, >= 1 as a step count
         raise ValueError(f"train.warmup_ratio={s.warmup_ratio} must be a fraction of the steps in [0, 1)")
+    if cfg.loss.vocab == "answer" and cfg.model.deepspeed and torch.cuda.is_available():
+        raise ValueError(f"loss.vocab=answer reads the head's rows outside its forward pass, where DeepSpeed ZeRO-3 "
+                         f"({cfg.model.deepspeed}) holds them partitioned: train model={cfg.model.name} with "
+                         f"loss.vocab=full (scale.train_loss_vocab=full), or model.deepspeed=null")
     tok = load_tokenizer()
     icfg = model_inputs(cfg)
     strategy = cfg.history.build(cfg.max_images)
@@ -273,6 +285,7 @@ def train(cfg: TrainConfig) -> dict:
         model=model, args=args, train_dataset=data, callbacks=callbacks,
         data_collator=lambda samples: collate(samples, tok.pad_token_id), loss_cfg=cfg.loss,
         digit_ids=digit_token_ids(tok), tokens_per_image=icfg.tokens_per_image,
+        vocab=answer_vocabulary(tok, cfg.paradigm.name) if cfg.loss.vocab == "answer" else None,
     )
     if resume is not None:
         log.info("resuming from %s", resume)

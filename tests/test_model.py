@@ -27,8 +27,8 @@ from transformers import InternVLForConditionalGeneration
 from g2p.canvas import Canvas, Region
 from g2p.history import build_history
 from g2p.model.dataset import CorpusDataset
-from g2p.model.decode import (DigitWindow, OutputGrammar, PromptPrefix, answer_scores, greedy, prefill,
-                              region_first)
+from g2p.model.decode import (DigitWindow, OutputGrammar, PromptPrefix, answer_scores, answer_vocabulary, greedy,
+                              prefill, region_first)
 from g2p.model.inputs import (DIRECTIVE, IGNORE, TRAJECTORY, InputConfig, collate, encode, load_template, preprocess,
                               prompt_prefix, render_prompt, token_flags)
 from g2p.model.losses import (LossConfig, angular_loss, coordinate_digits, directive_rows, goal2pixel_loss,
@@ -793,6 +793,59 @@ def test_tiny_model_overfits_and_generates_the_exact_strings(tok, corpus):
     prompts = collate([data.prompt(i) for i in range(len(data))], tok.pad_token_id, left_pad=True)
     assert greedy(m, prompts, tok, OutputGrammar(tok, "pixel")).texts == wanted
     assert greedy(m, prompts, tok, None, max_new_tokens=12).texts == wanted  # unconstrained too
+
+
+def test_the_answer_vocabulary_loss_is_the_full_heads_softmax_over_the_answer_tokens(tok, corpus):
+    """loss.vocab=answer: the logits are the full head's columns of the paradigm's answer tokens, each
+    target its index there, L_CE the softmax renormalised over those columns, L_num and L_ang the same;
+    trained that way the model still answers its exact strings."""
+    from g2p.config import TrainConfig, identity
+    assert [tok.convert_ids_to_tokens(t) for t in answer_vocabulary(tok, "pixel")] == \
+        [",", *"0123456789", "\u0120", "<|im_end|>"]  # "XXX, YYY<|im_end|>": \u0120 is the space
+    assert set(tok.convert_ids_to_tokens(answer_vocabulary(tok, "action_pixel_seq"))) >= {"Select", "_P", "ixel"}
+    torch.manual_seed(0)
+    m = load_model(ModelConfig())
+    data = CorpusDataset(corpus.root, tok, ModelConfig().input_config(), rows=np.array([0, 7, 15, 30]))
+    batch = collate([data[i] for i in range(len(data))], tok.pad_token_id)
+    vocab, digits = answer_vocabulary(tok, "pixel"), digit_token_ids(tok)
+    with torch.no_grad():
+        full, targets, rows = m.answer_logits(batch)
+        small, index, rows2 = m.answer_logits(batch, vocab=torch.tensor(vocab))
+    torch.testing.assert_close(small, full[:, vocab])
+    assert torch.equal(torch.tensor(vocab)[index], targets) and torch.equal(rows, rows2)
+    cfg = LossConfig(num_weight=3.0)
+    a = goal2pixel_loss(full, targets, rows, digits, cfg)
+    b = goal2pixel_loss(small, index, rows, [vocab.index(t) for t in digits], cfg)
+    torch.testing.assert_close(b["ce"], torch.nn.functional.cross_entropy(full[:, vocab], index))
+    assert float(b["ce"]) < float(a["ce"])  # no mass left on the other 151k tokens to pay for
+    torch.testing.assert_close(b["num"], a["num"]), torch.testing.assert_close(b["ang"], a["ang"])
+    with pytest.raises(ValueError, match="outside loss.vocab=answer's vocabulary"):
+        m.answer_logits(batch, vocab=torch.tensor(answer_vocabulary(tok, "one_action")))
+    with pytest.raises(ValueError, match="loss.vocab='digits'"):
+        LossConfig(vocab="digits")
+    plain_cfg, set_cfg = TrainConfig(), TrainConfig()
+    set_cfg.loss.vocab = "answer"
+    assert "vocab" not in identity(plain_cfg)["loss"] and identity(set_cfg)["loss"]["vocab"] == "answer"
+    m.configure(freeze_vision=True, directive=True, trajectory=True)
+    opt = torch.optim.AdamW([p for p in m.parameters() if p.requires_grad], lr=3e-3)
+    for _ in range(100):  # as the overfitting test above (exact there from 60 steps; here 60 and 100, not 80)
+        logits, index, rows = m.answer_logits(batch, vocab=torch.tensor(vocab))
+        loss = goal2pixel_loss(logits, index, rows, [vocab.index(t) for t in digits], LossConfig())["loss"]
+        opt.zero_grad(), loss.backward(), opt.step()
+    prompts = collate([data.prompt(i) for i in range(len(data))], tok.pad_token_id, left_pad=True)
+    assert greedy(m, prompts, tok, OutputGrammar(tok, "pixel")).texts == [data.answers(i)[0] for i in range(len(data))]
+
+
+def test_the_answer_vocabulary_is_refused_under_zero3_before_anything_loads(monkeypatch, tmp_path):
+    """ZeRO-3 partitions the head's rows outside its forward pass, where loss.vocab=answer reads them."""
+    from g2p.config import compose_config
+    from g2p.train import train
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    cfg = compose_config("train", ["model=internvl3_2b", "loss.vocab=answer", f"runs={tmp_path}"])
+    with pytest.raises(ValueError, match="ZeRO-3"):
+        train(cfg)
+    assert not any(tmp_path.iterdir())  # refused before a folder was claimed
 
 
 def test_progress_monitor_reads_the_answer_state_and_regresses_distance_and_step(tok, corpus):

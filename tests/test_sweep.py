@@ -52,6 +52,10 @@ def test_plan_builds_shared_stages_once(tmp_path):
     assert train.cfg.train.wandb == "disabled"  # smoke: a pipeline check opens no wandb run per training
     cpu = sweep.plan(list(CATALOGUE[:1]), "cpu", str(tmp_path))
     assert {s.cfg.train.wandb for s in cpu.stages.values() if s.kind == "train"} == {"offline"}
+    # the paper's cross-entropy over the whole vocabulary, unless a sweep asks for the answer tokens (section 35)
+    assert {s.cfg.loss.vocab for s in cpu.stages.values() if s.kind == "train"} == {"full"}
+    answer = sweep.plan(list(CATALOGUE[:1]), "cpu", str(tmp_path), common=["loss.vocab=answer"])
+    assert {s.cfg.loss.vocab for s in answer.stages.values() if s.kind == "train"} == {"answer"}
     ev = p.stages[horizon[0]["eval"]]
     assert ev.cfg.policy.params["checkpoint"] == f"{train.out}/model" and ev.needs == (train.needs[0], train.key)
     # seeds replicate every stage after the data; seed 0 is the default run itself
@@ -238,6 +242,10 @@ def test_stage_estimates_follow_the_rates(tmp_path):
     t = TrainConfig(corpus=str(tmp_path / "none"))
     t.train.max_steps, t.train.batch_size, t.train.heldout_samples, t.train.heldout_points = 100, 4, 10, 2
     assert stage_seconds("train", t, rates) == pytest.approx(100 * 4 / 4.0 + 3 * 10 * 0.5)  # points at 0, 50, 100
+    t.loss.vocab = "answer"  # the cross-entropy over the answer tokens: a rate of its own
+    assert stage_seconds("train", t, replace(rates, train_samples_per_s={"tiny": 4.0, "tiny/answer": 8.0})) == \
+        pytest.approx(100 * 4 / 8.0 + 3 * 10 * 0.5)
+    t.loss.vocab = "full"
     e = EvalConfig(max_steps=40)
     e.policy.name, e.paradigm.name = "vlm", "pixel"
     episodes = e.scale.data.unseen_scenes * e.scale.data.unseen_episodes_per_scene
@@ -271,7 +279,12 @@ def test_stage_estimates_follow_the_rates(tmp_path):
     run.mkdir(parents=True)
     (run / "train_record.json").write_text(_json.dumps({"config": {"model": {"name": "tiny"}}, "samples_seen": 600,
                                                          "wall_s": 100.0}))
-    assert Rates.measured(tmp_path / "runs", rates).train_samples_per_s["tiny"] == 6.0  # this machine's, measured
+    answer = tmp_path / "runs" / "train" / "embedded_r2r-cpu" / "y"
+    answer.mkdir()
+    (answer / "train_record.json").write_text(_json.dumps({"config": {"model": {"name": "tiny"}, "loss": {"vocab": "answer"}},
+                                                            "samples_seen": 900, "wall_s": 100.0}))
+    measured = Rates.measured(tmp_path / "runs", rates).train_samples_per_s
+    assert measured["tiny"] == 6.0 and measured["tiny/answer"] == 9.0  # this machine's, measured, each by its loss
     import pandas as pd
 
     def finished_eval(name, policy, batch, rows):

@@ -10,6 +10,7 @@ if TYPE_CHECKING:
     from g2p.model.inputs import InputConfig
 
 WORDS_FROM = ("instruction", "ahead")  # loss.words_from: where the side-word readout's words start
+VOCABS = ("full", "answer")  # loss.vocab: the tokens L_CE's softmax runs over
 
 
 @dataclass
@@ -91,7 +92,15 @@ class LossConfig:
     instruction's first side words; ``ahead`` those from the next one the walk has still to turn by,
     after the turns its positions passed by the sample's step (:func:`g2p.data.instructions.worded_turns`,
     :class:`g2p.model.dataset.CorpusDataset`): the readout then asks where along the instruction the
-    sample is, not only what it says (section 26). Keyed only when set."""
+    sample is, not only what it says (section 26). Keyed only when set.
+
+    ``vocab`` (not the paper's; a research option): ``full`` (the paper's) takes ``L_CE``'s softmax over
+    the whole 151,674-token vocabulary; ``answer`` over the tokens of the paradigm's output language only
+    (:func:`g2p.model.decode.answer_vocabulary`: for the pixel paradigm the ten digits, ``,``, `` `` and
+    ``<|im_end|>``), the tokens constrained decoding chooses among, which renormalises over them as this
+    does. The tied head then multiplies a dozen rows instead of 151k, most of a ``tiny`` step's time on a CPU
+    (docs/cpu_instrument.md sections 1 and 35); the auxiliary terms are unchanged (they read the ten digit
+    logits either way). Keyed only when set."""
 
     name: str = "full"
     num_weight: float = 0.3
@@ -104,6 +113,7 @@ class LossConfig:
     heading_weight: float = 0.0
     words_weight: float = field(default=0.0, metadata={"keyed_unless_default": True})
     words_from: str = field(default="instruction", metadata={"keyed_unless_default": True})
+    vocab: str = field(default="full", metadata={"keyed_unless_default": True})
 
     def __post_init__(self) -> None:
         if self.progress_weight < 0:
@@ -118,6 +128,9 @@ class LossConfig:
         if self.words_from not in WORDS_FROM:
             raise ValueError(f"loss.words_from={self.words_from!r}: choose instruction (its first side words) or "
                              "ahead (those still to turn by)")
+        if self.vocab not in VOCABS:
+            raise ValueError(f"loss.vocab={self.vocab!r}: choose full (the paper's softmax over the whole vocabulary) "
+                             "or answer (over the paradigm's answer tokens only)")
         if not self.directive_weight > 0:
             raise ValueError(f"loss.directive_weight={self.directive_weight}: a positive factor (1.0 is the paper's "
                              "unweighted cross-entropy)")

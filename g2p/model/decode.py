@@ -55,6 +55,14 @@ class OutputGrammar:
         return keys[token] if token in keys else keys[WILDCARD]
 
 
+def answer_vocabulary(tok, paradigm: str) -> list[int]:
+    """Every token an answer of ``paradigm`` can hold (each round's :class:`OutputGrammar`, the
+    end token included), sorted: the tokens ``loss.vocab=answer`` takes the cross-entropy over."""
+    rounds = (1, 2) if paradigm == "action_pixel_seq" else (1,)
+    return sorted({t for r in rounds for g in [OutputGrammar(tok, paradigm, r)] for n in range(len(g.nodes))
+                   for t in g.allowed(n)})
+
+
 class PromptPrefix:
     """Prefix caching (vLLM's automatic prefix caching, in two levels). The key/value states of
     the tokens every prompt starts with (:func:`g2p.model.inputs.prompt_prefix`: the chat header

@@ -176,18 +176,31 @@ class Goal2PixelVLM(InternVLForConditionalGeneration):
         before the semantic embeddings (which depend on the prompt's layout, not the image)."""
         return self.get_image_features(pixel_values=pixel_values.to(self.dtype)).pooler_output
 
-    def answer_logits(self, batch: dict[str, torch.Tensor], with_states: bool = False) -> tuple[torch.Tensor, ...]:
+    def answer_logits(self, batch: dict[str, torch.Tensor], with_states: bool = False,
+                      vocab: torch.Tensor | None = None) -> tuple[torch.Tensor, ...]:
         """Next-token logits at every supervised position only (the vocabulary is 151k wide,
         so full-sequence logits are never formed): ``(logits (M, V), targets (M,), row (M,))``;
         with ``with_states`` also each row's answer state ``(B, hidden)``, the last hidden state at
-        its first supervised position (where the first answer token is read)."""
+        its first supervised position (where the first answer token is read). ``vocab`` (sorted
+        token ids, ``loss.vocab=answer``): the head's rows of those tokens only, ``logits (M,
+        len(vocab))``, and each target as its index in ``vocab``; a target outside it is refused."""
         hidden = self.model.language_model(inputs_embeds=self.embed(batch["input_ids"], batch["pixel_values"],
                                                                     batch["image_flags"]),
                                            attention_mask=batch["attention_mask"]).last_hidden_state
         labels = batch["labels"][:, 1:]
         where = labels != IGNORE
         rows = torch.arange(len(labels), device=labels.device)[:, None].expand_as(labels)[where]
-        out = self.lm_head(hidden[:, :-1][where]), labels[where], rows
+        read, targets = hidden[:, :-1][where], labels[where]
+        if vocab is None:
+            out = self.lm_head(read), targets, rows
+        else:
+            index = torch.searchsorted(vocab, targets).clamp(max=len(vocab) - 1)
+            if not torch.equal(vocab[index], targets):
+                bad = sorted(set(targets[vocab[index] != targets].tolist()))
+                raise ValueError(f"answer tokens {bad} are outside loss.vocab=answer's vocabulary {vocab.tolist()}: "
+                                 "the corpus's answers are not the paradigm's language (train on this paradigm's "
+                                 "corpus, or loss.vocab=full)")
+            out = read @ self.lm_head.weight[vocab].T, index, rows
         if not with_states:
             return out
         return (*out, hidden[torch.arange(len(labels), device=labels.device), where.int().argmax(1)])
