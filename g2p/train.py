@@ -249,7 +249,7 @@ def train(cfg: TrainConfig) -> dict:
     if cfg.loss.vocab == "answer" and cfg.model.deepspeed and torch.cuda.is_available():
         raise ValueError(f"loss.vocab=answer reads the head's rows outside its forward pass, where DeepSpeed ZeRO-3 "
                          f"({cfg.model.deepspeed}) holds them partitioned: train model={cfg.model.name} with "
-                         f"loss.vocab=full (scale.train_loss_vocab=full), or model.deepspeed=null")
+                         f"loss.vocab=full, or with model.deepspeed=null")
     tok = load_tokenizer()
     icfg = model_inputs(cfg)
     strategy = cfg.history.build(cfg.max_images)
