@@ -39,7 +39,7 @@ from g2p.data.episodes import split_path
 from g2p.data.generate import DatasetSpec, build_dataset, scenes_dir
 from g2p.history import build_history
 from g2p.model.dataset import CorpusDataset
-from g2p.model.decode import answer_vocabulary
+from g2p.model.decode import answer_columns, answer_vocabulary
 from g2p.model.inputs import collate
 from g2p.model.losses import LossConfig, goal2pixel_loss
 from g2p.model.tokenizer import digit_token_ids, load_tokenizer
@@ -105,8 +105,7 @@ def steps_per_s(mc: ModelConfig, batches: list, digits: list[int], fused: bool =
                     sparse_lookup_grad=True)
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=mc.lr, fused=fused)
 
-    columns = digits if vocab is None else [vocab.index(t) for t in digits]
-    index = None if vocab is None else torch.tensor(vocab)
+    columns, index = answer_columns(vocab, digits), None if vocab is None else torch.tensor(vocab)
 
     def step(b):
         logits, targets, rows_ = model.answer_logits(b, vocab=index)

@@ -41,7 +41,7 @@ from transformers.trainer_callback import ExportableState
 from g2p.config import TrainConfig, model_inputs, register_configs, stage_key
 from g2p.heldout import HeldOut
 from g2p.model.dataset import CorpusDataset
-from g2p.model.decode import answer_vocabulary
+from g2p.model.decode import answer_columns, answer_vocabulary
 from g2p.model.inputs import collate
 from g2p.model.losses import goal2pixel_loss, heading_targets, progress_targets
 from g2p.model.tokenizer import digit_token_ids, load_tokenizer
@@ -92,8 +92,8 @@ class Goal2PixelTrainer(Trainer):
         """``vocab``: the answer tokens the cross-entropy runs over (``loss.vocab=answer``), None: all."""
         super().__init__(*args, **kwargs)
         self.loss_cfg, self.tokens_per_image = loss_cfg, tokens_per_image
-        self.vocab = None if vocab is None else torch.tensor(vocab)
-        self.digit_ids = digit_ids if vocab is None else [vocab.index(t) for t in digit_ids]  # the logits' columns
+        self.vocab = None if vocab is None else torch.tensor(vocab, device=self.args.device)
+        self.digit_ids = answer_columns(vocab, digit_ids)  # the digits' columns of the logits
         self._window = self._new_window()
 
     @property
@@ -105,7 +105,7 @@ class Goal2PixelTrainer(Trainer):
         c = self.loss_cfg
         if c.progress_weight > 0 or c.heading_weight > 0 or c.words_weight > 0:  # readouts of the answer state
             # (research options)
-            logits, targets, rows, states = model.answer_logits(inputs, with_states=True, vocab=self._vocab())
+            logits, targets, rows, states = model.answer_logits(inputs, with_states=True, vocab=self.vocab)
             p = inputs["progress"]
             if c.progress_weight > 0:
                 progress = model.progress(states), progress_targets(p[:, 0], p[:, 1])
@@ -114,7 +114,7 @@ class Goal2PixelTrainer(Trainer):
             if c.words_weight > 0:
                 words = model.words(states), inputs["words"]
         else:
-            logits, targets, rows = model.answer_logits(inputs, vocab=self._vocab())
+            logits, targets, rows = model.answer_logits(inputs, vocab=self.vocab)
         parts = goal2pixel_loss(logits, targets, rows, self.digit_ids, c.at(self.state.global_step), progress, heading,
                                 words)
         n, images = len(inputs["input_ids"]), len(inputs["pixel_values"])
@@ -124,9 +124,6 @@ class Goal2PixelTrainer(Trainer):
             w[k] += float(parts[k])
         w["batches"], w["samples"], w["images"] = w["batches"] + 1, w["samples"] + n, w["images"] + images
         return (parts["loss"], parts) if return_outputs else parts["loss"]
-
-    def _vocab(self) -> torch.Tensor | None:
-        return None if self.vocab is None else self.vocab.to(self.args.device)
 
     def log(self, logs: dict[str, float], start_time: float | None = None) -> None:
         w = self._window

@@ -63,6 +63,12 @@ def answer_vocabulary(tok, paradigm: str) -> list[int]:
                    for t in g.allowed(n)})
 
 
+def answer_columns(vocab: list[int] | None, ids: list[int]) -> list[int]:
+    """Where the tokens ``ids`` are among the logits of ``vocab`` (:func:`answer_vocabulary`'s, as
+    ``loss.vocab=answer`` computes them); ``vocab`` None (the full vocabulary): ``ids`` themselves."""
+    return list(ids) if vocab is None else [vocab.index(t) for t in ids]
+
+
 class PromptPrefix:
     """Prefix caching (vLLM's automatic prefix caching, in two levels). The key/value states of
     the tokens every prompt starts with (:func:`g2p.model.inputs.prompt_prefix`: the chat header
