@@ -1255,6 +1255,25 @@ def test_training_with_both_readouts_logs_and_trains_them(corpus, tmp_path):
             assert not m.words.weight.any()
 
 
+def test_a_training_with_the_answer_vocabulary_takes_its_cross_entropy_over_13_tokens(corpus, tmp_path):
+    """loss.vocab=answer through the Trainer: the first batch's L_CE is about ln 13 (a random head over the
+    pixel paradigm's 13 answer tokens), the paper's about ln 151,674; the record says which."""
+    from g2p.config import TrainConfig
+    from g2p.train import train
+
+    first = {}
+    for vocab in ("full", "answer"):
+        cfg = TrainConfig(corpus=str(corpus.root), out=str(tmp_path / vocab))
+        cfg.paradigm.name, cfg.history.name, cfg.loss.vocab = "pixel", "vikeymem", vocab
+        s = cfg.train
+        s.max_steps, s.batch_size, s.workers, s.wandb, s.progress, s.heldout_samples, s.logging_steps = \
+            1, 2, 0, "disabled", False, 0, 1
+        record = train(cfg)
+        assert record["config"]["loss"]["vocab"] == vocab
+        first[vocab] = record["loss_curve"][0]["loss_ce"]
+    assert abs(first["answer"] - np.log(13)) < 1.0 and abs(first["full"] - np.log(151_674)) < 2.0
+
+
 def test_each_training_of_one_process_has_its_own_wandb_run(corpus, tmp_path):
     """A sweep's warm worker trains one row after another in one process: each run gets its own
     offline wandb run in its own folder (transformers' callback never closes the run it opens)."""
