@@ -55,10 +55,25 @@ def job_identity() -> dict:
         return {"job_id": None, "launcher": "inline", "host": socket.gethostname()}
 
 
+def cpu_model() -> str:
+    """The processor's model name (``/proc/cpuinfo``; elsewhere what :mod:`platform` says)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def environment() -> dict:
     """Code, packages, machine and job of a stage. The device is the accelerator the stage's
     torch sees; a stage that never imported torch (an oracle or baseline evaluation) ran on
-    the CPU, and importing torch just to say so would cost it ~4 s."""
+    the CPU, and importing torch just to say so would cost it ~4 s. On the CPU the record
+    names the processor and, where torch is loaded, the instruction set its kernels dispatch
+    to (``cpu_isa``: AVX2, AVX512, ...): the same seed trains to other weights on another one
+    (docs/cpu_instrument.md section 36), so two trainings are bit-comparable only where it matches."""
     torch = sys.modules.get("torch")
     versions = {}
     for name in PACKAGES:
@@ -71,7 +86,9 @@ def environment() -> dict:
     return {"commit": commit.removesuffix("-dirty"), "dirty": commit.endswith("-dirty"), "python": sys.version.split()[0],
             "platform": platform.platform(), "packages": versions,
             "device": {"kind": torch.cuda.get_device_name(0) if gpu else "cpu",
-                       "count": torch.cuda.device_count() if gpu else 1}, "job": job_identity()}
+                       "count": torch.cuda.device_count() if gpu else 1, "cpu": cpu_model(),
+                       **({"cpu_isa": torch.backends.cpu.get_cpu_capability()} if torch is not None else {})},
+            "job": job_identity()}
 
 
 def dataset_identity(name: str, root: str | Path, split_file: str | Path, role: str | None, ids: list[str],

@@ -148,6 +148,18 @@ def test_a_stage_without_torch_records_the_cpu_without_importing_torch():
     import sys
 
     code = ("import sys; from g2p.provenance import environment; e = environment(); "
-            "print(e['device']['kind'], 'torch' in sys.modules)")
+            "print(e['device']['kind'], 'torch' in sys.modules, 'cpu_isa' in e['device'], bool(e['device']['cpu']))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert out == ["cpu", "False"]
+    assert out == ["cpu", "False", "False", "True"]
+
+
+def test_a_stage_with_torch_records_the_instruction_set_its_cpu_kernels_dispatch_to():
+    """The same seed trains to other weights on another instruction set (section 36), so the record says which
+    (one of torch.backends.cpu.get_cpu_capability's values)."""
+    import torch
+
+    from g2p.provenance import environment
+
+    device = environment()["device"]
+    assert device["cpu_isa"] == torch.backends.cpu.get_cpu_capability()
+    assert device["cpu_isa"] in {"DEFAULT", "VSX", "Z VECTOR", "NO AVX", "AVX2", "AVX512", "SVE256"}
