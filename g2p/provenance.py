@@ -70,10 +70,11 @@ def cpu_model() -> str:
 def environment() -> dict:
     """Code, packages, machine and job of a stage. The device is the accelerator the stage's
     torch sees; a stage that never imported torch (an oracle or baseline evaluation) ran on
-    the CPU, and importing torch just to say so would cost it ~4 s. On the CPU the record
-    names the processor and, where torch is loaded, the instruction set its kernels dispatch
-    to (``cpu_isa``: AVX2, AVX512, ...): the same seed trains to other weights on another one
-    (docs/cpu_instrument.md section 36), so two trainings are bit-comparable only where it matches."""
+    the CPU, and importing torch just to say so would cost it ~4 s. The record also names the
+    processor and, where torch is loaded, the instruction set its CPU kernels dispatch to
+    (``cpu_isa``: AVX2, AVX512, ...): the same seed trained other weights on another processor
+    (docs/cpu_instrument.md section 36), so two CPU trainings can be bit-identical only where
+    these match (needed, not enough: capping the kernels at AVX2 did not recover that machine's)."""
     torch = sys.modules.get("torch")
     versions = {}
     for name in PACKAGES:
