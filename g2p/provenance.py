@@ -84,12 +84,12 @@ def environment() -> dict:
             continue
     commit = git_commit()
     gpu = torch is not None and torch.cuda.is_available()
+    device = {"kind": torch.cuda.get_device_name(0) if gpu else "cpu", "count": torch.cuda.device_count() if gpu else 1,
+              "cpu": cpu_model()}
+    if torch is not None:
+        device["cpu_isa"] = torch.backends.cpu.get_cpu_capability()
     return {"commit": commit.removesuffix("-dirty"), "dirty": commit.endswith("-dirty"), "python": sys.version.split()[0],
-            "platform": platform.platform(), "packages": versions,
-            "device": {"kind": torch.cuda.get_device_name(0) if gpu else "cpu",
-                       "count": torch.cuda.device_count() if gpu else 1, "cpu": cpu_model(),
-                       **({"cpu_isa": torch.backends.cpu.get_cpu_capability()} if torch is not None else {})},
-            "job": job_identity()}
+            "platform": platform.platform(), "packages": versions, "device": device, "job": job_identity()}
 
 
 def dataset_identity(name: str, root: str | Path, split_file: str | Path, role: str | None, ids: list[str],
