@@ -23,6 +23,8 @@ paradigm's language, so the agent parses every policy's answers the same way.
 ``dagger``         DAgger's rollout policy (pixel paradigm): ``oracle_pixel``'s answer with
                    probability ``beta`` at each call, else the VLM's; what
                    :mod:`g2p.data.onpolicy` labels into on-policy corpus rows
+``vlm_ensemble``   several trained VLMs deciding together by the region rule (a research option:
+                   the members' mean directive probabilities and mean forward pixel)
 ``clock_oracle``   a diagnostic (pixel paradigm): the GT's turns and forward pixels with STOP by a
                    blind clock, at the first call after ``stop_at`` low-level actions (chosen on
                    the train corpus by :func:`clock_stop_step`); what reading progress as a step
@@ -447,6 +449,62 @@ def _chat_key(c, round_: int) -> bytes:
     for key, image, mask in zip(c.keys or [None] * len(c.images), c.images, c.trajectory):
         images += [key] if key is not None else [image, mask]
     return digest(round_, len(c.users), *c.users, len(c.answers), *c.answers, *images)
+
+
+@POLICIES.register("vlm_ensemble")
+@dataclass
+class VLMEnsemble(VLMPolicy):
+    """Several trained models deciding each call together by the region rule (``decode=region``;
+    a research option, not the paper's, docs/cpu_instrument.md section 37): a directive's
+    probability is the members' mean and the forward pixel the mean of their pixels
+    (:func:`g2p.model.decode.region_first_mean`). ``checkpoints``: two or more models trained
+    with this run's inputs (prompt, history, canvas), since each call is encoded once for all of
+    them; every other parameter is ``vlm``'s. Each member keeps its own visual features and
+    prompt prefix; the answers are remembered per episode as ``vlm``'s are."""
+
+    members: tuple = ()
+    name = "vlm_ensemble"
+
+    @classmethod
+    def from_config(cls, cfg, checkpoints=None, constrained: bool = True, decode: str = "region",
+                    stop_threshold: float = 0.5, turn_threshold: float = 0.5, digits: str = "argmax",
+                    turns: str = "each") -> "VLMEnsemble":
+        cls.check(checkpoints)
+        members = [VLMPolicy.from_config(cfg, c, constrained, decode, stop_threshold, turn_threshold, digits, turns)
+                   for c in checkpoints]
+        m = members[0]
+        return cls(m.model, m.tok, m.input_cfg, m.history, constrained, decode, stop_threshold, turn_threshold,
+                   digits, turns, tuple(members))
+
+    @classmethod
+    def check(cls, checkpoints=None, **_) -> None:
+        if isinstance(checkpoints, str) or not checkpoints or len(checkpoints) < 2:
+            raise ValueError(f"policy.params.checkpoints={checkpoints!r}: name two or more trained models, e.g. "
+                             f"policy.params.checkpoints=[runs/a/model,runs/b/model] (one model: policy=vlm)")
+        for c in checkpoints:
+            VLMPolicy.check(c)
+
+    @classmethod
+    def identity(cls, checkpoints=None, **_) -> dict:
+        return {"checkpoints": [VLMPolicy.identity(c)["checkpoint"] for c in checkpoints]}
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.decode != "region":
+            raise ValueError(f"policy.params.decode={self.decode!r}: an ensemble decides by the region rule, "
+                             f"decode=region")
+
+    def weights_changed(self) -> None:
+        super().weights_changed()
+        for m in self.members:
+            m.weights_changed()
+
+    def decide(self, samples: list, round_: int) -> list[str]:
+        from g2p.model.decode import region_first_mean
+
+        batches = [m._batch(samples, round_) for m in self.members]
+        return region_first_mean([(m.model, b, m.prefix) for m, (b, _) in zip(self.members, batches)], self.tok,
+                                 batches[0][1], **self._region).texts
 
 
 class _LearnedWithOracle(_Base):

@@ -361,6 +361,39 @@ def test_vlm_policy_drives_episodes_end_to_end(unseen, tmp_path):
         evaluate(cfg)
 
 
+def test_an_ensemble_of_one_model_twice_drives_the_episodes_that_model_drives(unseen, tmp_path):
+    """policy=vlm_ensemble with the same checkpoint twice: the members' mean is the model's own
+    probability and pixel, so every record is vlm's at the same region rule (but timings)."""
+    from g2p.model.vlm import ModelConfig, load_model
+
+    load_model(ModelConfig()).save_pretrained(tmp_path / "model")
+    rule = dict(decode="region", stop_threshold=0.05, turn_threshold=0.4, turns="pooled", digits="mean")
+    tables = []
+    for policy, params in (("vlm", {"checkpoint": str(tmp_path / "model")}),
+                           ("vlm_ensemble", {"checkpoints": [str(tmp_path / "model")] * 2})):
+        cfg = _eval(unseen, tmp_path / policy, policy=policy, max_steps=8, episodes_subset=4, batch=2)
+        cfg.policy.params.update(params, **rule)
+        assert evaluate(cfg)["complete"]
+        t = pd.read_parquet(tmp_path / policy / "records.parquet").sort_values("episode_id").reset_index(drop=True)
+        tables.append(t.drop(columns=[c for c in t.columns if c.endswith("_s")]))
+    vlm, ensemble = tables
+    assert len(vlm) == 4 and (vlm.calls > 0).all()
+    for c in vlm.columns:
+        assert vlm[c].astype(str).tolist() == ensemble[c].astype(str).tolist(), c
+    provenance = json.loads((tmp_path / "vlm_ensemble" / "provenance.json").read_text())
+    assert [c["path"] for c in provenance["checkpoints"]] == [str(tmp_path / "model")] * 2  # both members named
+    assert provenance["checkpoints"][0]["sha256"] == json.loads((tmp_path / "vlm" / "provenance.json").read_text())[
+        "checkpoint"]["sha256"]
+    for bad, match in (({"checkpoints": str(tmp_path / "model")}, "two or more"),
+                       ({"checkpoints": [str(tmp_path / "model"), str(tmp_path / "nothing")]}, "train it first"),
+                       ({"checkpoints": [str(tmp_path / "model")] * 2, "decode": "greedy", "digits": "argmax",
+                        "turns": "each"}, "an ensemble decides by the region rule")):
+        cfg = _eval(unseen, tmp_path / "bad", policy="vlm_ensemble", max_steps=8, episodes_subset=1)
+        cfg.policy.params.update({**rule, **bad})
+        with pytest.raises((ValueError, FileNotFoundError), match=match):
+            evaluate(cfg)
+
+
 def test_rescoring_stored_trajectories_reproduces_the_stored_metrics(unseen, tmp_path):
     from g2p.rescore import rescore
 

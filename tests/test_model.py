@@ -28,7 +28,7 @@ from g2p.canvas import Canvas, Region
 from g2p.history import build_history
 from g2p.model.dataset import CorpusDataset
 from g2p.model.decode import (DigitWindow, OutputGrammar, PromptPrefix, answer_scores, answer_vocabulary, greedy,
-                              prefill, region_first)
+                              prefill, region_first, region_first_mean)
 from g2p.model.inputs import (DIRECTIVE, IGNORE, TRAJECTORY, InputConfig, collate, encode, load_template, preprocess,
                               prompt_prefix, render_prompt, token_flags)
 from g2p.model.losses import (LossConfig, angular_loss, coordinate_digits, directive_rows, goal2pixel_loss,
@@ -747,6 +747,33 @@ def test_region_first_answers_a_directive_above_its_threshold_and_else_a_pixel_i
         flat.lm_head.weight[list(digits)] = 0.0
     narrow = DigitWindow((400, 0), (699, 999), digits)
     assert region_first(flat, b, tok, grammar, codes, [1.0] * 3, narrow, mean_digits=True).texts == ["550, 500"] * 3
+
+
+def test_models_deciding_together_take_their_mean_directive_probability_and_their_mean_pixel(tok, tiny_input):
+    a, b2 = load_model(ModelConfig(), seed=3).eval(), load_model(ModelConfig(), seed=4).eval()
+    b = _decode_batch(tok, tiny_input)
+    grammar, digits = OutputGrammar(tok, "pixel"), tuple(digit_token_ids(tok))
+    codes, image = ["000, 500", "999, 500", "500, 999"], DigitWindow((100, 0), (899, 976), tuple(digit_token_ids(tok)))
+    for rule in ([1.0] * 3, [1e-12] * 3):  # one member, or one model twice: region_first's answers
+        assert region_first_mean([(a, b, None)], tok, grammar, codes, rule, image).texts == \
+            region_first_mean([(a, b, None), (a, b, None)], tok, grammar, codes, rule, image).texts == \
+            region_first(a, b, tok, grammar, codes, rule, image).texts
+    both = [(a, b, None), (b2, b, None)]
+    pixels = [[parse_output("pixel", t).coord for t in region_first(m, b, tok, grammar, codes, [1.0] * 3, image).texts]
+              for m in (a, b2)]
+    assert pixels[0] != pixels[1]  # two models, two pixels: the mean is neither
+    want = [f"{round((u1 + u2) / 2):03d}, {round((v1 + v2) / 2):03d}" for (u1, v1), (u2, v2) in zip(*pixels)]
+    inside = region_first_mean(both, tok, grammar, codes, [1.0] * 3, image).texts
+    assert inside == want
+    stop = [answer_scores(m, prefill(m, b), tok, grammar, codes)[:, 2].exp() for m in (a, b2)]
+    mean = (stop[0] + stop[1]) / 2
+    t = float(mean[0]) * 0.999  # row 0's mean P(STOP) just reaches it; the other rows by their own means
+    got = region_first_mean(both, tok, grammar, codes, [1.0, 1.0, t], image).texts
+    assert got == [codes[2] if float(mean[r]) >= t else inside[r] for r in range(3)] and got[0] == codes[2]
+    lo, hi = sorted(float(p[0]) for p in stop)
+    assert lo < hi
+    for t, stops in (((lo + float(mean[0])) / 2, True), ((hi + float(mean[0])) / 2, False)):  # a mean: not a min, not a max
+        assert (region_first_mean(both, tok, grammar, codes, [1.0, 1.0, t], image).texts[0] == codes[2]) is stops
 
 
 def test_the_region_rule_is_checked_where_it_is_configured(tok, tiny_input):

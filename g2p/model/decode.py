@@ -370,8 +370,23 @@ def region_first(model, batch: dict[str, torch.Tensor], tok, grammar: OutputGram
     scored with their summed probability, the others not at all.
     ``mean_digits``: the pixel's digits by :func:`_decode`'s posterior-mean rule.
     A directive answer's ``logprobs`` hold its whole-answer log-probability."""
-    state = prefill(model, {k: v.to(model.device) for k, v in batch.items()}, prefix)
-    logp = answer_scores(model, state, tok, grammar, directives)
+    return region_first_mean([(model, batch, prefix)], tok, grammar, directives, thresholds, window, mean_digits,
+                             pooled)
+
+
+def region_first_mean(members: list[tuple], tok, grammar: OutputGrammar, directives: list[str],
+                      thresholds: list[float], window: DigitWindow, mean_digits: bool = False,
+                      pooled: tuple[int, ...] = ()) -> Generation:
+    """:func:`region_first` decided by several models together (``members``: ``(model, batch,
+    prefix)`` each, the same samples encoded for each model): a directive's probability is the
+    members' mean, and the forward pixel the mean of the members' pixels (each decoded inside
+    ``window``, rounded; a point inside the window, which is a box). With one member it is
+    :func:`region_first` exactly; with several, a forward answer's ``logprobs`` are the members'
+    mean per token."""
+    states = [prefill(m, {k: v.to(m.device) for k, v in b.items()}, p) for m, b, p in members]
+    each = [answer_scores(m, s, tok, grammar, directives) for (m, _, _), s in zip(members, states)]
+    logp = each[0] if len(each) == 1 else torch.logsumexp(torch.stack(each), 0) - torch.log(
+        torch.tensor(float(len(each))))
     scores = logp.clone()
     if pooled:
         group = list(pooled)
@@ -381,10 +396,24 @@ def region_first(model, batch: dict[str, torch.Tensor], tok, grammar: OutputGram
     ratio = scores - torch.tensor(thresholds, device=logp.device).log()
     best = ratio.argmax(-1)
     pick = [int(c) if float(ratio[r, c]) >= 0 else None for r, c in enumerate(best.tolist())]
-    forward = _decode(model, state, tok, grammar, 0, False, window, mean_digits)
+    forwards = [_decode(m, s, tok, grammar, 0, False, window, mean_digits) for (m, _, _), s in zip(members, states)]
+    forward = forwards[0] if len(forwards) == 1 else _mean_pixels(forwards, tok)
     texts, tokens, logprobs = list(forward.texts), list(forward.tokens), list(forward.logprobs)
     ids = [tok(d, add_special_tokens=False)["input_ids"] for d in directives]
     for r, c in enumerate(pick):
         if c is not None:
             texts[r], tokens[r], logprobs[r] = directives[c], ids[c], [float(logp[r, c])]
+    return Generation(texts, tokens, logprobs)
+
+
+def _mean_pixels(forwards: list[Generation], tok) -> Generation:
+    """Per sample, the pixel at the mean of the generations' pixel answers (``"XXX, YYY"``), its
+    tokens, and the generations' mean log-probability per token."""
+    texts, tokens, logprobs = [], [], []
+    for r in range(len(forwards[0].texts)):
+        uv = [[int(x) for x in g.texts[r].split(",")] for g in forwards]
+        u, v = (round(sum(c) / len(uv)) for c in zip(*uv))
+        texts.append(f"{u:03d}, {v:03d}")
+        tokens.append(tok(texts[-1], add_special_tokens=False)["input_ids"])
+        logprobs.append([sum(x) / len(forwards) for x in zip(*(g.logprobs[r] for g in forwards))])
     return Generation(texts, tokens, logprobs)
