@@ -1,0 +1,62 @@
+"""Held-out decisions of models deciding together (docs/cpu_instrument.md section 37): on one sample of
+val_seen's GT states (the first run's curve corpus, ``N`` rows drawn with seed 0, so every model sees the
+same states), each model's and the members' mean directive probabilities (as ``policy=vlm_ensemble``
+scores them) ranked by STOP / turn / side AUC with episode-bootstrap intervals, and the forward pixel's
+error (the mean-digits pixel inside the image, against the label, over the forward-labelled states).
+
+    OMP_NUM_THREADS=1 PYTHONPATH=. python scripts/research/ensemble_heldout.py N RUN RUN [RUN ...]
+"""
+import argparse
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from g2p.canvas import Region
+from g2p.heldout import HeldOut, directive_aucs
+from g2p.model.tokenizer import load_tokenizer
+from g2p.model.vlm import Goal2PixelVLM
+from g2p.paradigms import parse_output
+from g2p.policies import VLMEnsemble, VLMPolicy
+
+PIXEL = dict(decode="region", stop_threshold=1.0, turn_threshold=1.0, digits="mean")  # never a directive
+
+
+def pixel_error(held: HeldOut, policy: VLMPolicy) -> float:
+    forward = np.flatnonzero((held.table["region"] == Region.RGB).to_numpy())
+    texts = [t for s in range(0, len(forward), held.batch_size)
+             for t in policy.decide([held.dataset.prompt(int(i)) for i in forward[s:s + held.batch_size]], 1)]
+    pred = np.array([parse_output("pixel", t).coord for t in texts], dtype=float)
+    return float(np.linalg.norm(pred - held.table.loc[forward, ["u", "v"]].to_numpy(dtype=float), axis=1).mean())
+
+
+def show(name: str, p: np.ndarray, held: HeldOut, err: float) -> None:
+    a = directive_aucs(p, held.table["region"].to_numpy(), held.table["episode_id"].to_numpy())
+    print(f"{name}: " + " ".join(f"{k} {a[f'{k}_auc']:.3f} [{a[f'{k}_auc_ci'][0]:.3f}, {a[f'{k}_auc_ci'][1]:.3f}]"
+                                 for k in ("stop", "turn", "side")) + f"; pixel err {err:.1f}", flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("n", type=int)
+    ap.add_argument("runs", type=Path, nargs="+")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    tok = load_tokenizer()
+    held, _, _ = HeldOut.of_run(args.runs[0], tok, samples=args.n, seed=0)
+    cfg, strategy = held.dataset.cfg, held.dataset.strategy
+    members = [VLMPolicy(Goal2PixelVLM.from_pretrained(r / "model").eval(), tok, cfg, strategy, **PIXEL)
+               for r in args.runs]
+    probs = []
+    with torch.no_grad():
+        for run, m in zip(args.runs, members):
+            probs.append(held.directive_probabilities(m))
+            show(run.name, probs[-1], held, pixel_error(held, m))
+        both = VLMEnsemble(members[0].model, tok, cfg, strategy, **PIXEL, members=tuple(members))
+        show("+".join(r.name for r in args.runs), np.mean(probs, 0), held, pixel_error(held, both))
+    print(f"{len(held.table)} samples, {int((held.table['region'] == Region.STOP).sum())} STOP, "
+          f"{int(held.table['region'].isin([Region.LEFT, Region.RIGHT]).sum())} turns")
+
+
+if __name__ == "__main__":
+    main()
