@@ -753,7 +753,7 @@ def test_models_deciding_together_take_their_mean_directive_probability_and_thei
     a, b2 = load_model(ModelConfig(), seed=3).eval(), load_model(ModelConfig(), seed=4).eval()
     b = _decode_batch(tok, tiny_input)
     grammar, digits = OutputGrammar(tok, "pixel"), tuple(digit_token_ids(tok))
-    codes, image = ["000, 500", "999, 500", "500, 999"], DigitWindow((100, 0), (899, 976), tuple(digit_token_ids(tok)))
+    codes, image = ["000, 500", "999, 500", "500, 999"], DigitWindow((100, 0), (899, 976), digits)
     for rule in ([1.0] * 3, [1e-12] * 3):  # one member, or one model twice: region_first's answers
         assert region_first_mean([(a, b, None)], tok, grammar, codes, rule, image).texts == \
             region_first_mean([(a, b, None), (a, b, None)], tok, grammar, codes, rule, image).texts == \
