@@ -239,7 +239,11 @@ class HeldOut:
         if not forward.any():
             return float("nan")
         # no answer reaches probability 1: always a pixel
-        policy = self._policy(model, tok, decode="region", stop_threshold=1.0, turn_threshold=1.0, digits="mean")
+        return self.pixel_error(self._policy(model, tok, decode="region", stop_threshold=1.0, turn_threshold=1.0,
+                                             digits="mean"), forward)
+
+    def pixel_error(self, policy: VLMPolicy, forward: np.ndarray) -> float:
+        """Mean distance of ``policy``'s pixel to the label over the samples ``forward`` selects."""
         rows = np.flatnonzero(forward)
         texts = [t for start in range(0, len(rows), self.batch_size)
                  for t in policy.decide([self.dataset.prompt(int(i)) for i in rows[start:start + self.batch_size]], 1)]

@@ -499,6 +499,17 @@ class VLMEnsemble(VLMPolicy):
         for m in self.members:
             m.weights_changed()
 
+    def directive_logprobs(self, samples: list, state: tuple | None = None) -> "np.ndarray":
+        """The members' mean directive probabilities, as :meth:`decide` scores them (``state``: one
+        model's prefill cannot serve several, so there is none to pass)."""
+        import torch
+
+        from g2p.model.decode import mean_logprob
+
+        if state is not None:
+            raise ValueError("an ensemble prefills each member itself: call directive_logprobs(samples)")
+        return mean_logprob([torch.from_numpy(m.directive_logprobs(samples)) for m in self.members]).numpy()
+
     def decide(self, samples: list, round_: int) -> list[str]:
         from g2p.model.decode import region_first_mean
 

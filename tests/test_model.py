@@ -774,6 +774,13 @@ def test_models_deciding_together_take_their_mean_directive_probability_and_thei
     assert lo < hi
     for t, stops in (((lo + float(mean[0])) / 2, True), ((hi + float(mean[0])) / 2, False)):  # a mean: not a min, not a max
         assert (region_first_mean(both, tok, grammar, codes, [1.0, 1.0, t], image).texts[0] == codes[2]) is stops
+    from g2p.policies import VLMEnsemble, VLMPolicy
+
+    samples = [encode(tok, tiny_input, "go left", _rgb(i), [], [], generate=True) for i in range(2)]
+    members = [VLMPolicy(m, tok, tiny_input, build_history("none"), decode="region") for m in (a, b2)]
+    ensemble = VLMEnsemble(a, tok, tiny_input, build_history("none"), decode="region", members=tuple(members))
+    want = np.log(np.mean([np.exp(m.directive_logprobs(samples)) for m in members], 0))
+    np.testing.assert_allclose(ensemble.directive_logprobs(samples), want, rtol=1e-5)  # the region rule's scores
 
 
 def test_the_region_rule_is_checked_where_it_is_configured(tok, tiny_input):

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import torch
 from transformers import DynamicCache
 
+from g2p.canvas import format_coordinate, parse_coordinate
 from g2p.memo import ByContent, digest
 from g2p.model.tokenizer import IM_END, IMAGE_TOKEN_ID, digit_token_ids
 from g2p.paradigms import output_forms
@@ -384,9 +385,7 @@ def region_first_mean(members: list[tuple], tok, grammar: OutputGrammar, directi
     :func:`region_first` exactly; with several, a forward answer's ``logprobs`` are the members'
     mean per token."""
     states = [prefill(m, {k: v.to(m.device) for k, v in b.items()}, p) for m, b, p in members]
-    each = [answer_scores(m, s, tok, grammar, directives) for (m, _, _), s in zip(members, states)]
-    logp = each[0] if len(each) == 1 else torch.logsumexp(torch.stack(each), 0) - torch.log(
-        torch.tensor(float(len(each))))
+    logp = mean_logprob([answer_scores(m, s, tok, grammar, directives) for (m, _, _), s in zip(members, states)])
     scores = logp.clone()
     if pooled:
         group = list(pooled)
@@ -406,14 +405,20 @@ def region_first_mean(members: list[tuple], tok, grammar: OutputGrammar, directi
     return Generation(texts, tokens, logprobs)
 
 
+def mean_logprob(each: list[torch.Tensor]) -> torch.Tensor:
+    """The log of the members' mean probability, from their log-probabilities (one member: its own)."""
+    if len(each) == 1:
+        return each[0]
+    return torch.logsumexp(torch.stack(each), 0) - torch.log(torch.tensor(float(len(each))))
+
+
 def _mean_pixels(forwards: list[Generation], tok) -> Generation:
     """Per sample, the pixel at the mean of the generations' pixel answers (``"XXX, YYY"``), its
     tokens, and the generations' mean log-probability per token."""
     texts, tokens, logprobs = [], [], []
     for r in range(len(forwards[0].texts)):
-        uv = [[int(x) for x in g.texts[r].split(",")] for g in forwards]
-        u, v = (round(sum(c) / len(uv)) for c in zip(*uv))
-        texts.append(f"{u:03d}, {v:03d}")
+        uv = [parse_coordinate(g.texts[r]) for g in forwards]
+        texts.append(format_coordinate([round(sum(c) / len(uv)) for c in zip(*uv)]))
         tokens.append(tok(texts[-1], add_special_tokens=False)["input_ids"])
         logprobs.append([sum(x) / len(forwards) for x in zip(*(g.logprobs[r] for g in forwards))])
     return Generation(texts, tokens, logprobs)

@@ -16,18 +16,9 @@ from g2p.canvas import Region
 from g2p.heldout import HeldOut, directive_aucs
 from g2p.model.tokenizer import load_tokenizer
 from g2p.model.vlm import Goal2PixelVLM
-from g2p.paradigms import parse_output
 from g2p.policies import VLMEnsemble, VLMPolicy
 
 PIXEL = dict(decode="region", stop_threshold=1.0, turn_threshold=1.0, digits="mean")  # never a directive
-
-
-def pixel_error(held: HeldOut, policy: VLMPolicy) -> float:
-    forward = np.flatnonzero((held.table["region"] == Region.RGB).to_numpy())
-    texts = [t for s in range(0, len(forward), held.batch_size)
-             for t in policy.decide([held.dataset.prompt(int(i)) for i in forward[s:s + held.batch_size]], 1)]
-    pred = np.array([parse_output("pixel", t).coord for t in texts], dtype=float)
-    return float(np.linalg.norm(pred - held.table.loc[forward, ["u", "v"]].to_numpy(dtype=float), axis=1).mean())
 
 
 def show(name: str, p: np.ndarray, held: HeldOut, err: float) -> None:
@@ -47,13 +38,11 @@ def main() -> None:
     cfg, strategy = held.dataset.cfg, held.dataset.strategy
     members = [VLMPolicy(Goal2PixelVLM.from_pretrained(r / "model").eval(), tok, cfg, strategy, **PIXEL)
                for r in args.runs]
-    probs = []
+    both = VLMEnsemble(members[0].model, tok, cfg, strategy, **PIXEL, members=tuple(members))
+    forward = (held.table["region"] == Region.RGB).to_numpy()
     with torch.no_grad():
-        for run, m in zip(args.runs, members):
-            probs.append(held.directive_probabilities(m))
-            show(run.name, probs[-1], held, pixel_error(held, m))
-        both = VLMEnsemble(members[0].model, tok, cfg, strategy, **PIXEL, members=tuple(members))
-        show("+".join(r.name for r in args.runs), np.mean(probs, 0), held, pixel_error(held, both))
+        for name, policy in [*zip((r.name for r in args.runs), members), ("+".join(r.name for r in args.runs), both)]:
+            show(name, held.directive_probabilities(policy), held, held.pixel_error(policy, forward))
     print(f"{len(held.table)} samples, {int((held.table['region'] == Region.STOP).sum())} STOP, "
           f"{int(held.table['region'].isin([Region.LEFT, Region.RIGHT]).sum())} turns")
 
