@@ -82,8 +82,8 @@ def main(out: str, limit: int | None, ask: bool) -> None:
         if not n:
             continue
         grid = pd.DataFrame(0, index=list("fLRS"), columns=list("fLRS"))
-        for (_, model, said), v in rows.items():
-            grid.loc[model, said] += v
+        for (_, answer, said), v in rows.items():
+            grid.loc[answer, said] += v
         print(f"\n{part} calls ({n}): rows the model's answer, columns the oracle's, shares of the calls")
         print((grid / n).round(3).to_string())
         turned = grid.loc[["L", "R"], ["L", "R"]].to_numpy()
@@ -92,12 +92,12 @@ def main(out: str, limit: int | None, ask: bool) -> None:
             print(f"where both turn ({both} calls), the same side at {(turned[0, 0] + turned[1, 1]) / both:.3f}; "
                   f"where the model turns, the oracle walks at {grid.loc[['L', 'R'], 'f'].sum() / grid.loc[['L', 'R']].to_numpy().sum():.3f}")
     if scored:
-        _turn_scores(pd.DataFrame(scored, columns=["part", "model", "oracle", "p_turn"]))
+        _turn_scores(pd.DataFrame(scored, columns=["part", "model", "oracle", "p_turn"]), model.turn_threshold)
 
 
-def _turn_scores(s: pd.DataFrame) -> None:
-    """The model's summed turn probability by the oracle's answer, and the AUC of walking against turning."""
-    threshold = 0.4  # the chains' rule (rule.sh): a turn where the summed probability reaches it
+def _turn_scores(s: pd.DataFrame, threshold: float) -> None:
+    """The model's summed turn probability by the oracle's answer, and the AUC of walking against turning
+    (``threshold``: the evaluation's pooled turn threshold, a turn where the summed probability reaches it)."""
     agree = ((s.p_turn >= threshold) == s.model.isin(["L", "R"])).mean()
     print(f"\nthe model asked again at {len(s)} call poses: its rule's turn/not-turn matches the record at {agree:.3f}")
     for part in ("spin", "rest"):
@@ -105,8 +105,8 @@ def _turn_scores(s: pd.DataFrame) -> None:
         if d.empty:
             continue
         q = d.groupby("oracle").p_turn.describe(percentiles=[0.1, 0.5, 0.9])[["count", "10%", "50%", "90%"]]
-        walk_, turn = d.p_turn[d.oracle == "f"].to_numpy(), d.p_turn[d.oracle.isin(["L", "R"])].to_numpy()
-        a = roc_auc(np.r_[walk_, turn], np.r_[np.zeros(len(walk_), bool), np.ones(len(turn), bool)]) if len(walk_) and len(turn) else np.nan
+        walks, turns = d.p_turn[d.oracle == "f"].to_numpy(), d.p_turn[d.oracle.isin(["L", "R"])].to_numpy()
+        a = roc_auc(np.r_[walks, turns], np.r_[np.zeros(len(walks), bool), np.ones(len(turns), bool)])  # NaN without both
         print(f"{part}: P(turn) by the oracle's answer\n{q.round(3).to_string()}\n"
               f"  AUC of P(turn), the oracle turning against walking: {a:.3f}")
 
