@@ -21,7 +21,8 @@ import sys
 import numpy as np
 import pandas as pd
 
-from walked import prompt_at, walk  # this folder is on the path of a script run from it
+from read_runs import CODES  # this folder is on the path of a script run from it
+from walked import prompt_at, walk
 
 from g2p.agent import View
 from g2p.config import stored_eval_config
@@ -30,7 +31,6 @@ from g2p.policies import OraclePixel, build_policy
 from g2p.records import open_split
 from g2p.sim import SceneSimulators
 
-CODES = {"000, 500": "L", "999, 500": "R", "500, 999": "S"}
 ORACLE = {"LEFT": "L", "RIGHT": "R", "STOP": "S", "RGB": "f"}
 
 
@@ -71,8 +71,7 @@ def main(out: str, limit: int | None, ask: bool) -> None:
                 if model is not None:
                     sample = prompt_at(model, e, obs, traj)
                     p = np.exp(model.directive_logprobs([sample], model.prefilled([sample]))[0])
-                    i = at[t][0]
-                    scored.append(("spin" if inside[i] else "rest", letters[i], said, float(p[0] + p[1])))
+                    scored.append(("spin" if inside[at[t][0]] else "rest", letters[at[t][0]], said, float(p[0] + p[1])))
     finally:
         sims.close()
     print(f"{out}: {min(limit or len(records), len(records))} episodes")
@@ -89,8 +88,9 @@ def main(out: str, limit: int | None, ask: bool) -> None:
         turned = grid.loc[["L", "R"], ["L", "R"]].to_numpy()
         both = turned.sum()
         if both:
+            walks = grid.loc[["L", "R"], "f"].sum() / grid.loc[["L", "R"]].to_numpy().sum()
             print(f"where both turn ({both} calls), the same side at {(turned[0, 0] + turned[1, 1]) / both:.3f}; "
-                  f"where the model turns, the oracle walks at {grid.loc[['L', 'R'], 'f'].sum() / grid.loc[['L', 'R']].to_numpy().sum():.3f}")
+                  f"where the model turns, the oracle walks at {walks:.3f}")
     if scored:
         _turn_scores(pd.DataFrame(scored, columns=["part", "model", "oracle", "p_turn"]), model.turn_threshold)
 
