@@ -30,7 +30,7 @@ import pandas as pd
 from omegaconf import OmegaConf
 from tqdm import tqdm
 
-from g2p import tune
+from g2p import calibrate, tune
 from g2p.agent import AgentConfig, fork, run_episode, run_episodes
 from g2p.config import EvalConfig, register_configs, stage_key
 from g2p.controls import control_instructions
@@ -103,6 +103,10 @@ def evaluate(cfg: EvalConfig) -> dict:
     key, asked = stage_key(cfg), cfg  # a tuned evaluation's identity: its config before the choice (g2p.tune)
     if cfg.tune.values:
         cfg = _tuned(cfg)
+    cfg, calibration = calibrate.applied(cfg)  # policy.params.stop_share: the STOP threshold from held-out states
+    if calibration:
+        log.info("stop_share %s: stop_threshold %.4f (%d held-out states)", calibration["stop_share"],
+                 calibration["stop_threshold"], calibration["samples"])
     policy = policy_class(cfg.policy)
     policy.check(**cfg.policy.params)  # fail before anything is written
     _agent(cfg)  # so does a bad agent setting (blocked, oscillation)
@@ -180,7 +184,8 @@ def finish(cfg: EvalConfig, split_file: Path, episodes: EpisodeSet) -> None:
     tuning = None
     if cfg.tune.values:
         cfg, tuning = tune.choose(cfg)
-    write_provenance(cfg, split_file, episodes, tuning)
+    cfg, calibration = calibrate.applied(cfg)  # read from its cache
+    write_provenance(cfg, split_file, episodes, tuning, calibration)
     if cfg.qualitative:
         _qualitative(cfg, episodes, Path(cfg.out))
     if cfg.videos != "none":
@@ -189,13 +194,16 @@ def finish(cfg: EvalConfig, split_file: Path, episodes: EpisodeSet) -> None:
         evaluation_videos(cfg.out, cfg.videos, cfg, episodes)
 
 
-def write_provenance(cfg: EvalConfig, split_file: Path, episodes: EpisodeSet, tuning: dict | None = None) -> dict:
+def write_provenance(cfg: EvalConfig, split_file: Path, episodes: EpisodeSet, tuning: dict | None = None,
+                     calibration: dict | None = None) -> dict:
     """``provenance.json`` of a complete evaluation: environment, config, exactly which episodes
     (and the language subset), the simulator settings, the DTW method, the checkpoint and, when a
-    setting was tuned, every candidate's score and the choice (:mod:`g2p.provenance`)."""
+    setting was tuned, every candidate's score and the choice (:mod:`g2p.provenance`), and when the
+    STOP threshold was set from a share, how (:mod:`g2p.calibrate`)."""
     from g2p import provenance
 
-    extra = policy_class(cfg.policy).identity(**cfg.policy.params) | ({"tuning": tuning} if tuning else {})
+    extra = (policy_class(cfg.policy).identity(**cfg.policy.params) | ({"tuning": tuning} if tuning else {})
+             | ({"calibration": calibration} if calibration else {}))
     return provenance.write(cfg.out, "eval", cfg, **provenance.dataset_identity(
         cfg.dataset.name, cfg.dataset.root, split_file, cfg.dataset.role, episodes.ids, episodes.languages), sim={**cfg.sim.settings(cfg.dataset), "success_distance": SUCCESS_DISTANCE_M},
         dtw=cfg.dtw, **extra)

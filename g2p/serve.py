@@ -261,9 +261,12 @@ register_configs()
 def main(raw) -> None:
     import uvicorn
 
+    from g2p.calibrate import applied
     from g2p.policies import build_policy
 
-    cfg: ServeConfig = OmegaConf.to_object(raw)
+    cfg, calibration = applied(OmegaConf.to_object(raw))  # +policy.params.stop_share, as an evaluation sets it
+    if calibration:
+        print(f"stop_share {calibration['stop_share']}: stop_threshold {calibration['stop_threshold']:.4f}", flush=True)
     policy = build_policy(cfg)
     if not hasattr(policy, "decide"):
         raise SystemExit(f"policy={cfg.policy.name} is not a model to serve; use policy=vlm")

@@ -9,6 +9,9 @@ params:
   # never on the reported split)
   decode: greedy
   stop_threshold: 0.5
+  # or set per checkpoint before any episode: +policy.params.stop_share=S stops at a share S of the training run's
+  # held-out non-STOP states (+policy.params.stop_share_samples, default 512; g2p/calibrate.py). It is not a key
+  # here because a null key would change every evaluation's identity.
   turn_threshold: 0.5
   digits: argmax  # with decode=region: argmax, or mean (each number the mean of its leading digit)
   # with decode=region: each (a turn where its own answer reaches turn_threshold) or pooled (where the two

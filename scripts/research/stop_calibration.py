@@ -21,21 +21,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from g2p.canvas import Region
-from g2p.heldout import HeldOut, roc_auc
-from g2p.model.tokenizer import load_tokenizer
-from g2p.model.vlm import Goal2PixelVLM
-from g2p.policies import VLMPolicy
+from g2p.calibrate import stop_probabilities, threshold_at_share
+from g2p.heldout import roc_auc
 
 GRID = (0.1, 0.08, 0.05, 0.03, 0.02, 0.01, 0.005)
 
 
-def p_stop(run: Path, n: int, tok) -> tuple[np.ndarray, np.ndarray]:
+def p_stop(run: Path, n: int) -> tuple[np.ndarray, np.ndarray]:
     """P(STOP) at the ``n`` held-out samples of ``run``'s curve, as the region rule scores it in
-    the agent, and which samples are STOP-labelled."""
-    held, _, _ = HeldOut.of_run(run, tok, samples=n)
-    policy = VLMPolicy(Goal2PixelVLM.from_pretrained(run / "model").eval(), tok, held.dataset.cfg, held.dataset.strategy)
-    return held.directive_probabilities(policy)[:, 2], held.table["region"].to_numpy() == Region.STOP
+    the agent, and which samples are STOP-labelled (:func:`g2p.calibrate.stop_probabilities`, cached)."""
+    scored = stop_probabilities(run / "model", n)
+    return np.array(scored["p_stop"]), np.array(scored["is_stop"], dtype=bool)
 
 
 def main() -> None:
@@ -46,15 +42,14 @@ def main() -> None:
     ap.add_argument("--threshold-only", action="store_true", help="print the last run's carried threshold alone")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    tok = load_tokenizer()
     share = None
     for run in args.runs:
-        p, stop = p_stop(run, args.n, tok)
+        p, stop = p_stop(run, args.n)
         if share is None:
             share = float(np.mean(p[~stop] > args.ref))
             if not args.threshold_only:
                 print(f"reference {run.name} at {args.ref}: STOP at {share:.4f} of the non-STOP samples")
-        t = float(np.quantile(p[~stop], 1 - share))
+        t = threshold_at_share(p, stop, share)
         if args.threshold_only:
             continue
         print(f"{run.name}: n {len(p)} ({stop.sum()} STOP) AUC {roc_auc(p, stop):.3f}; median P(STOP) at STOP "
