@@ -3,7 +3,7 @@
 
 A DAgger round moves a model's whole P(STOP) scale: a threshold fixed for a chain (0.05) stops one
 round at the goal and never lets the next one stop (section 39: T4t at 0.05 scores 0.072 on
-val_seen, at its calibrated 0.0283 0.140). ``policy.params.stop_share=S`` (with ``decode=region``)
+val_seen at turn 0.8, at its calibrated 0.0283 0.140). ``policy.params.stop_share=S`` (with ``decode=region``)
 makes an evaluation set ``stop_threshold`` to the value at which the checkpoint answers STOP at a
 share ``S`` of the non-STOP states of its training run's held-out sample (the curve's val_seen GT
 states, ``stop_share_samples`` of them; no episode is run). The share is a model-free quantity:
@@ -61,18 +61,22 @@ def stop_probabilities(checkpoint: str | Path, samples: int = SAMPLES) -> dict:
     from g2p.canvas import Region
     from g2p.heldout import HeldOut, roc_auc
     from g2p.model.tokenizer import load_tokenizer
-    from g2p.model.vlm import Goal2PixelVLM
+    from g2p.model.vlm import load_model
 
     tok = load_tokenizer()
-    held, _, _ = HeldOut.of_run(run, tok, samples=samples)
-    policy = VLMPolicy(Goal2PixelVLM.from_pretrained(checkpoint).eval(), tok, held.dataset.cfg, held.dataset.strategy)
+    held, _, trained = HeldOut.of_run(run, tok, samples=samples)
+    model = load_model(replace(trained.model, path=str(checkpoint))).eval()  # as the evaluation loads it
+    policy = VLMPolicy(model, tok, held.dataset.cfg, held.dataset.strategy)
     with torch.no_grad():
         p = held.directive_probabilities(policy)[:, 2]
     stop = held.table["region"].to_numpy() == Region.STOP
     scored = {"checkpoint": str(checkpoint), "sha256": sha, "samples": int(len(p)), "p_stop": p.tolist(),
               "is_stop": stop.tolist(), "stop_auc": roc_auc(p, stop) if 0 < stop.sum() < len(stop) else None}
-    cache.parent.mkdir(exist_ok=True)
-    atomic_write(cache, lambda f: f.write_text(json.dumps(scored)))
+    try:
+        cache.parent.mkdir(exist_ok=True)
+        atomic_write(cache, lambda f: f.write_text(json.dumps(scored)))
+    except OSError:  # a read-only training run (a shared model folder): scored again next time
+        pass
     return scored
 
 
