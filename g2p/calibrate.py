@@ -31,12 +31,16 @@ SAMPLES = 512  # the held-out states scored when stop_share_samples is not given
 def threshold_at_share(p_stop: np.ndarray, is_stop: np.ndarray, share: float) -> float:
     """The P(STOP) threshold that the non-STOP states exceed at ``share`` (their ``1 - share``
     quantile): the region rule at it stops at that share of the states where the label is not STOP."""
-    if not 0 < share < 1:
-        raise ValueError(f"policy.params.stop_share={share!r} must be a share in (0, 1) of the held-out non-STOP states")
+    _check_share(share)
     other = np.asarray(p_stop, dtype=float)[~np.asarray(is_stop, dtype=bool)]
     if other.size == 0:
         raise ValueError("the held-out sample has no non-STOP state to set a share of")
     return float(np.quantile(other, 1 - share))
+
+
+def _check_share(share: float) -> None:
+    if not 0 < share < 1:
+        raise ValueError(f"policy.params.stop_share={share!r} must be a share in (0, 1) of the held-out non-STOP states")
 
 
 def stop_probabilities(checkpoint: str | Path, samples: int = SAMPLES) -> dict:
@@ -84,16 +88,18 @@ def applied(cfg):
     """``(cfg, record)``: an evaluation config (:class:`g2p.config.EvalConfig`) with
     ``policy.params.stop_share`` turned into its ``stop_threshold`` (the key removed), and what the
     provenance keeps of it (None when no share is set)."""
+    if not {"stop_share", "stop_share_samples"} & set(cfg.policy.params):
+        return cfg, None
     params = dict(cfg.policy.params)
     share = params.pop("stop_share", None)
     samples = params.pop("stop_share_samples", None) or SAMPLES
     if share is None:
-        return (replace(cfg, policy=replace(cfg.policy, params=params)) if params != cfg.policy.params else cfg), None
+        return replace(cfg, policy=replace(cfg.policy, params=params)), None
     if params.get("decode") != "region" or "checkpoint" not in params:
         raise ValueError(f"policy.params.stop_share={share} sets the region rule's STOP threshold of one checkpoint: it "
                          f"needs policy.params.decode=region and policy.params.checkpoint (policy={cfg.policy.name}, "
                          f"decode={params.get('decode')!r})")
-    threshold_at_share(np.zeros(1), np.zeros(1, dtype=bool), share)  # a bad share fails before the scoring
+    _check_share(share)  # a bad share fails before the scoring
     scored = stop_probabilities(params["checkpoint"], int(samples))
     p, stop = np.array(scored["p_stop"]), np.array(scored["is_stop"], dtype=bool)
     threshold = threshold_at_share(p, stop, share)
