@@ -452,6 +452,38 @@ def test_a_pipeline_check_caps_every_training_whatever_a_row_asks(tmp_path):
     assert steps == {"smoke": [8, 8], "cpu": [2000, 3000, 3000]}
 
 
+def test_the_cpu_recipe_is_five_fixed_rule_rounds_and_one_rule_for_the_row_and_its_controls(tmp_path):
+    """experiments/cpu_recipe.yaml (docs/cpu_instrument.md section 40): T5a's recipe as stages. Six trainings of
+    3,000 steps, each rollout at the chains' fixed rule (STOP 0.05, turns pooled at 0.4) with none of the
+    evaluation's rule in it; the row and its two controls read the last model at one rule set before any
+    val_unseen episode (the STOP share, turns at 0.5, blocked=turn); the reference policies train nothing."""
+    exp = next(e for e in CATALOGUE if e.name == "cpu_recipe")
+    assert not exp.default
+    p = sweep.plan([exp], "cpu", str(tmp_path), datasets=("embedded_r2r",))
+    trains = [s for s in p.stages.values() if s.kind == "train"]
+    assert [s.cfg.train.max_steps for s in trains] == [3000] * 6
+    first = trains[0].cfg
+    assert first.model.path is None and first.model.prompt == "short_steps" and first.train.seed == 0
+    assert (first.loss.num_weight, first.loss.progress_weight, first.loss.heading_weight) == (3.0, 5.0, 5.0)
+    rollouts = [s.cfg for s in p.stages.values() if s.kind == "eval" and s.cfg.split == "train"]
+    assert len(rollouts) == 5 and len([s for s in p.stages.values() if s.kind == "onpolicy"]) == 5
+    for roll, model in zip(rollouts, trains):
+        params = roll.policy.params
+        assert params["checkpoint"] == f"{model.out}/model" and params["beta"] == 0.5
+        assert (params["stop_threshold"], params["turn_threshold"], params["turns"]) == (0.05, 0.4, "pooled")
+        assert "stop_share" not in params and roll.blocked == "none" and not roll.tune.values
+    rows = {r["row"]: r for r in p.manifests["cpu_recipe"]["rows"]}
+    learned = ("recipe", "shuffled_instructions", "blank_instructions")
+    assert {rows[r]["train"] for r in learned} == {trains[-1].key}
+    for row, instructions in zip(learned, ("original", "shuffled", "blank")):
+        ev = p.stages[rows[row]["eval"]].cfg
+        assert (ev.split, ev.instructions, ev.blocked, ev.policy.name) == ("val_unseen", instructions, "turn", "vlm")
+        assert ev.policy.params["stop_share"] == 0.1087 and ev.policy.params["turn_threshold"] == 0.5
+        assert ev.policy.params["checkpoint"] == f"{trains[-1].out}/model" and not ev.tune.values
+    assert all(rows[r]["train"] is None for r in ("random", "forward_only", "oracle_pixel"))
+    assert p.stages[rows["random"]["eval"]].cfg.blocked == "turn"
+
+
 def test_dagger_per_call_reaches_each_rounds_corpus_and_only_its_keys(tmp_path):
     """dagger.per_call=N builds each round's corpus with a pose's row once per call (at most N):
     the onpolicy stages carry it and are new stages; the rollouts and the first model are the
