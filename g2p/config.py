@@ -168,7 +168,7 @@ class Groups:
 
 @dataclass
 class DaggerConfig:
-    """``dagger=none|one_round|chain``: DAgger rounds after the configured training (Ross et al. 2011, as
+    """``dagger=none|one_round|chain|five_rounds``: DAgger rounds after the configured training (Ross et al. 2011, as
     VLN-CE's baselines train; a research deviation of Sec. 3.2's data, docs/cpu_instrument.md sections
     20-22). A sweep (:mod:`g2p.sweep`) expands a row with ``rounds > 0`` into a chain of stages: the model
     trained as configured, then per round a rollout on train (``policy=dagger`` with ``beta`` and the
