@@ -36,9 +36,10 @@ REPORTS = ROOT / "reports"
 
 
 def _provenance(rows: list[dict], scale: str, runs: Path) -> str:
-    """One line naming the runs behind an artefact, their scale and the commits that made them."""
+    """One line naming the runs behind an artefact, their scale and the commits that made them. A row that trained
+    nothing has no ``train_out`` (None in a manifest, NaN in a pandas 3 frame of rows): only folder names count."""
     outs = sorted({str(Path(r[k]).relative_to(runs)) if Path(r[k]).is_relative_to(runs) else r[k]
-                   for r in rows for k in ("eval_out", "train_out", "data_out") if r.get(k)})
+                   for r in rows for k in ("eval_out", "train_out", "data_out") if isinstance(r.get(k), str) and r[k]})
     commits = sorted({c for r in rows for c in r.get("commits", [])}) or ["(no job records)"]
     listing = "".join(f"<li><code>{html.escape(o)}</code></li>" for o in outs)
     return (f"<details><summary>scale <b>{html.escape(scale)}</b>; made by commit(s) "

@@ -116,12 +116,16 @@ def _decoding(out: Path) -> str:
     on which split (a tuned evaluation's provenance, :mod:`g2p.tune`): the label says so."""
     claim, prov = out / "eval.json", out / "provenance.json"
     params = json.loads(claim.read_text())["config"]["policy"].get("params") or {} if claim.exists() else {}
-    tuning = json.loads(prov.read_text()).get("tuning") if prov.exists() else None
+    facts = json.loads(prov.read_text()) if prov.exists() else {}
+    tuning, calibration = facts.get("tuning"), facts.get("calibration")
     chosen = (f"; {tuning['key'].rsplit('.', 1)[-1]} chosen on {tuning['split']} among "
               f"{', '.join(str(c['value']) for c in tuning['candidates'])}") if tuning else ""
     if params.get("decode", "greedy") == "greedy":
         return chosen.lstrip("; ")
-    return (f"{params['decode']} decoding: STOP at p >= {params.get('stop_threshold')}, turns at "
+    stop = params.get("stop_threshold")
+    stop = f"{stop:.4g}" if isinstance(stop, float) else stop
+    share = f" (stops at {calibration['stop_share']} of held-out non-STOP states, g2p.calibrate)" if calibration else ""
+    return (f"{params['decode']} decoding: STOP at p >= {stop}{share}, turns at "
             f"{params.get('turn_threshold')}{' pooled' if params.get('turns') == 'pooled' else ''}, "
             f"{params.get('digits', 'argmax')} digits{chosen}")
 
@@ -177,17 +181,16 @@ def build(exp: Experiment, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
     models = list(dict.fromkeys(rows.model)) if len(rows) else []
     odd = _mismatched(spec, rows, allow_mixed)
     chosen: dict[tuple[str, str], bool] = {}  # (row, model) -> best_seed picks one seed on every benchmark
-    for model in models:
-        for row, label in ((name, r.label) for name, r in exp.rows.items()):
-            cells = [_cell(spec, c, row, model, episodes, rows, resamples, best_of_seeds) for c in spec.columns]
-            mine = rows[(rows.row == row) & (rows.model == model)]
-            decoding = "".join(f" ({d})" for d in sorted(set(mine.decoding) - {""}))
-            mark = decoding + (f" ‡ ({odd[(row, model)]})" if (row, model) in odd else "")
-            n = mine.seed.nunique()
-            chosen[(row, model)] = best_of_seeds and _chooses(rows, row, model)
-            seeds = "" if n < 2 else f", best of {n} seeds on val_seen" if chosen[(row, model)] else f", {n} seeds" + \
-                (" (none chosen: no val_seen score, tune.*)" if best_of_seeds else "")
-            ours.append(Line(f"{label} [{model}{seeds}]{mark}", cells, _checks(rows, row, model)))
+    for model, row, label in _lines(exp, rows, models):
+        cells = [_cell(spec, c, row, model, episodes, rows, resamples, best_of_seeds) for c in spec.columns]
+        mine = rows[(rows.row == row) & (rows.model == model)]
+        decoding = "".join(f" ({d})" for d in sorted(set(mine.decoding) - {""}))
+        mark = decoding + (f" ‡ ({odd[(row, model)]})" if (row, model) in odd else "")
+        n = mine.seed.nunique()
+        chosen[(row, model)] = best_of_seeds and _chooses(rows, row, model)
+        seeds = "" if n < 2 else f", best of {n} seeds on val_seen" if chosen[(row, model)] else f", {n} seeds" + \
+            (" (none chosen: no val_seen score, tune.*)" if best_of_seeds else "")
+        ours.append(Line(f"{label} [{model}{seeds}]{mark}", cells, _checks(rows, row, model)))
     blocks = [("published in the paper", published)] if published else []
     if ours:
         blocks.append((f"ours (scale={scale})", ours))
@@ -199,6 +202,24 @@ def build(exp: Experiment, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
     seeds = frozenset(1 if chosen.get((row, model)) else n
                       for (row, model), n in trained.groupby(["row", "model"]).seed.nunique().items())
     return Table(spec, blocks, prov, ref.label if ref else "the full model", seeds)
+
+
+def _lines(exp: Experiment, rows: pd.DataFrame, models: list[str]) -> list[tuple[str, str, str]]:
+    """(model, row, label) of our table's lines, model by model in the manifest's order: each row under the
+    models the manifest evaluates it with (a reference policy's row, which trains nothing, is shown under its
+    policy's name only, not crossed with every trained model), and a row the manifest lacks once, under the
+    first model, as "not run"."""
+    present = set(zip(rows.row, rows.model)) if len(rows) else set()
+    planned = {row for row, _ in present}
+    return [(model, row, spec.label) for model in models for row, spec in exp.rows.items()
+            if (row, model) in present or (row not in planned and model == models[0])]
+
+
+def _reference_model(rows: pd.DataFrame, reference: str, model: str) -> str:
+    """The model whose reference row a row of ``model`` is tested against: its own, or, for a row whose
+    model has no reference row (a reference policy's, named after the policy), the first model that has."""
+    theirs = list(dict.fromkeys(rows[rows.row == reference].model)) if len(rows) else []
+    return model if model in theirs or not theirs else theirs[0]
 
 
 def _select(frame: pd.DataFrame, row: str, model: str, dataset: str, seeds: list | None = None) -> pd.DataFrame:
@@ -252,8 +273,9 @@ def _cell(spec: TableSpec, c: Column, row: str, model: str, episodes: pd.DataFra
     lo, hi = bootstrap_ci(pooled, resamples) if len(groups) == 1 else bootstrap_ci_grouped(groups, resamples)
     cell = Cell(scale * float(pooled.mean()), (scale * lo, scale * hi))
     if spec.reference and row != spec.reference and c.metric in ("success", "spl"):
-        ref = _select(episodes, spec.reference, model, c.dataset,
-                      best_seed(rows, spec.reference, model, c.dataset) if best_of_seeds else None)
+        theirs = _reference_model(rows, spec.reference, model)
+        ref = _select(episodes, spec.reference, theirs, c.dataset,
+                      best_seed(rows, spec.reference, theirs, c.dataset) if best_of_seeds else None)
         # one seed on each side (a chosen one, or the only one): pairs by episode; else by seed and episode
         on = ["episode_id"] if mine.seed.nunique() == ref.seed.nunique() == 1 else ["seed", "episode_id"]
         both = mine[[*on, c.metric]].merge(ref[[*on, c.metric]], on=on)

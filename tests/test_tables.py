@@ -312,3 +312,41 @@ def test_learning_curves_name_the_rows_that_end_no_better_than_the_constant(tmp_
     out = learning_section(m, Context(tmp_path, tmp_path / "reports", tables.paper_numbers()))
     assert (tmp_path / "reports" / "checkpoints_table3b_components_smoke.png").exists()
     assert "Checkpoint curves (watch=true)" in out and "fixed subset of 2 episodes" in out
+
+
+def test_a_table_with_an_untrained_row_lists_every_run_folder_once(tmp_path):
+    """A reference policy's row trains nothing (train_out None); pandas 3 reads that missing str as NaN in the
+    rows' frame, and the table's provenance line must skip it, not crash (section 40's cpu_recipe report did)."""
+    from analysis.__main__ import Context, table_section
+
+    write_runs(tmp_path)
+    path = tmp_path / "experiments" / "table3b_components-smoke.json"
+    m = read_manifest(path)
+    rows = [dict(r, train=None, train_out=None) if r["row"] == "no_angular" else r for r in m["rows"]]
+    write_manifest(tmp_path, "table3b_components", rows)
+    out = table_section(read_manifest(path), Context(tmp_path, tmp_path / "reports", tables.paper_numbers()))
+    listed = out.split("run folder(s)")[-1]
+    assert "6 run folder(s)" in out and "nan" not in listed  # 4 evaluations, 2 trainings of the trained row
+    for dataset in ("embedded_r2r", "embedded_rxr"):
+        assert f"<code>eval/{dataset}-no_angular</code>" in listed and f"<code>train/{dataset}-full</code>" in listed
+        assert f"train/{dataset}-no_angular" not in listed
+
+
+def test_a_reference_policys_row_is_one_line_tested_against_the_trained_reference_row(tmp_path):
+    """A row that trains nothing is named after its policy in the manifest (model "random"): the table shows it
+    once, not crossed with the trained model's rows, and tests it against the reference row of the trained model
+    (30 episodes: all successes against all failures, paired p < 0.001)."""
+    runs = {"full": {"embedded_r2r": [(1, 0.8, 1.0, 1, 0.7)] * 30},
+            "no_angular": {"embedded_r2r": [(0, 0.0, 6.0, 0, 0.2)] * 30}}
+    write_runs(tmp_path, rows=runs)
+    path = tmp_path / "experiments" / "table3b_components-smoke.json"
+    rows = [dict(r, model="random", train=None, train_out=None) if r["row"] == "no_angular" else r
+            for r in read_manifest(path)["rows"]]
+    write_manifest(tmp_path, "table3b_components", rows)
+    ours = _table(tmp_path).blocks[1][1]
+    assert [line.label for line in ours] == ["Full Model [tiny]", "w/o Numeric Loss [tiny]",  # model by model
+                                             "w/o Directive Embedding [tiny]", "w/o Trajectory Embedding [tiny]",
+                                             "w/o Angular Loss [random]"]
+    assert ours[4].cells[0].value == 0.0 and ours[4].cells[0].significant  # SR, against Full Model [tiny]
+    assert ours[0].cells[0].value == pytest.approx(100.0) and not ours[0].cells[0].significant
+    assert all(c.note == "not run" for line in ours[1:4] for c in line.cells)  # rows the manifest lacks: once each
