@@ -73,7 +73,8 @@ def _against_step(runs: dict[str, dict], titles: tuple[str, ...], figsize, draw)
         ax.set_xlabel("step")
         ax.set_title(title, fontsize=8)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
+    handles, labels = axes[0].get_legend_handles_labels()  # a row's label wrapped: one line can outgrow the figure
+    axes[0].legend(handles, [textwrap.fill(label, 40) for label in labels], fontsize=7)
     return fig
 
 

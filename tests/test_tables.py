@@ -270,7 +270,7 @@ def test_every_claim_names_rows_its_experiment_has():
         assert {c.a, c.b} <= rows[c.experiment], c
 
 
-def test_the_learning_curves_caption_fits_inside_its_figure(tmp_path, monkeypatch):
+def test_the_learning_curves_caption_and_legend_fit_inside_their_figure(tmp_path, monkeypatch):
     import analysis.figures as figures
 
     kept = []
@@ -278,11 +278,13 @@ def test_the_learning_curves_caption_fits_inside_its_figure(tmp_path, monkeypatc
     record = {"loss_curve": [{"step": 0, "loss": 2.0}, {"step": 10, "loss": 1.0}],
               "heldout": [{"step": 0, "coord_err": 300.0, "region_acc": 0.2}],
               "heldout_baseline": {"coord_err": 180.0, "region_acc": 0.7}}
-    figures.learning_curves({"a row": record}, tmp_path / "curves")
+    long = "readouts + five DAgger rounds, STOP share 0.1087, turns at 0.5 (section 39's T5a recipe) [tiny, embedded_r2r]"
+    figures.learning_curves({long: record}, tmp_path / "curves")  # cpu_recipe's row label, 112 characters
     fig = kept[0]
     fig.canvas.draw()
-    box, page = fig._suptitle.get_window_extent(), fig.bbox  # the caption above the panels, in pixels
-    assert page.x0 <= box.x0 and box.x1 <= page.x1 and box.y1 <= page.y1  # no word cut off at an edge
+    page = fig.bbox
+    for box in (fig._suptitle.get_window_extent(), fig.axes[0].get_legend().get_window_extent()):  # in pixels
+        assert page.x0 <= box.x0 and box.x1 <= page.x1 and page.y0 <= box.y0 and box.y1 <= page.y1  # nothing cut off
 
 
 def test_learning_curves_name_the_rows_that_end_no_better_than_the_constant(tmp_path):
