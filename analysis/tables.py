@@ -211,7 +211,7 @@ def _lines(exp: Experiment, rows: pd.DataFrame, models: list[str]) -> list[tuple
     first model, as "not run"."""
     present = set(zip(rows.row, rows.model)) if len(rows) else set()
     planned = {row for row, _ in present}
-    return [(model, row, spec.label) for model in models for row, spec in exp.rows.items()
+    return [(model, row, entry.label) for model in models for row, entry in exp.rows.items()
             if (row, model) in present or (row not in planned and model == models[0])]
 
 
