@@ -316,16 +316,22 @@ def test_learning_curves_name_the_rows_that_end_no_better_than_the_constant(tmp_
     assert "Checkpoint curves (watch=true)" in out and "fixed subset of 2 episodes" in out
 
 
+def _untrained(runs: Path, row: str, model: str) -> Path:
+    """Rewrite write_runs' table3b manifest so that ``row`` trains nothing, as a reference policy's row does
+    (no train stage; the manifest names it ``model``); returns the manifest's path."""
+    path = runs / "experiments" / "table3b_components-smoke.json"
+    rows = [dict(r, model=model, train=None, train_out=None) if r["row"] == row else r for r in read_manifest(path)["rows"]]
+    write_manifest(runs, "table3b_components", rows)
+    return path
+
+
 def test_a_table_with_an_untrained_row_lists_every_run_folder_once(tmp_path):
     """A reference policy's row trains nothing (train_out None); pandas 3 reads that missing str as NaN in the
     rows' frame, and the table's provenance line must skip it, not crash (section 40's cpu_recipe report did)."""
     from analysis.__main__ import Context, table_section
 
     write_runs(tmp_path)
-    path = tmp_path / "experiments" / "table3b_components-smoke.json"
-    m = read_manifest(path)
-    rows = [dict(r, train=None, train_out=None) if r["row"] == "no_angular" else r for r in m["rows"]]
-    write_manifest(tmp_path, "table3b_components", rows)
+    path = _untrained(tmp_path, "no_angular", model="tiny")
     out = table_section(read_manifest(path), Context(tmp_path, tmp_path / "reports", tables.paper_numbers()))
     listed = out.split("run folder(s)")[-1]
     assert "6 run folder(s)" in out and "nan" not in listed  # 4 evaluations, 2 trainings of the trained row
@@ -341,10 +347,7 @@ def test_a_reference_policys_row_is_one_line_tested_against_the_trained_referenc
     runs = {"full": {"embedded_r2r": [(1, 0.8, 1.0, 1, 0.7)] * 30},
             "no_angular": {"embedded_r2r": [(0, 0.0, 6.0, 0, 0.2)] * 30}}
     write_runs(tmp_path, rows=runs)
-    path = tmp_path / "experiments" / "table3b_components-smoke.json"
-    rows = [dict(r, model="random", train=None, train_out=None) if r["row"] == "no_angular" else r
-            for r in read_manifest(path)["rows"]]
-    write_manifest(tmp_path, "table3b_components", rows)
+    _untrained(tmp_path, "no_angular", model="random")
     ours = _table(tmp_path).blocks[1][1]
     assert [line.label for line in ours] == ["Full Model [tiny]", "w/o Numeric Loss [tiny]",  # model by model
                                              "w/o Directive Embedding [tiny]", "w/o Trajectory Embedding [tiny]",
