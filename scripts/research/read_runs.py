@@ -7,6 +7,8 @@ folders ($R, default runs/research):
     python scripts/research/read_runs.py turns EVAL...     # the region rule's turn answers and their reversals
     python scripts/research/read_runs.py start SPLIT EVAL...  # the turns before the first forward pixel, by the
                                                            # instruction's first sentence (RUNS: the data, runs/fixed)
+    python scripts/research/read_runs.py ends SPLIT EVAL...   # where the walks end: the angle at the start between
+                                                           # the end and the goal, and the moves of each group
 
 ``turns`` and ``start`` read the answers of evaluations decided by the region rule, whose directives are
 the exact codes (TURN_LEFT 000, 500; TURN_RIGHT 999, 500; STOP 500, 999); any other answer is a forward pixel.
@@ -85,10 +87,13 @@ def turns(runs: list[str]) -> None:
               f"{circle.mean():.3f} (SR {r.success[circle].mean():.3f})")
 
 
-def start(split: str, runs: list[str]) -> None:
+def _episodes(split: str) -> dict[str, dict]:
     data = Path(os.environ.get("RUNS", "runs/fixed")) / "data/embedded_r2r/cpu" / split / f"{split}.json.gz"
-    first = {str(e["episode_id"]): e["instruction"]["instruction_text"].split(".")[0]
-             for e in json.loads(gzip.open(data).read())["episodes"]}
+    return {str(e["episode_id"]): e for e in json.loads(gzip.open(data).read())["episodes"]}
+
+
+def start(split: str, runs: list[str]) -> None:
+    first = {i: e["instruction"]["instruction_text"].split(".")[0] for i, e in _episodes(split).items()}
     for run in runs:
         r = _letters(run)
         r["start"] = [first[i] if first[i].startswith("Turn") else "none" for i in r.episode_id]
@@ -103,13 +108,36 @@ def start(split: str, runs: list[str]) -> None:
               f"the worded way in {worded.mean():.3f}")
 
 
+def ends(split: str, runs: list[str]) -> None:
+    """Failed walks by where they end (floor plane): "right direction" if the angle at the start between
+    start->end and start->goal is under 30 degrees; per group the median actions, forward moves and
+    the end's distance from the start over the goal's (straight lines)."""
+    episodes = _episodes(split)
+    for run in runs:
+        r = pd.read_parquet(R / run / "records.parquet")
+        ang, reach = [], []
+        for e_id, traj in zip(r.episode_id, r.trajectory):
+            e, t = episodes[str(e_id)], np.asarray(traj, dtype=float).reshape(-1, 3)[:, [0, 2]]
+            a, b = t[-1] - t[0], np.asarray(e["goals"][0]["position"], dtype=float)[[0, 2]] - t[0]
+            ang.append(np.degrees(np.arccos(np.clip(a @ b / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-9), -1, 1))))
+            reach.append(np.linalg.norm(a) / (np.linalg.norm(b) + 1e-9))
+        ang, reach, ok = np.array(ang), np.array(reach), r.success.to_numpy() == 1
+        forward = np.array([np.sum(np.asarray(a) == 1) for a in r.actions])
+        print(f"{run}: end within 30 degrees of the goal's direction in {np.mean(ang < 30):.3f} of the episodes")
+        right = ~ok & (ang < 30)
+        for name, m in (("success", ok), ("failed, right direction", right), ("failed, other", ~ok & ~right)):
+            if m.any():
+                print(f"  {name:24s} {m.sum():3d}: actions {np.median(r.steps[m]):.0f}, forward {np.median(forward[m]):.0f}, "
+                      f"end/goal distance {np.median(reach[m]):.2f}, called STOP {r.called_stop[m].mean():.3f}")
+
+
 if __name__ == "__main__":
     what, args = sys.argv[1], sys.argv[2:]
     if what == "paired" and len(args) == 2:
         paired(*args)
     elif what in ("summary", "heldout", "turns") and args:
         {"summary": summary, "heldout": heldout, "turns": turns}[what](args)
-    elif what == "start" and len(args) >= 2:
-        start(args[0], args[1:])
+    elif what in ("start", "ends") and len(args) >= 2:
+        {"start": start, "ends": ends}[what](args[0], args[1:])
     else:
         sys.exit(__doc__)
