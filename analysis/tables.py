@@ -40,11 +40,14 @@ def load(manifest: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(episodes, rows) of one experiment at one scale from its manifest
     (:func:`g2p.experiment.read_manifest`): every complete evaluation's episode records (the
     metrics of :data:`g2p.metrics.METRICS` it holds), and per row its state, counts, timing
-    and provenance."""
-    episodes, rows = [], []
+    and provenance. An evaluation the manifest lists under several seeds (a reference policy's row,
+    which trains nothing and which no seed changes: one stage) is read once, under its first seed:
+    listed again, its episodes would count as independent seeds and narrow its interval."""
+    episodes, rows, read = [], [], set()
     for r in manifest["rows"]:
-        if r["row"] is None:
+        if r["row"] is None or (r["row"], r["dataset"], r["eval_out"]) in read:
             continue
+        read.add((r["row"], r["dataset"], r["eval_out"]))
         out, facts = Path(r["eval_out"]), {"row": r["row"], "dataset": BENCHMARK.get(r["dataset"], r["dataset"]),
                                            "model": r["model"], "seed": r.get("seed", 0), "eval_out": r["eval_out"],
                                            "train_out": r["train_out"]}
@@ -184,7 +187,7 @@ def build(exp: Experiment, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
     for model, row, label in _lines(exp, rows, models):
         cells = [_cell(spec, c, row, model, episodes, rows, resamples, best_of_seeds) for c in spec.columns]
         mine = rows[(rows.row == row) & (rows.model == model)]
-        decoding = "".join(f" ({d})" for d in sorted(set(mine.decoding) - {""}))
+        decoding = _decodings(mine)
         mark = decoding + (f" ‡ ({odd[(row, model)]})" if (row, model) in odd else "")
         n = mine.seed.nunique()
         chosen[(row, model)] = best_of_seeds and _chooses(rows, row, model)
@@ -202,6 +205,15 @@ def build(exp: Experiment, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
     seeds = frozenset(1 if chosen.get((row, model)) else n
                       for (row, model), n in trained.groupby(["row", "model"]).seed.nunique().items())
     return Table(spec, blocks, prov, ref.label if ref else "the full model", seeds)
+
+
+def _decodings(mine: pd.DataFrame) -> str:
+    """A row's decoding rule for its label: once, or, where its seeds' rules differ (a threshold set per
+    model, ``stop_share``), once per seed."""
+    rules = sorted({(int(s), d) for s, d in zip(mine.seed, mine.decoding) if d})
+    if len({d for _, d in rules}) <= 1:
+        return f" ({rules[0][1]})" if rules else ""
+    return " (" + "; ".join(f"seed {s}: {d}" for s, d in rules) + ")"
 
 
 def _lines(exp: Experiment, rows: pd.DataFrame, models: list[str]) -> list[tuple[str, str, str]]:
@@ -276,8 +288,9 @@ def _cell(spec: TableSpec, c: Column, row: str, model: str, episodes: pd.DataFra
         theirs = _reference_model(rows, spec.reference, model)
         ref = _select(episodes, spec.reference, theirs, c.dataset,
                       best_seed(rows, spec.reference, theirs, c.dataset) if best_of_seeds else None)
-        # one seed on each side (a chosen one, or the only one): pairs by episode; else by seed and episode
-        on = ["episode_id"] if mine.seed.nunique() == ref.seed.nunique() == 1 else ["seed", "episode_id"]
+        # one seed on a side (a chosen one, the only one, or a reference policy's one evaluation): pairs by
+        # episode, that side's episode with each of the other's seeds; else by seed and episode
+        on = ["episode_id"] if mine.seed.nunique() == 1 or ref.seed.nunique() == 1 else ["seed", "episode_id"]
         both = mine[[*on, c.metric]].merge(ref[[*on, c.metric]], on=on)
         if len(both):
             cell.significant = paired_p_value(both[f"{c.metric}_x"], both[f"{c.metric}_y"]) < SIGNIFICANT

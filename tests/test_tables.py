@@ -355,3 +355,38 @@ def test_a_reference_policys_row_is_one_line_tested_against_the_trained_referenc
     assert ours[4].cells[0].value == 0.0 and ours[4].cells[0].significant  # SR, against Full Model [tiny]
     assert ours[0].cells[0].value == pytest.approx(100.0) and not ours[0].cells[0].significant
     assert all(c.note == "not run" for line in ours[1:4] for c in line.cells)  # rows the manifest lacks: once each
+
+
+def _two_seed_runs(runs: Path, seeds_of_random: tuple[int, ...]) -> None:
+    """table3b with the full model trained at seeds 0 and 1 (30 successes each, STOP thresholds set per model:
+    0.03 and 0.04) and "no_angular" as a reference policy's row: one evaluation (10 of 30 successes) that the
+    manifest lists under ``seeds_of_random``, as the sweep lists an untrained row under every seed."""
+    rows, rule = [], {"decode": "region", "turn_threshold": 0.5, "turns": "pooled", "digits": "mean"}
+    for seed, stop in ((0, 0.03), (1, 0.04)):
+        ev = runs / "eval" / f"full-{seed}"
+        write_eval(ev, [(1, 0.8, 1.0, 1, 0.7)] * 30)
+        (ev / "eval.json").write_text(json.dumps({"config": {"policy": {"params": dict(rule, stop_threshold=stop)}}}))
+        rows.append({"dataset": "embedded_r2r", "row": "full", "model": "tiny", "seed": seed, "train": "t",
+                     "train_out": str(runs / "train" / f"full-{seed}"), "eval": "e", "eval_out": str(ev)})
+    write_eval(runs / "eval" / "random", [(1, 0.8, 1.0, 1, 0.7)] * 10 + [(0, 0.0, 6.0, 0, 0.2)] * 20)
+    rows += [{"dataset": "embedded_r2r", "row": "no_angular", "model": "random", "seed": seed, "train": None,
+              "train_out": None, "eval": "r", "eval_out": str(runs / "eval" / "random")} for seed in seeds_of_random]
+    write_manifest(runs, "table3b_components", rows)
+
+
+def test_a_reference_policys_one_evaluation_listed_under_every_seed_counts_once(tmp_path):
+    """The sweep lists an untrained row's one evaluation under each seed (section 41's cpu_recipe report showed
+    random as "2 seeds", its interval narrowed by reading its records twice): its line is the same as when
+    listed once, it is tested against both seeds of the reference row, and the reference row's label gives
+    each seed's decoding rule once."""
+    (tmp_path / "a").mkdir(), (tmp_path / "b").mkdir()
+    _two_seed_runs(tmp_path / "a", seeds_of_random=(0, 1))
+    _two_seed_runs(tmp_path / "b", seeds_of_random=(0,))
+    twice, once = (_table(tmp_path / d, resamples=200).blocks[1][1] for d in ("a", "b"))
+    full, random = twice[0], twice[-1]
+    assert random.label == once[-1].label == "w/o Angular Loss [random]"  # no "2 seeds"
+    assert random.cells[0].value == pytest.approx(100 / 3) and random.cells[0].ci == once[-1].cells[0].ci
+    assert random.cells[0].significant  # 60 pairs against the full model's two seeds, 40 of them differing
+    assert full.label.startswith("Full Model [tiny, 2 seeds] (seed 0: region decoding: STOP at p >= 0.03, turns at "
+                                 "0.5 pooled, mean digits; seed 1: region decoding: STOP at p >= 0.04,")
+    assert full.label.count("region decoding") == 2
