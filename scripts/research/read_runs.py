@@ -3,6 +3,8 @@ folders ($R, default runs/research):
 
     python scripts/research/read_runs.py summary EVAL...   # per evaluation: SR [95 %], SPL, NE, OS, nDTW, ...
     python scripts/research/read_runs.py paired A B        # paired p of success, episodes aligned by id
+    python scripts/research/read_runs.py pooled A0,A1 B0,B1  # the same over seeds: A0 paired with B0, A1 with B1
+                                                           # (one B: paired with every A, as a reference policy's)
     python scripts/research/read_runs.py heldout MODEL...  # each model's last held-out point (AUCs, coord err)
     python scripts/research/read_runs.py turns EVAL...     # the region rule's turn answers and their reversals
     python scripts/research/read_runs.py start SPLIT EVAL...  # the turns before the first forward pixel, by the
@@ -54,6 +56,19 @@ def paired(a: str, b: str) -> None:
     x, y = (pd.read_parquet(R / d / "records.parquet").set_index("episode_id")["success"] for d in (a, b))
     j = pd.concat([x.rename("a"), y.rename("b")], axis=1, join="inner")
     print(f"{a} {j.a.mean():.3f} vs {b} {j.b.mean():.3f} on {len(j)}: p {paired_p_value(j.a.values, j.b.values):.4f}")
+
+
+def pooled(a: str, b: str) -> None:
+    """Paired p of success over several seeds' evaluations: each seed's episodes paired within it."""
+    a_runs, b_runs = a.split(","), b.split(",")
+    b_runs = b_runs * len(a_runs) if len(b_runs) == 1 else b_runs
+    x, y = [], []
+    for ra, rb in zip(a_runs, b_runs, strict=True):
+        sa, sb = (pd.read_parquet(R / d / "records.parquet").set_index("episode_id")["success"] for d in (ra, rb))
+        j = pd.concat([sa.rename("a"), sb.rename("b")], axis=1, join="inner")
+        x.append(j.a.to_numpy()), y.append(j.b.to_numpy())
+    x, y = np.concatenate(x), np.concatenate(y)
+    print(f"{a} {x.mean():.3f} vs {b} {y.mean():.3f} on {len(x)} pairs: p {paired_p_value(x, y):.4f}")
 
 
 def heldout(models: list[str]) -> None:
@@ -133,8 +148,8 @@ def ends(split: str, runs: list[str]) -> None:
 
 if __name__ == "__main__":
     what, args = sys.argv[1], sys.argv[2:]
-    if what == "paired" and len(args) == 2:
-        paired(*args)
+    if what in ("paired", "pooled") and len(args) == 2:
+        {"paired": paired, "pooled": pooled}[what](*args)
     elif what in ("summary", "heldout", "turns") and args:
         {"summary": summary, "heldout": heldout, "turns": turns}[what](args)
     elif what in ("start", "ends") and len(args) >= 2:
