@@ -7,7 +7,7 @@
 # answered by a turn (blocked=turn). Both values come from val_seen; nothing is chosen on the reported split.
 # The controls run at the same rule; the reference policies on the same episodes. Research deviations of the
 # paper's training and decoding, not the paper's method. 1 h 33 min on 2 cores at scale=cpu, one dataset (measured,
-# section 40; val_unseen SR 0.122 [0.092, 0.155] from seed 0, random 0.060):
+# section 40; val_unseen SR 0.122 [0.092, 0.155] from seed 0, random 0.060; seed 1: 0.140, section 41, `seeds=[0,1]`):
 #   python -m experiments experiments=[cpu_recipe] scale=cpu datasets=[embedded_r2r] threads=2
 # Not part of experiments=[all].
 artefact: "The cpu recipe (not in the paper): readouts, five DAgger rounds, the region rule set per model"
