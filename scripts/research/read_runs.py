@@ -52,14 +52,9 @@ def summary(folders: list[str]) -> None:
         print(" ".join(parts + [f"n {s['episodes']}/{s['expected']}"]))
 
 
-def paired(a: str, b: str) -> None:
-    x, y = (pd.read_parquet(R / d / "records.parquet").set_index("episode_id")["success"] for d in (a, b))
-    j = pd.concat([x.rename("a"), y.rename("b")], axis=1, join="inner")
-    print(f"{a} {j.a.mean():.3f} vs {b} {j.b.mean():.3f} on {len(j)}: p {paired_p_value(j.a.values, j.b.values):.4f}")
-
-
 def pooled(a: str, b: str) -> None:
-    """Paired p of success over several seeds' evaluations: each seed's episodes paired within it."""
+    """Paired p of success, episodes aligned by id; over several seeds' evaluations (``paired``: one a side),
+    each seed's episodes paired within it."""
     a_runs, b_runs = a.split(","), b.split(",")
     b_runs = b_runs * len(a_runs) if len(b_runs) == 1 else b_runs
     x, y = [], []
@@ -149,7 +144,7 @@ def ends(split: str, runs: list[str]) -> None:
 if __name__ == "__main__":
     what, args = sys.argv[1], sys.argv[2:]
     if what in ("paired", "pooled") and len(args) == 2:
-        {"paired": paired, "pooled": pooled}[what](*args)
+        pooled(*args)  # paired: one evaluation a side
     elif what in ("summary", "heldout", "turns") and args:
         {"summary": summary, "heldout": heldout, "turns": turns}[what](args)
     elif what in ("start", "ends") and len(args) >= 2:
