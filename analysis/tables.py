@@ -45,9 +45,9 @@ def load(manifest: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
     listed again, its episodes would count as independent seeds and narrow its interval."""
     episodes, rows, read = [], [], set()
     for r in manifest["rows"]:
-        if r["row"] is None or (r["row"], r["dataset"], r["eval_out"]) in read:
+        if r["row"] is None or (r["row"], r["eval_out"]) in read:  # an eval folder is one dataset's
             continue
-        read.add((r["row"], r["dataset"], r["eval_out"]))
+        read.add((r["row"], r["eval_out"]))
         out, facts = Path(r["eval_out"]), {"row": r["row"], "dataset": BENCHMARK.get(r["dataset"], r["dataset"]),
                                            "model": r["model"], "seed": r.get("seed", 0), "eval_out": r["eval_out"],
                                            "train_out": r["train_out"]}
@@ -208,12 +208,14 @@ def build(exp: Experiment, episodes: pd.DataFrame, rows: pd.DataFrame, paper: pd
 
 
 def _decodings(mine: pd.DataFrame) -> str:
-    """A row's decoding rule for its label: once, or, where its seeds' rules differ (a threshold set per
-    model, ``stop_share``), once per seed."""
-    rules = sorted({(int(s), d) for s, d in zip(mine.seed, mine.decoding) if d})
+    """A row's decoding rule for its label: once, or, where its models' rules differ (a threshold set per
+    model, ``stop_share``), once per seed (and benchmark, where the row ran on several)."""
+    several = mine.dataset.nunique() > 1
+    rules = sorted({(f"{b} " if several else "") + f"seed {int(s)}": d
+                    for b, s, d in zip(mine.dataset, mine.seed, mine.decoding) if d}.items())
     if len({d for _, d in rules}) <= 1:
         return f" ({rules[0][1]})" if rules else ""
-    return " (" + "; ".join(f"seed {s}: {d}" for s, d in rules) + ")"
+    return " (" + "; ".join(f"{model}: {d}" for model, d in rules) + ")"
 
 
 def _lines(exp: Experiment, rows: pd.DataFrame, models: list[str]) -> list[tuple[str, str, str]]:
